@@ -1,0 +1,52 @@
+# Generated from src/assemlm/stages.py by `assemlm dvc-yaml`; do not edit by hand.
+stages:
+  ingest:
+    desc: Build the asset store (canonical frame) from the configured sources.
+    cmd: assemlm ingest
+    params:
+    - seed
+    - assets
+    deps:
+    - src/assemlm/assets
+    - src/assemlm/geometry
+    - src/assemlm/seeding.py
+    outs:
+    - data/assets
+    metrics:
+    - metrics/ingest.json:
+        cache: false
+  generate:
+    desc: 'AssemBench steps: order, clouds, perturbation, labels -> Parquet shards.'
+    cmd: assemlm generate
+    params:
+    - seed
+    - assets.contact_tau
+    - bench
+    - pose
+    deps:
+    - data/assets
+    - src/assemlm/bench
+    - src/assemlm/geometry
+    - src/assemlm/assets/store.py
+    - src/assemlm/seeding.py
+    outs:
+    - data/bench
+    metrics:
+    - metrics/generate.json:
+        cache: false
+  evaluate:
+    desc: Metric tables (DESIGN 6) of every method in eval.methods on the test split.
+    cmd: assemlm evaluate
+    params:
+    - pose
+    - eval
+    deps:
+    - data/bench
+    - src/assemlm/eval
+    - src/assemlm/geometry
+    - src/assemlm/bench/shards.py
+    outs:
+    - reports/eval
+    metrics:
+    - metrics/eval.json:
+        cache: false

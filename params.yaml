@@ -1,0 +1,78 @@
+# AssemLM settings: the single source of every setting, validated by src/assemlm/config.py.
+# These values are the `tiny` profile (the whole pipeline on 2 CPU cores in minutes).
+# Other profiles override parts of this file: profiles/paper.yaml (the paper's sizes).
+seed: 0
+
+assets:                     # `assemlm ingest`
+  sources: [procedural]
+  procedural:
+    categories: [peg_in_hole, four_leg_table, broken_box]
+    instances_per_category: 4
+  contact_tau: 0.06         # contact distance, canonical units (DESIGN 3.3)
+
+bench:                      # `assemlm generate`
+  points: 256               # N per cloud after FPS (paper: 1024)
+  surface_samples: 10240    # area-weighted samples per part before FPS
+  perturbation: so3         # so3 (benchmark) | local (real tasks)
+  local:
+    max_rot_deg: 10.0
+    max_trans: 0.1
+  test_fraction: 0.2        # share of objects (by stable id hash) in the test split
+  num_shards: 8             # per split; a multiple of 8
+  manual_size: 64           # manual image side in px (paper: 576)
+  workers: 2                # processes for the per-object fan-out
+
+pose:
+  translation_range: 1.0    # translation / range before the 201-bin tokenizer
+
+model:                      # AssemLM (consumed by the SFT stage, not built yet)
+  backbone: tiny            # tiny | a local Qwen3-VL directory | a hub id
+  encoder: vn_dgcnn         # vn_dgcnn | dgcnn (w/o equivariance ablation)
+  encoder_width: 64         # f (paper: 1024)
+  knn: 10                   # k neighbours (paper: 20)
+  tokens_per_cloud: 8       # point tokens per cloud (paper: 256)
+  decoding: constrained     # constrained | free
+  expected_value_decoding: false
+  use_manual: true
+  use_instruction: true
+  use_deepstack: true
+  use_warmup: true
+
+warmup:                     # geometry warm-up (not built yet)
+  epochs: 2
+  batch_size: 8
+  lr: 0.001
+  translation_loss_weight: 1.0
+  rotation_loss_weight: 1.0
+
+sft:                        # supervised fine-tuning (not built yet)
+  epochs: 1
+  batch_size: 2
+  grad_accum: 1
+  lr: 2.0e-05
+  manual_style: freestyle   # freestyle | non_freestyle | lineart
+  instruction: vague        # vague | precise
+  bf16: false
+  gradient_checkpointing: false
+
+eval:                       # `assemlm evaluate`
+  methods: [identity, oracle-quantized]
+  success_threshold: 0.02   # SR counts SCD below this
+
+sim:                        # pybullet verification and real-task twin (not built yet)
+  trials: 30
+  clearance_m: 0.001
+  tasks: [insert_plug, store_cans, insert_flower, build_blocks]
+
+logs:                       # robot-log replay (not built yet)
+  dir: real_logs
+
+tracking:
+  experiment: assemlm
+  uri: null                 # null: sqlite under .mlflow/ (MLFLOW_TRACKING_URI wins)
+
+orchestration:              # Prefect flow (flows/pipeline.py)
+  retries: 1
+  retry_delay_s: 5.0
+  task_runner: process      # process | dask
+  dask_address: null        # e.g. tcp://scheduler:8786 with task_runner: dask

@@ -1,0 +1,192 @@
+"""Checks run on every object before it enters the store.
+
+- Part checks (any frame): at least 2 parts; no empty, non-finite or malformed mesh; no
+  zero-area part. Safe repairs, each recorded: drop degenerate and duplicate faces, merge
+  duplicate vertices, drop unreferenced vertices. Repairs never move a vertex.
+- Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame and
+  the contact graph (min distance between surface samples < ``contact_tau``, canonical units)
+  reaches every part from the base (the part with the lowest min z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.sparse.csgraph import breadth_first_order
+
+from assemlm.geometry.distances import min_distance_matrix
+from assemlm.geometry.sampling import sample_surface
+
+#: Area-weighted surface samples per part for the contact test.
+CONTACT_SAMPLES = 2048
+#: Tolerance (canonical units) of the canonical-frame check.
+FRAME_TOL = 1e-6
+#: A part with less surface than this (squared mesh units) counts as zero-area.
+MIN_AREA = 1e-12
+
+
+@dataclass
+class ValidationResult:
+    """``ok`` when ``reasons`` is empty; ``meshes`` are the (repaired) part meshes."""
+
+    reasons: list[str] = field(default_factory=list)
+    repairs: list[str] = field(default_factory=list)
+    meshes: list[trimesh.Trimesh] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.reasons
+
+
+def _label(names: list[str], index: int) -> str:
+    return f"part {names[index]!r} (index {index})"
+
+
+def default_names(count: int) -> list[str]:
+    return [f"part_{i}" for i in range(count)]
+
+
+# ----------------------------------------------------------------------------- parts
+def part_problems(mesh: trimesh.Trimesh) -> list[str]:
+    """What makes one raw mesh unusable: empty, non-finite, malformed faces."""
+    vertices = np.asarray(mesh.vertices)
+    faces = np.asarray(mesh.faces)
+    if len(vertices) == 0 or len(faces) == 0:
+        return [f"empty mesh ({len(vertices)} vertices, {len(faces)} faces)"]
+    problems = []
+    bad = int((~np.isfinite(vertices)).any(axis=1).sum())
+    if bad:
+        problems.append(f"non-finite vertex coordinates (NaN/inf) in {bad} vertices")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        problems.append(f"faces are not triangles (shape {faces.shape})")
+    elif faces.min() < 0 or faces.max() >= len(vertices):
+        problems.append(f"face indices out of range for {len(vertices)} vertices")
+    return problems
+
+
+def repair_part(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, list[str]]:
+    """A copy of a finite, well-formed mesh with degenerate/duplicate faces and duplicate/
+    unreferenced vertices removed, plus a description of each repair made. Vertex
+    coordinates are never changed; an intact mesh comes back unchanged."""
+    mesh = mesh.copy()
+    repairs: list[str] = []
+    degenerate = ~mesh.nondegenerate_faces()
+    if degenerate.any():
+        mesh.update_faces(~degenerate)
+        repairs.append(f"removed {int(degenerate.sum())} degenerate faces")
+    n_before = len(mesh.vertices)
+    if len(np.unique(mesh.vertices, axis=0)) < n_before:
+        mesh.merge_vertices(merge_tex=True, merge_norm=True)
+        repairs.append(f"merged {n_before - len(mesh.vertices)} duplicate vertices")
+    duplicate = ~mesh.unique_faces()
+    if duplicate.any():
+        mesh.update_faces(~duplicate)
+        repairs.append(f"removed {int(duplicate.sum())} duplicate faces")
+    referenced = np.zeros(len(mesh.vertices), dtype=bool)
+    referenced[mesh.faces.ravel()] = True
+    if not referenced.all():
+        mesh.remove_unreferenced_vertices()
+        repairs.append(f"removed {int((~referenced).sum())} unreferenced vertices")
+    return mesh, repairs
+
+
+def check_parts(meshes: list[trimesh.Trimesh], names: list[str] | None = None) -> ValidationResult:
+    """Part checks and safe repairs (works in any frame and unit)."""
+    names = names or default_names(len(meshes))
+    result = ValidationResult()
+    if len(meshes) < 2:
+        result.reasons.append(f"fewer than 2 parts ({len(meshes)})")
+    for i, mesh in enumerate(meshes):
+        problems = part_problems(mesh)
+        if problems:
+            result.reasons += [f"{_label(names, i)}: {p}" for p in problems]
+            result.meshes.append(mesh)
+            continue
+        repaired, repairs = repair_part(mesh)
+        result.repairs += [f"{_label(names, i)}: {r}" for r in repairs]
+        if len(repaired.faces) == 0 or repaired.area < MIN_AREA:
+            result.reasons.append(f"{_label(names, i)}: zero surface area")
+        result.meshes.append(repaired)
+    return result
+
+
+# ----------------------------------------------------------------------------- object
+def canonical_frame_problems(meshes: list[trimesh.Trimesh], tol: float = FRAME_TOL) -> list[str]:
+    """Deviations from DESIGN 3.1 of the assembled meshes (canonical units)."""
+    vertices = np.concatenate([np.asarray(m.vertices) for m in meshes])
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    problems = []
+    longest = float((hi - lo).max())
+    if abs(longest - 1.0) > tol:
+        problems.append(f"not in the canonical frame: longest box side {longest:.9g}, expected 1")
+    centre = (lo[:2] + hi[:2]) / 2
+    if np.abs(centre).max() > tol:
+        problems.append(f"not in the canonical frame: box centre xy {centre.tolist()}, expected 0")
+    if abs(lo[2]) > tol:
+        problems.append(f"not in the canonical frame: lowest z {lo[2]:.9g}, expected 0")
+    return problems
+
+
+def part_seed(seed: int, index: int) -> int:
+    """The sampling seed of part ``index`` of an object whose seed is ``seed``."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def base_part(meshes: list[trimesh.Trimesh]) -> int:
+    """DESIGN 3.3 step 0: the part with the lowest min z (ties: lower index)."""
+    return int(np.argmin([float(np.asarray(m.vertices)[:, 2].min()) for m in meshes]))
+
+
+def contact_problems(
+    meshes: list[trimesh.Trimesh],
+    names: list[str],
+    contact_tau: float,
+    samples: int = CONTACT_SAMPLES,
+    seed: int = 0,
+) -> list[str]:
+    """One reason naming every part the contact graph never reaches from the base part.
+
+    Contact (DESIGN 3.3): min distance between the parts' surface samples < ``contact_tau``
+    (canonical units; the meshes must be in the canonical frame).
+    """
+    clouds = [sample_surface(m, samples, part_seed(seed, i)) for i, m in enumerate(meshes)]
+    distances = min_distance_matrix(clouds)
+    adjacency = (distances < contact_tau) & ~np.eye(len(meshes), dtype=bool)
+    base = base_part(meshes)
+    reached = breadth_first_order(adjacency.astype(np.int8), base, directed=False,
+                                  return_predecessors=False)
+    missing = sorted(set(range(len(meshes))) - {int(i) for i in reached})
+    if not missing:
+        return []
+    gaps = []
+    for i in missing:
+        others = [j for j in range(len(meshes)) if j != i]
+        gaps.append(f"{_label(names, i)} (nearest part {distances[i, others].min():.4g} away)")
+    return [
+        f"disconnected: {', '.join(gaps)} not in contact with the assembly grown from "
+        f"{_label(names, base)} (contact_tau {contact_tau:g} canonical units)"
+    ]
+
+
+def validate_object(
+    meshes: list[trimesh.Trimesh],
+    names: list[str] | None,
+    contact_tau: float,
+    samples: int = CONTACT_SAMPLES,
+    seed: int = 0,
+) -> ValidationResult:
+    """All checks of an object whose parts ``meshes`` are in the canonical frame (assembled).
+
+    The frame and contact checks run only when every part passes the part checks.
+    """
+    names = names or default_names(len(meshes))
+    if len(names) != len(meshes):
+        raise ValueError(f"{len(names)} names for {len(meshes)} meshes")
+    result = check_parts(meshes, names)
+    if result.ok:
+        result.reasons += canonical_frame_problems(result.meshes)
+    if result.ok:
+        result.reasons += contact_problems(result.meshes, names, contact_tau, samples, seed)
+    return result

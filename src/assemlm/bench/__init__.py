@@ -1,0 +1,1 @@
+"""AssemBench generation: assembly order, steps, labels, shards, splits."""

@@ -1,0 +1,211 @@
+"""The ``generate`` stage: asset store -> AssemBench step shards + ``manifest.json``.
+
+Per object: each part is sampled once (``bench.surface_samples`` area-weighted points, then
+FPS to ``bench.points``); the order comes from contacts (or the source); step k (1..K-1)
+moves part ``order[k]`` onto FPS(union of the parts before it), perturbed by the configured
+policy, with the exact label (DESIGN 3). Labels outside the pose tokenizer's range are
+rejected and counted. Objects are assigned to shards by split, round-robin over their
+sorted ids; a shard is written atomically, and the same params give byte-identical shards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.progress import Progress
+
+from assemlm.assets.store import iter_object_dirs, read_object
+from assemlm.bench.order import assembly_order, check_explicit_order
+from assemlm.bench.shards import (
+    SCHEMA_VERSION,
+    rows_to_table,
+    shard_name,
+    write_table_atomic,
+)
+from assemlm.bench.splits import SPLITS, split_of
+from assemlm.config import Params, params_hash
+from assemlm.fileio import write_json_atomic
+from assemlm.geometry.perturb import apply_rigid, perturbation_for, pose_label
+from assemlm.geometry.pose import pose9_from_rt
+from assemlm.geometry.sampling import fps_points, sample_surface
+from assemlm.geometry.tokenizer import PoseTokenizer
+from assemlm.seeding import stable_seed
+
+ASSETS_DIR = "data/assets"
+BENCH_DIR = "data/bench"
+#: The settings that decide the shards' bytes (recorded as the manifest's params hash).
+GENERATE_KEYS = ("seed", "assets.contact_tau", "bench", "pose")
+
+
+@dataclass
+class ObjectSteps:
+    """The step rows of one object, or why it yielded none."""
+
+    key: str
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    out_of_range: int = 0
+    invalid_reason: str | None = None
+
+
+def part_clouds(meshes: list, params: Params, source: str, object_id: str) -> tuple[list, list]:
+    """Dense surface samples (for contacts) and their FPS clouds (N, 3), one per part."""
+    dense = [
+        sample_surface(mesh, params.bench.surface_samples, seed=stable_seed(params.seed, source, object_id, "part", i))
+        for i, mesh in enumerate(meshes)
+    ]
+    return dense, [fps_points(d, params.bench.points) for d in dense]
+
+
+def object_steps(object_dir: Path, params: Params) -> ObjectSteps:
+    """All steps of the object stored in ``object_dir``."""
+    record, meshes = read_object(object_dir)
+    key = f"{record.source}/{record.id}"
+    result = ObjectSteps(key=key)
+    dense, clouds = part_clouds(meshes, params, record.source, record.id)
+    try:
+        order = (
+            check_explicit_order(record.order, len(meshes))
+            if record.order is not None
+            else assembly_order(dense, params.assets.contact_tau)
+        )
+    except ValueError as exc:
+        result.invalid_reason = f"{object_dir}: {exc}"
+        return result
+    split = split_of(record.source, record.id, params.bench.test_fraction)
+    tokenizer = PoseTokenizer(params.pose.translation_range)
+    names = [p.name for p in record.parts]
+    n_steps = len(order) - 1
+    for k in range(1, len(order)):
+        fixed_parts = order[:k]
+        fixed = fps_points(np.concatenate([clouds[i] for i in fixed_parts]), params.bench.points)
+        moving = clouds[order[k]]
+        seed = stable_seed(params.seed, record.source, record.id, "step", k)
+        perturbation = perturbation_for(
+            params.bench.perturbation, fixed, moving, np.random.default_rng(seed),
+            max_rot_deg=params.bench.local.max_rot_deg, max_trans=params.bench.local.max_trans,
+        )
+        R, t = pose_label(perturbation)
+        pose9 = pose9_from_rt(R, t)
+        if not tokenizer.in_range(pose9):
+            result.out_of_range += 1
+            continue
+        result.rows.append({
+            "sample_id": f"{key}/{k:03d}",
+            "object_id": record.id,
+            "source": record.source,
+            "category": record.category,
+            "macro_category": record.macro_category,
+            "split": split,
+            "step": k,
+            "n_steps": n_steps,
+            "seed": seed,
+            "moving_part": order[k],
+            "fixed_parts": fixed_parts,
+            "moving_part_name": names[order[k]],
+            "fixed_part_names": [names[i] for i in fixed_parts],
+            "fixed_cloud": apply_rigid(fixed, perturbation.A_f, perturbation.b_f),
+            "moving_cloud": apply_rigid(moving, perturbation.A_m, perturbation.b_m),
+            "label_R": R,
+            "label_t": t,
+            "pose9": pose9,
+            "pose_bins": tokenizer.encode(pose9),
+            "A_f": perturbation.A_f,
+            "b_f": perturbation.b_f,
+            "A_m": perturbation.A_m,
+            "b_m": perturbation.b_m,
+        })
+    return result
+
+
+def _object_steps_task(args: tuple[Path, Params]) -> ObjectSteps:
+    return object_steps(*args)
+
+
+def plan_shards(object_dirs: list[Path], params: Params) -> dict[str, list[list[Path]]]:
+    """Objects per shard per split: round-robin over the sorted object keys of each split."""
+    by_split: dict[str, list[tuple[str, Path]]] = {s: [] for s in SPLITS}
+    for d in object_dirs:
+        source, object_id = d.parent.name, d.name
+        by_split[split_of(source, object_id, params.bench.test_fraction)].append(
+            (f"{source}/{object_id}", d)
+        )
+    plan: dict[str, list[list[Path]]] = {}
+    n = params.bench.num_shards
+    for split, items in by_split.items():
+        if not items and split == "zeroshot":
+            continue
+        shards: list[list[Path]] = [[] for _ in range(n)]
+        for i, (_, d) in enumerate(sorted(items)):
+            shards[i % n].append(d)
+        plan[split] = shards
+    return plan
+
+
+def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = True) -> dict[str, Any]:
+    """Write all shards and ``manifest.json`` into ``out_dir``; returns the manifest."""
+    object_dirs = iter_object_dirs(assets_dir)
+    if not object_dirs:
+        raise FileNotFoundError(f"{assets_dir}: no objects in the asset store (run `assemlm ingest`)")
+    plan = plan_shards(object_dirs, params)
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True)
+    shards_info: list[dict[str, Any]] = []
+    counts: dict[str, Counter] = {}
+    out_of_range = 0
+    invalid: list[dict[str, str]] = []
+    total_objects = sum(len(o) for shards in plan.values() for o in shards)
+    with ProcessPoolExecutor(max_workers=params.bench.workers) as pool, Progress(disable=not progress) as bar:
+        task = bar.add_task("generate: objects", total=total_objects)
+        for split, shards in plan.items():
+            counts[split] = Counter()
+            for index, shard_objects in enumerate(shards):
+                rows: list[dict[str, Any]] = []
+                for steps in pool.map(_object_steps_task, [(d, params) for d in shard_objects]):
+                    bar.advance(task)
+                    out_of_range += steps.out_of_range
+                    if steps.invalid_reason:
+                        invalid.append({"object": steps.key, "reason": steps.invalid_reason})
+                    rows.extend(steps.rows)
+                name = shard_name(split, index, len(shards))
+                digest = write_table_atomic(rows_to_table(rows), out_dir / name)
+                shards_info.append({"file": name, "split": split, "rows": len(rows), "sha256": digest})
+                for row in rows:
+                    counts[split].update(["steps", f"category/{row['category']}", f"macro/{row['macro_category']}"])
+                counts[split]["objects"] += len({r["object_id"] for r in rows})
+    manifest = {
+        "schema_version": SCHEMA_VERSION,
+        "params_hash": params_hash(params, GENERATE_KEYS),
+        "content_hash": _content_hash(shards_info),
+        "counts": {split: dict(sorted(c.items())) for split, c in counts.items()},
+        "rejected": {"label_out_of_range": out_of_range, "invalid_objects": invalid},
+        "shards": shards_info,
+    }
+    write_json_atomic(out_dir / "manifest.json", manifest)
+    return manifest
+
+
+def _content_hash(shards_info: list[dict[str, Any]]) -> str:
+    h = hashlib.sha256()
+    for s in shards_info:
+        h.update(f"{s['file']}:{s['sha256']}\n".encode())
+    return h.hexdigest()
+
+
+def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
+    """DVC stage entry: returns small metrics (steps and objects per split, rejections)."""
+    manifest = generate(params, workdir / ASSETS_DIR, workdir / BENCH_DIR)
+    metrics: dict[str, Any] = {
+        split: {"steps": c.get("steps", 0), "objects": c.get("objects", 0)}
+        for split, c in manifest["counts"].items()
+    }
+    metrics["rejected_label_out_of_range"] = manifest["rejected"]["label_out_of_range"]
+    metrics["rejected_objects"] = len(manifest["rejected"]["invalid_objects"])
+    return metrics

@@ -1,0 +1,127 @@
+"""AssemBench Parquet shards: the step-row schema, atomic writes, and readers (DESIGN 7).
+
+A shard is ``<split>-<index:05d>-of-<count:05d>.parquet`` (the naming Hugging Face
+``datasets`` maps to splits). One row per assembly step; clouds are float32 (N, 3) as the
+model sees them; the label and the four perturbation terms are float64.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from assemlm.fileio import file_sha256, temporary_sibling
+
+SCHEMA_VERSION = 1
+_CLOUD = pa.list_(pa.list_(pa.float32(), 3))
+
+STEP_SCHEMA = pa.schema(
+    [
+        ("sample_id", pa.string()),
+        ("object_id", pa.string()),
+        ("source", pa.string()),
+        ("category", pa.string()),
+        ("macro_category", pa.string()),
+        ("split", pa.string()),
+        ("step", pa.int32()),
+        ("n_steps", pa.int32()),
+        ("seed", pa.int64()),
+        ("moving_part", pa.int32()),
+        ("fixed_parts", pa.list_(pa.int32())),
+        ("moving_part_name", pa.string()),
+        ("fixed_part_names", pa.list_(pa.string())),
+        ("fixed_cloud", _CLOUD),
+        ("moving_cloud", _CLOUD),
+        ("label_R", pa.list_(pa.float64(), 9)),
+        ("label_t", pa.list_(pa.float64(), 3)),
+        ("pose9", pa.list_(pa.float64(), 9)),
+        ("pose_bins", pa.list_(pa.int16(), 9)),
+        ("A_f", pa.list_(pa.float64(), 9)),
+        ("b_f", pa.list_(pa.float64(), 3)),
+        ("A_m", pa.list_(pa.float64(), 9)),
+        ("b_m", pa.list_(pa.float64(), 3)),
+    ],
+    metadata={"assemlm_schema_version": str(SCHEMA_VERSION)},
+)
+
+
+def shard_name(split: str, index: int, count: int) -> str:
+    return f"{split}-{index:05d}-of-{count:05d}.parquet"
+
+
+def _cloud_array(values: list[np.ndarray]) -> pa.Array:
+    points = [np.asarray(v, dtype=np.float32).reshape(-1, 3) for v in values]
+    offsets = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int32)
+    flat = np.concatenate(points).ravel() if points else np.zeros(0, np.float32)
+    xyz = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), 3)
+    return pa.ListArray.from_arrays(pa.array(offsets), xyz)
+
+
+def _fixed_array(values: list[Any], field: pa.Field) -> pa.Array:
+    size = field.type.list_size
+    flat = np.concatenate([np.asarray(v).ravel() for v in values]) if values else []
+    return pa.FixedSizeListArray.from_arrays(pa.array(flat, field.type.value_type), size)
+
+
+def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
+    """Step rows (dicts; numpy arrays for clouds, matrices and vectors) -> a table in
+    :data:`STEP_SCHEMA`."""
+    arrays = []
+    for field in STEP_SCHEMA:
+        values = [row[field.name] for row in rows]
+        if field.type == _CLOUD:
+            arrays.append(_cloud_array(values))
+        elif pa.types.is_fixed_size_list(field.type):
+            arrays.append(_fixed_array(values, field))
+        else:
+            arrays.append(pa.array(values, field.type))
+    return pa.Table.from_arrays(arrays, schema=STEP_SCHEMA)
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> str:
+    """Write ``table`` to ``path`` (zstd Parquet) through a temporary file and a rename, so a
+    kill never leaves a partial shard. Returns the file's sha256."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_sibling(path)
+    pq.write_table(table, tmp, compression="zstd")
+    digest = file_sha256(tmp)
+    tmp.replace(path)
+    return digest
+
+
+def split_shards(bench_dir: Path, split: str) -> list[Path]:
+    """The shard files of one split, in index order."""
+    return sorted(bench_dir.glob(f"{split}-*-of-*.parquet"))
+
+
+def read_split(bench_dir: Path, split: str, columns: list[str] | None = None) -> pa.Table:
+    """All rows of one split (empty table with the schema when the split has none)."""
+    shards = split_shards(bench_dir, split)
+    if not shards:
+        return STEP_SCHEMA.empty_table() if columns is None else STEP_SCHEMA.empty_table().select(columns)
+    tables = []
+    for shard in shards:
+        try:
+            tables.append(pq.read_table(shard, columns=columns))
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise ValueError(f"{shard}: not a readable Parquet shard: {exc}") from None
+    return pa.concat_tables(tables)
+
+
+def clouds(table: pa.Table, column: str) -> np.ndarray:
+    """(B, N, 3) float32 from a cloud column (every row has the same N)."""
+    col = table.column(column).combine_chunks()
+    if len(col) == 0:
+        return np.zeros((0, 0, 3), dtype=np.float32)
+    flat = col.flatten().flatten().to_numpy()
+    return flat.reshape(len(col), -1, 3)
+
+
+def fixed_arrays(table: pa.Table, column: str, shape: tuple[int, ...]) -> np.ndarray:
+    """(B, *shape) from a fixed-size list column, e.g. ``label_R`` -> (B, 3, 3)."""
+    col = table.column(column).combine_chunks()
+    return col.flatten().to_numpy().reshape(len(col), *shape)

@@ -1,0 +1,118 @@
+"""``assemlm``: one sub-command per registered stage, plus project helpers.
+
+    assemlm stages                  list the stages (the registry)
+    assemlm <stage>                 run a stage with ./params.yaml (what dvc.yaml calls)
+    assemlm dvc-yaml [--check]      write (or check) dvc.yaml from the registry
+    assemlm params [--profile P] [-S key=value ...] [--dvc-args]
+                                    validate settings and print them (or as dvc -S args)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import yaml
+from rich.console import Console
+from rich.table import Table
+
+from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
+from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
+
+err = Console(stderr=True)
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``"sft.lr=1e-4"`` -> ``("sft.lr", 0.0001)``; the value is read as YAML."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ParamsError(f"override {text!r}: expected key=value")
+    return key.strip(), yaml.safe_load(value)
+
+
+def cmd_stages(args: argparse.Namespace) -> int:
+    table = Table(title="AssemLM stages (dvc.yaml order)")
+    for col in ("stage", "params", "deps", "outs", "metrics", "what it does"):
+        table.add_column(col)
+    for name in stage_order():
+        s = STAGE_BY_NAME[name]
+        table.add_row(name, ", ".join(s.params), ", ".join(s.deps), ", ".join(s.outs), s.metrics, s.description)
+    Console().print(table)
+    return 0
+
+
+def cmd_stage(args: argparse.Namespace) -> int:
+    from assemlm.workspace import workspace_root
+
+    params_path = Path(args.params).resolve()
+    params = load_params(params_path)
+    run_stage(args.command, params, workdir=params_path.parent, tracking_root=workspace_root(params_path.parent))
+    return 0
+
+
+def cmd_dvc_yaml(args: argparse.Namespace) -> int:
+    path = Path(args.output)
+    text = dvc_yaml_text()
+    if args.check:
+        if not path.exists() or path.read_text() != text:
+            err.print(f"[red]{path} differs from the stage registry; run `assemlm dvc-yaml`[/red]")
+            return 1
+        print(f"{path} matches the stage registry")
+        return 0
+    path.write_text(text)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    overrides = dict(parse_override(o) for o in args.set)
+    params = load_params(args.params, profile=args.profile, overrides=overrides)
+    if args.dvc_args:
+        chosen = (profile_overrides(args.profile, Path(args.params).resolve().parent) if args.profile else {}) | overrides
+        print(" ".join(f"-S '{k}={json.dumps(v)}'" for k, v in chosen.items()))
+    else:
+        print(yaml.safe_dump(params.model_dump(mode="json"), sort_keys=False), end="")
+        err.print(f"[green]valid[/green] ({len(flatten(params.model_dump()))} settings)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="assemlm", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("stages", help="list the registered stages").set_defaults(func=cmd_stages)
+    for name in stage_order():
+        p = sub.add_parser(name, help=STAGE_BY_NAME[name].description)
+        p.add_argument("--params", default=PARAMS_FILE, help="settings file (default: ./params.yaml)")
+        p.set_defaults(func=cmd_stage)
+    p = sub.add_parser("dvc-yaml", help="write dvc.yaml from the stage registry")
+    p.add_argument("--check", action="store_true", help="only check that dvc.yaml is up to date")
+    p.add_argument("--output", default="dvc.yaml")
+    p.set_defaults(func=cmd_dvc_yaml)
+    p = sub.add_parser("params", help="validate and print the settings")
+    p.add_argument("--params", default=PARAMS_FILE)
+    p.add_argument("--profile", help="merge profiles/<name>.yaml over params.yaml")
+    p.add_argument("-S", "--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
+    p.add_argument("--dvc-args", action="store_true", help="print the profile/overrides as `dvc exp run` -S args")
+    p.set_defaults(func=cmd_params)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ParamsError as exc:
+        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        return 2
+    except (FileNotFoundError, ValueError) as exc:
+        if os.environ.get("ASSEMLM_DEBUG"):
+            raise
+        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,350 @@
+"""Settings: pydantic models for ``params.yaml``, the single source of every setting.
+
+``params.yaml`` holds the ``tiny`` profile (the whole pipeline on 2 CPU cores in minutes).
+Other profiles (``profiles/<name>.yaml``) are partial override files with the same
+structure; they are merged over ``params.yaml`` and validated by the same models.
+
+Every model forbids unknown keys, so a typo stops the run with the key's dotted path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+PARAMS_FILE = "params.yaml"
+PROFILES_DIR = "profiles"
+
+
+class ParamsError(ValueError):
+    """A params file, profile or override that does not validate; the message names the key."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ----------------------------------------------------------------------------- assets
+class ProceduralConfig(_Section):
+    categories: list[str] = Field(
+        default=["peg_in_hole", "four_leg_table", "broken_box"],
+        min_length=1,
+        description="Registered procedural generators to run (see `assemlm.assets.procedural`).",
+    )
+    instances_per_category: int = Field(default=4, ge=1, le=1_000_000)
+
+    @field_validator("categories")
+    @classmethod
+    def _known_categories(cls, names: list[str]) -> list[str]:
+        from assemlm.assets.procedural import GENERATORS
+
+        unknown = [n for n in names if n not in GENERATORS]
+        if unknown:
+            raise ValueError(f"unknown categories {unknown}; allowed: {sorted(GENERATORS)}")
+        if len(set(names)) != len(names):
+            raise ValueError(f"categories listed twice: {names}")
+        return names
+
+
+class AssetsConfig(_Section):
+    sources: list[Literal["procedural"]] = Field(default=["procedural"], min_length=1)
+    procedural: ProceduralConfig = ProceduralConfig()
+    contact_tau: float = Field(
+        default=0.06, gt=0, le=1, description="Contact distance (canonical units), DESIGN 3.3."
+    )
+
+
+# ----------------------------------------------------------------------------- bench
+class LocalPerturbationConfig(_Section):
+    max_rot_deg: float = Field(default=10.0, ge=0, le=180)
+    max_trans: float = Field(default=0.1, ge=0, le=1)
+
+
+class BenchConfig(_Section):
+    points: int = Field(default=256, ge=16, le=65_536, description="N points per cloud after FPS.")
+    surface_samples: int = Field(default=10_240, ge=16, le=1_000_000)
+    perturbation: Literal["so3", "local"] = "so3"
+    local: LocalPerturbationConfig = LocalPerturbationConfig()
+    test_fraction: float = Field(default=0.1, gt=0, lt=1)
+    num_shards: int = Field(default=8, ge=8, le=65_536, description="A multiple of 8.")
+    manual_size: int = Field(default=64, ge=32, le=2048, description="Manual image side (px).")
+    workers: int = Field(default=2, ge=1, le=512)
+
+    @field_validator("num_shards")
+    @classmethod
+    def _multiple_of_8(cls, n: int) -> int:
+        if n % 8:
+            raise ValueError(f"must be a multiple of 8, got {n}")
+        return n
+
+    @model_validator(mode="after")
+    def _enough_samples(self) -> BenchConfig:
+        if self.surface_samples < self.points:
+            raise ValueError(
+                f"surface_samples ({self.surface_samples}) must be >= points ({self.points})"
+            )
+        return self
+
+
+# ----------------------------------------------------------------------------- pose
+class PoseConfig(_Section):
+    translation_range: float = Field(
+        default=1.0, gt=0, le=100, description="Translation is divided by this before binning."
+    )
+
+
+# ----------------------------------------------------------------------------- model / training
+class ModelConfig(_Section):
+    backbone: str = Field(
+        default="tiny", description="'tiny' (random small Qwen3-VL) or a local dir / hub id."
+    )
+    encoder: Literal["vn_dgcnn", "dgcnn"] = "vn_dgcnn"
+    encoder_width: int = Field(default=64, ge=8, le=4096, description="f (paper: 1024).")
+    knn: int = Field(default=10, ge=2, le=128, description="k neighbours (paper: 20).")
+    tokens_per_cloud: int = Field(default=8, ge=1, le=4096, description="Paper: 256.")
+    decoding: Literal["constrained", "free"] = "constrained"
+    expected_value_decoding: bool = False
+    use_manual: bool = True
+    use_instruction: bool = True
+    use_deepstack: bool = True
+    use_warmup: bool = True
+
+
+class WarmupConfig(_Section):
+    epochs: int = Field(default=2, ge=1, le=10_000)
+    batch_size: int = Field(default=8, ge=1, le=4096)
+    lr: float = Field(default=1e-3, gt=0, le=1)
+    translation_loss_weight: float = Field(default=1.0, ge=0)
+    rotation_loss_weight: float = Field(default=1.0, ge=0)
+
+
+class SFTConfig(_Section):
+    epochs: int = Field(default=1, ge=1, le=10_000)
+    batch_size: int = Field(default=2, ge=1, le=4096, description="Per device (paper: 4).")
+    grad_accum: int = Field(default=1, ge=1, le=1024)
+    lr: float = Field(default=2e-5, gt=0, le=1)
+    manual_style: Literal["freestyle", "non_freestyle", "lineart"] = "freestyle"
+    instruction: Literal["vague", "precise"] = "vague"
+    bf16: bool = False
+    gradient_checkpointing: bool = False
+
+
+# ----------------------------------------------------------------------------- eval / sim / logs
+class EvalConfig(_Section):
+    methods: list[str] = Field(default=["identity", "oracle-quantized"], min_length=1)
+    success_threshold: float = Field(default=0.02, gt=0, description="SR counts SCD below this.")
+
+    @field_validator("methods")
+    @classmethod
+    def _known_methods(cls, names: list[str]) -> list[str]:
+        from assemlm.eval.methods import METHODS
+
+        unknown = [n for n in names if n not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown methods {unknown}; allowed: {sorted(METHODS)}")
+        return names
+
+
+class SimConfig(_Section):
+    trials: int = Field(default=30, ge=1, le=10_000, description="Seeds 0..trials-1.")
+    clearance_m: float = Field(default=0.001, ge=0, le=0.05)
+    tasks: list[Literal["insert_plug", "store_cans", "insert_flower", "build_blocks"]] = Field(
+        default=["insert_plug", "store_cans", "insert_flower", "build_blocks"]
+    )
+
+
+class LogsConfig(_Section):
+    dir: str = Field(default="real_logs", description="Recordings to replay (repo-relative).")
+
+
+class TrackingConfig(_Section):
+    experiment: str = Field(default="assemlm", min_length=1)
+    uri: str | None = Field(
+        default=None,
+        description="MLflow tracking URI; null = SQLite under .mlflow/ (MLFLOW_TRACKING_URI wins).",
+    )
+
+
+class OrchestrationConfig(_Section):
+    retries: int = Field(default=1, ge=0, le=10)
+    retry_delay_s: float = Field(default=5.0, ge=0, le=3600)
+    task_runner: Literal["process", "dask"] = "process"
+    dask_address: str | None = Field(default=None, description="Scheduler address for 'dask'.")
+
+    @model_validator(mode="after")
+    def _dask_needs_address(self) -> OrchestrationConfig:
+        if self.task_runner == "dask" and not self.dask_address:
+            raise ValueError("task_runner 'dask' needs dask_address (e.g. tcp://10.0.0.5:8786)")
+        return self
+
+
+class Params(_Section):
+    seed: int = Field(default=0, ge=0, lt=2**32)
+    assets: AssetsConfig = AssetsConfig()
+    bench: BenchConfig = BenchConfig()
+    pose: PoseConfig = PoseConfig()
+    model: ModelConfig = ModelConfig()
+    warmup: WarmupConfig = WarmupConfig()
+    sft: SFTConfig = SFTConfig()
+    eval: EvalConfig = EvalConfig()
+    sim: SimConfig = SimConfig()
+    logs: LogsConfig = LogsConfig()
+    tracking: TrackingConfig = TrackingConfig()
+    orchestration: OrchestrationConfig = OrchestrationConfig()
+
+    def section(self, dotted: str) -> Any:
+        """The value at a dotted key, e.g. ``params.section("bench.points")``."""
+        value: Any = self
+        for part in dotted.split("."):
+            value = getattr(value, part)
+        return value
+
+
+# ----------------------------------------------------------------------------- loading
+def _jsonable(value: Any) -> Any:
+    return value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+
+
+def _format_error(err: ValidationError, source: str) -> str:
+    """One line per bad key: ``bench.points: Input should be ... (got -3)``."""
+    lines = [f"{source}: invalid settings"]
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "<root>"
+        if e["type"] == "extra_forbidden":
+            lines.append(f"  {key}: unknown key")
+            continue
+        got = e.get("input")
+        suffix = "" if isinstance(got, dict) else f" (got {got!r})"
+        lines.append(f"  {key}: {e['msg']}{suffix}")
+    return "\n".join(lines)
+
+
+def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """A new dict: ``override`` merged into ``base``, recursing into nested dicts."""
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def unflatten(dotted: dict[str, Any]) -> dict[str, Any]:
+    """``{"sft.lr": 1e-4}`` -> ``{"sft": {"lr": 1e-4}}``."""
+    nested: dict[str, Any] = {}
+    for key, value in dotted.items():
+        node = nested
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ParamsError(f"override {key!r}: {p!r} is set to a value and to a section")
+        node[leaf] = value
+    return nested
+
+
+def flatten(nested: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"sft": {"lr": 1e-4}}`` -> ``{"sft.lr": 1e-4}`` (lists stay values)."""
+    flat: dict[str, Any] = {}
+    for key, value in nested.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            flat.update(flatten(value, f"{dotted}."))
+        else:
+            flat[dotted] = value
+    return flat
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """A YAML mapping from ``path``; errors name the file."""
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        raise ParamsError(f"{path}: file not found") from None
+    except yaml.YAMLError as exc:
+        raise ParamsError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def profile_path(name: str, root: Path = PROJECT_ROOT) -> Path:
+    return root / PROFILES_DIR / f"{name}.yaml"
+
+
+def available_profiles(root: Path = PROJECT_ROOT) -> list[str]:
+    return ["tiny"] + sorted(p.stem for p in (root / PROFILES_DIR).glob("*.yaml"))
+
+
+def profile_overrides(name: str, root: Path = PROJECT_ROOT) -> dict[str, Any]:
+    """The dotted overrides a profile makes (``tiny`` is params.yaml itself: none)."""
+    if name == "tiny":
+        return {}
+    path = profile_path(name, root)
+    if not path.exists():
+        raise ParamsError(f"unknown profile {name!r}; allowed: {available_profiles(root)}")
+    return flatten(read_yaml(path))
+
+
+def validate(data: dict[str, Any], source: str = "params") -> Params:
+    """Validate a settings mapping, raising :class:`ParamsError` that names every bad key."""
+    try:
+        return Params.model_validate(data)
+    except ValidationError as err:
+        raise ParamsError(_format_error(err, source)) from None
+
+
+def load_params(
+    path: str | Path = PARAMS_FILE,
+    profile: str | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Params:
+    """Load ``params.yaml``, then merge a profile and dotted overrides, and validate."""
+    path = Path(path)
+    data = read_yaml(path)
+    source = str(path)
+    if profile:
+        data = deep_merge(data, unflatten(profile_overrides(profile, path.resolve().parent)))
+        source += f" + profile {profile}"
+    if overrides:
+        data = deep_merge(data, unflatten(overrides))
+        source += " + overrides"
+    return validate(data, source)
+
+
+def params_hash(params: Params, keys: tuple[str, ...] | None = None) -> str:
+    """A stable 16-hex-digit hash of every setting, or of the dotted ``keys`` only."""
+    data = params.model_dump(mode="json")
+    if keys is not None:
+        data = {k: _jsonable(params.section(k)) for k in keys}
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def write_overrides(path: Path, overrides: dict[str, Any]) -> None:
+    """Set dotted ``overrides`` in the YAML file at ``path`` in place, keeping its comments
+    and layout (what ``dvc exp run -S`` does). Validate the merged settings first."""
+    from ruamel.yaml import YAML
+
+    rt = YAML()
+    rt.preserve_quotes = True
+    data = rt.load(path.read_text())
+    for key, value in overrides.items():
+        node = data
+        *parents, leaf = key.split(".")
+        for p in parents:
+            if p not in node:
+                node[p] = {}
+            node = node[p]
+        node[leaf] = value
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as f:
+        rt.dump(data, f)
+    tmp.replace(path)

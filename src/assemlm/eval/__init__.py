@@ -1,0 +1,1 @@
+"""Evaluation: the method registry, metric tables and the ``evaluate`` stage."""

@@ -1,0 +1,114 @@
+"""The ``evaluate`` stage: every method in ``eval.methods`` on the test split (and the zero-shot
+split when present), as tables in the paper's layout.
+
+Outputs: ``reports/eval/tables.json`` (every row), ``reports/eval/tables.md`` (methods side by
+side), ``reports/eval/per_sample.csv``; the stage's metrics JSON holds the "All" and macro
+rows, for ``dvc metrics show``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from assemlm.bench.generate import BENCH_DIR
+from assemlm.bench.shards import clouds, fixed_arrays, read_split
+from assemlm.config import Params
+from assemlm.eval.methods import METHODS, StepBatch
+from assemlm.eval.tables import METRICS, SampleMetrics, markdown_table, table_rows
+from assemlm.fileio import write_json_atomic, write_text_atomic
+from assemlm.geometry import metrics as gm
+
+REPORT_DIR = "reports/eval"
+#: Splits evaluated, with the "All" weighting of their tables (DESIGN 6).
+EVAL_SPLITS = {"test": "weighted", "zeroshot": "unweighted"}
+_COLUMNS = ["sample_id", "category", "macro_category", "fixed_cloud", "moving_cloud", "label_R", "label_t"]
+
+
+def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.ndarray]]:
+    """The split's steps as a :class:`StepBatch`, plus their ids and categories."""
+    table = read_split(bench_dir, split, columns=_COLUMNS)
+    batch = StepBatch(
+        fixed_cloud=clouds(table, "fixed_cloud").astype(np.float64),
+        moving_cloud=clouds(table, "moving_cloud").astype(np.float64),
+        label_R=fixed_arrays(table, "label_R", (3, 3)),
+        label_t=fixed_arrays(table, "label_t", (3,)),
+    )
+    ids = {c: np.asarray(table.column(c).to_pylist()) for c in ("sample_id", "category", "macro_category")}
+    return batch, ids
+
+
+def sample_metrics(batch: StepBatch, R_hat: np.ndarray, t_hat: np.ndarray, threshold: float) -> dict[str, np.ndarray]:
+    """Per-sample values of every table metric (SR as 0/1 success)."""
+    R, t, X_m = batch.label_R, batch.label_t, batch.moving_cloud
+    scd = gm.scd(X_m, R, t, R_hat, t_hat)
+    return {
+        "rmse_t": gm.rmse_translation(t, t_hat),
+        "scd": scd,
+        "sr": (scd < threshold).astype(np.float64),
+        "scd_r": gm.scd_rotation(X_m, R, t, R_hat),
+        "geodesic_deg": gm.geodesic_error_deg(R, R_hat),
+        "scd_shape": gm.scd_shape(batch.fixed_cloud, X_m, R, t, R_hat, t_hat),
+    }
+
+
+def evaluate(params: Params, bench_dir: Path, report_dir: Path) -> dict[str, Any]:
+    """Evaluate every configured method; writes the reports; returns ``tables[split][method]``."""
+    if not (bench_dir / "manifest.json").exists():
+        raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
+    tables: dict[str, dict[str, Any]] = {}
+    per_sample: list[dict[str, Any]] = []
+    for split, weighting in EVAL_SPLITS.items():
+        batch, ids = load_batch(bench_dir, split)
+        if len(batch.label_t) == 0:
+            continue
+        tables[split] = {}
+        for name in params.eval.methods:
+            R_hat, t_hat = METHODS[name].predict(batch, params)
+            values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold)
+            tables[split][name] = table_rows(
+                SampleMetrics(ids["category"], ids["macro_category"], values), weighting
+            )
+            for i, sample_id in enumerate(ids["sample_id"]):
+                per_sample.append({"split": split, "method": name, "sample_id": sample_id,
+                                   "category": ids["category"][i]} | {k: float(v[i]) for k, v in values.items()})
+    if not tables:
+        raise ValueError(f"{bench_dir}: the test split has no steps to evaluate")
+    write_reports(tables, per_sample, report_dir)
+    return tables
+
+
+def write_reports(tables: dict[str, Any], per_sample: list[dict[str, Any]], report_dir: Path) -> None:
+    report_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(report_dir / "tables.json", tables)
+    write_text_atomic(report_dir / "tables.md", tables_markdown(tables))
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(per_sample[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(per_sample)
+    write_text_atomic(report_dir / "per_sample.csv", out.getvalue())
+
+
+def tables_markdown(tables: dict[str, Any]) -> str:
+    """Main columns (RMSE(T), SCD, SR) and the secondary ones, one pair of tables per split."""
+    parts = []
+    for split, by_method in tables.items():
+        parts.append(f"## {split} split\n\n" + markdown_table(by_method))
+        parts.append(f"### {split}: secondary columns\n\n" + markdown_table(by_method, ("scd_r", "geodesic_deg", "scd_shape")))
+    legend = ", ".join(f"{v} = {k}" for k, v in METRICS.items())
+    return "# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent.\n"
+
+
+def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
+    """DVC stage entry: evaluate, print the table, return the "All" and macro rows."""
+    tables = evaluate(params, workdir / BENCH_DIR, workdir / REPORT_DIR)
+    print((workdir / REPORT_DIR / "tables.md").read_text())
+    return {
+        method: {split: {k: r for k, r in rows.items() if not k.startswith("category/")}
+                 for split, by_method in tables.items() for m, rows in by_method.items() if m == method}
+        for method in params.eval.methods
+    }

@@ -1,0 +1,138 @@
+"""The stage registry: each pipeline stage is defined once here.
+
+``assemlm <stage>`` runs a stage, ``dvc.yaml`` is generated from this registry
+(``assemlm dvc-yaml``), and the Prefect flow builds one task per stage from it. A stage that
+is not built is not registered.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from assemlm.config import Params
+from assemlm.fileio import write_json_atomic
+
+#: ``run(params, workdir) -> metrics``: writes the stage's outs under ``workdir``; the returned
+#: metrics are written to the stage's metrics file and logged to MLflow by :func:`run_stage`.
+StageFunction = Callable[[Params, Path], dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    function: str  # "module:function", imported only when the stage runs
+    description: str
+    params: tuple[str, ...]  # dotted params.yaml keys the stage reads
+    deps: tuple[str, ...]  # files/folders (code included) whose change reruns the stage
+    outs: tuple[str, ...]  # cached outputs (folders of shards)
+    metrics: str  # a small JSON file, not cached
+    plots: tuple[str, ...] = field(default=())
+
+    def load(self) -> StageFunction:
+        module, _, attr = self.function.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage(
+        name="ingest",
+        function="assemlm.assets.ingest:run_stage",
+        description="Build the asset store (canonical frame) from the configured sources.",
+        params=("seed", "assets"),
+        deps=("src/assemlm/assets", "src/assemlm/geometry", "src/assemlm/seeding.py"),
+        outs=("data/assets",),
+        metrics="metrics/ingest.json",
+    ),
+    Stage(
+        name="generate",
+        function="assemlm.bench.generate:run_stage",
+        description="AssemBench steps: order, clouds, perturbation, labels -> Parquet shards.",
+        params=("seed", "assets.contact_tau", "bench", "pose"),
+        deps=(
+            "data/assets",
+            "src/assemlm/bench",
+            "src/assemlm/geometry",
+            "src/assemlm/assets/store.py",
+            "src/assemlm/seeding.py",
+        ),
+        outs=("data/bench",),
+        metrics="metrics/generate.json",
+    ),
+    Stage(
+        name="evaluate",
+        function="assemlm.eval.evaluate:run_stage",
+        description="Metric tables (DESIGN 6) of every method in eval.methods on the test split.",
+        params=("pose", "eval"),
+        deps=("data/bench", "src/assemlm/eval", "src/assemlm/geometry", "src/assemlm/bench/shards.py"),
+        outs=("reports/eval",),
+        metrics="metrics/eval.json",
+    ),
+)
+
+STAGE_BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
+
+
+def stage_order() -> list[str]:
+    """Stage names in dependency order (each stage's deps come from earlier outs)."""
+    produced: dict[str, str] = {out: s.name for s in STAGES for out in s.outs}
+    ordered: list[str] = []
+    pending = list(STAGES)
+    while pending:
+        for stage in pending:
+            upstream = {produced[d] for d in stage.deps if d in produced}
+            if upstream <= set(ordered):
+                ordered.append(stage.name)
+                pending.remove(stage)
+                break
+        else:
+            raise RuntimeError(f"stage registry has a cycle among {[s.name for s in pending]}")
+    return ordered
+
+
+def upstream_of(name: str) -> list[str]:
+    """Names of the stages whose outs ``name`` depends on."""
+    produced = {out: s.name for s in STAGES for out in s.outs}
+    return sorted({produced[d] for d in STAGE_BY_NAME[name].deps if d in produced})
+
+
+def dvc_yaml_text() -> str:
+    """The ``dvc.yaml`` this registry defines."""
+    stages: dict[str, Any] = {}
+    for name in stage_order():
+        s = STAGE_BY_NAME[name]
+        entry: dict[str, Any] = {
+            "desc": s.description,
+            "cmd": f"assemlm {s.name}",
+            "params": list(s.params),
+            "deps": list(s.deps),
+            "outs": list(s.outs),
+            "metrics": [{s.metrics: {"cache": False}}],
+        }
+        if s.plots:
+            entry["plots"] = [{p: {"cache": False}} for p in s.plots]
+        stages[name] = entry
+    header = "# Generated from src/assemlm/stages.py by `assemlm dvc-yaml`; do not edit by hand.\n"
+    return header + yaml.safe_dump({"stages": stages}, sort_keys=False, width=100)
+
+
+def run_stage(name: str, params: Params, workdir: Path, tracking_root: Path) -> dict[str, Any]:
+    """Run one stage as an MLflow run: call it in ``workdir`` (where params.yaml and the outs
+    live), write its metrics JSON, log the metrics to the store of ``tracking_root``."""
+    import mlflow
+
+    from assemlm import tracking
+
+    stage = STAGE_BY_NAME[name]
+    function = stage.load()
+    with tracking.tracked_run(name, params, tracking_root):
+        metrics = function(params, workdir)
+        write_json_atomic(workdir / stage.metrics, metrics)
+        tracking.log_metrics(metrics)
+        mlflow.log_artifact(str(workdir / stage.metrics))
+    return metrics

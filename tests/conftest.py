@@ -1,0 +1,75 @@
+"""Shared fixtures: a throw-away project workspace (git + DVC) for end-to-end tests."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from assemlm.config import PROJECT_ROOT, write_overrides
+
+SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
+#: Settings that make the end-to-end workspace fast but keep every stage real.
+FAST_SETTINGS = {
+    "assets.procedural.instances_per_category": 3,
+    "bench.points": 128,
+    "bench.surface_samples": 2048,
+    "bench.test_fraction": 0.5,
+    "bench.workers": 1,
+}
+
+
+def subprocess_env(**extra: str) -> dict[str, str]:
+    """The environment for CLI subprocesses: this venv's bin first, no inherited tracking URI."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MLFLOW_TRACKING_URI", "ASSEMLM_ROOT", "DVC_ROOT")}
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env.update(extra)
+    return env
+
+
+def run(cmd: list[str], cwd: Path, **extra: str) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, cwd=cwd, env=subprocess_env(**extra), capture_output=True, text=True)
+    assert proc.returncode == 0, f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return proc
+
+
+def make_workspace(dest: Path, settings: dict | None = None) -> Path:
+    """A copy of the project's pipeline files in ``dest`` as a fresh git + DVC repository."""
+    for name in ("params.yaml", "dvc.yaml", "profiles", "flows", "src"):
+        src = PROJECT_ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+        else:
+            shutil.copy2(src, dest / name)
+    write_overrides(dest / "params.yaml", FAST_SETTINGS | (settings or {}))
+    (dest / ".gitignore").write_text("/.mlflow/\n/.prefect/\n")
+    run(["git", "init", "-q", "-b", "main"], dest)
+    run(["git", "config", "user.email", "ci@example.invalid"], dest)
+    run(["git", "config", "user.name", "ci"], dest)
+    run([sys.executable, "-m", "dvc", "init", "-q"], dest)
+    run([sys.executable, "-m", "dvc", "config", "core.analytics", "false"], dest)
+    run([sys.executable, "-m", "dvc", "config", "core.check_update", "false"], dest)
+    run(["git", "add", "-A"], dest)
+    run(["git", "commit", "-q", "-m", "workspace"], dest)
+    return dest
+
+
+@pytest.fixture(scope="session")
+def workspace(tmp_path_factory) -> Path:
+    return make_workspace(tmp_path_factory.mktemp("workspace"))
+
+
+@pytest.fixture(scope="session")
+def prefect_harness():
+    from prefect.testing.utilities import prefect_test_harness
+
+    with prefect_test_harness(server_startup_timeout=120):
+        yield
+
+
+os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+os.environ.setdefault("DO_NOT_TRACK", "1")

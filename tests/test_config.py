@@ -1,0 +1,113 @@
+"""Settings: params.yaml and every profile validate; bad values name the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from assemlm import cli
+from assemlm.config import (
+    PROJECT_ROOT,
+    Params,
+    ParamsError,
+    available_profiles,
+    flatten,
+    load_params,
+    params_hash,
+    unflatten,
+    write_overrides,
+)
+
+PARAMS = PROJECT_ROOT / "params.yaml"
+
+
+def test_params_yaml_is_the_tiny_default():
+    params = load_params(PARAMS)
+    assert params == Params.model_validate(yaml.safe_load(PARAMS.read_text()))
+    assert params.bench.points == 256
+    assert params.eval.methods == ["identity", "oracle-quantized"]
+
+
+def test_params_yaml_sets_every_setting_explicitly():
+    """params.yaml is the single source: every field of every section appears in it."""
+    written = set(flatten(yaml.safe_load(PARAMS.read_text())))
+    every = set(flatten(Params().model_dump()))
+    assert every - written == set()
+
+
+@pytest.mark.parametrize("profile", [p for p in available_profiles() if p != "tiny"])
+def test_profiles_validate(profile):
+    params = load_params(PARAMS, profile=profile)
+    assert params != load_params(PARAMS)
+
+
+def test_paper_profile_has_the_paper_sizes():
+    p = load_params(PARAMS, profile="paper")
+    assert (p.bench.points, p.bench.manual_size, p.sft.epochs, p.sft.batch_size) == (1024, 576, 12, 4)
+    assert p.model.backbone == "Qwen/Qwen3-VL-2B-Instruct"
+    assert (p.model.encoder_width, p.model.knn, p.model.tokens_per_cloud) == (1024, 20, 256)
+    assert p.bench.num_shards % 8 == 0
+
+
+@pytest.mark.parametrize(
+    ("override", "key", "hint"),
+    [
+        ({"bench.points": -3}, "bench.points", "greater than or equal to 16"),
+        ({"bench.perturbation": "big"}, "bench.perturbation", "'so3' or 'local'"),
+        ({"bench.num_shards": 12}, "bench.num_shards", "multiple of 8"),
+        ({"bench.pointz": 3}, "bench.pointz", "unknown key"),
+        ({"eval.methods": ["nope"]}, "eval.methods", "allowed: ["),
+        ({"assets.procedural.categories": ["sofa"]}, "assets.procedural.categories", "allowed: ["),
+        ({"warmup.lr": "fast"}, "warmup.lr", "valid number"),
+        ({"orchestration.task_runner": "dask"}, "orchestration", "dask_address"),
+    ],
+)
+def test_bad_values_name_the_key(override, key, hint):
+    with pytest.raises(ParamsError) as info:
+        load_params(PARAMS, overrides=override)
+    message = str(info.value)
+    assert f"  {key}" in message and hint in message, message
+
+
+def test_bad_yaml_and_missing_file_name_the_file(tmp_path: Path):
+    bad = tmp_path / "params.yaml"
+    bad.write_text("seed: [1, 2\n")
+    with pytest.raises(ParamsError, match=str(bad)):
+        load_params(bad)
+    with pytest.raises(ParamsError, match="not found"):
+        load_params(tmp_path / "missing.yaml")
+    with pytest.raises(ParamsError, match="unknown profile 'huge'"):
+        load_params(PARAMS, profile="huge")
+
+
+def test_cli_exits_non_zero_naming_the_key(tmp_path: Path, capsys):
+    bad = tmp_path / "params.yaml"
+    bad.write_text(PARAMS.read_text().replace("points: 256", "points: -3"))
+    assert cli.main(["params", "--params", str(bad)]) == 2
+    assert "bench.points" in capsys.readouterr().err
+    assert cli.main(["generate", "--params", str(bad)]) == 2
+
+
+def test_flatten_unflatten_round_trip():
+    nested = Params().model_dump(mode="json")
+    assert unflatten(flatten(nested)) == nested
+
+
+def test_params_hash_is_stable_and_sensitive():
+    a = load_params(PARAMS)
+    assert params_hash(a) == params_hash(load_params(PARAMS))
+    b = load_params(PARAMS, overrides={"seed": 1})
+    assert params_hash(a) != params_hash(b)
+    assert params_hash(a, ("bench",)) == params_hash(b, ("bench",))
+
+
+def test_write_overrides_keeps_comments(tmp_path: Path):
+    path = tmp_path / "params.yaml"
+    path.write_text(PARAMS.read_text())
+    write_overrides(path, {"sft.lr": 1e-4, "bench.points": 128})
+    text = path.read_text()
+    assert "# N per cloud after FPS" in text
+    params = load_params(path)
+    assert (params.sft.lr, params.bench.points) == (1e-4, 128)

@@ -1,0 +1,103 @@
+"""The pipeline spine for real: DVC repro, experiments, MLflow runs and the Prefect flow.
+
+Runs the registered stages on a small copy of the project (see ``conftest.FAST_SETTINGS``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from assemlm.stages import STAGE_BY_NAME, stage_order
+
+from .conftest import run
+
+pytestmark = pytest.mark.slow
+DVC = [sys.executable, "-m", "dvc"]
+
+
+def mlflow_runs(workspace: Path):
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{workspace / '.mlflow' / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("assemlm")
+    return client, client.search_runs([experiment.experiment_id], max_results=1000)
+
+
+@pytest.fixture(scope="module")
+def reproduced(workspace: Path) -> Path:
+    run([*DVC, "repro"], workspace)
+    run(["git", "add", "-A"], workspace)
+    run(["git", "commit", "-q", "-m", "reproduced"], workspace)
+    return workspace
+
+
+def test_repro_writes_every_stage_and_the_table(reproduced: Path):
+    for name in stage_order():
+        stage = STAGE_BY_NAME[name]
+        assert (reproduced / stage.metrics).is_file(), name
+        for out in stage.outs:
+            assert (reproduced / out).exists(), out
+    metrics = json.loads((reproduced / "metrics/eval.json").read_text())
+    oracle, identity = metrics["oracle-quantized"]["test"]["All"], metrics["identity"]["test"]["All"]
+    assert oracle["sr"] == 1.0 and oracle["rmse_t"] <= 0.005
+    assert identity["sr"] < 0.5 and identity["scd"] > 10 * oracle["scd"]
+    assert "| **All** |" in (reproduced / "reports/eval/tables.md").read_text()
+
+
+def test_second_repro_is_a_no_op(reproduced: Path):
+    out = run([*DVC, "repro"], reproduced).stdout
+    assert "up to date" in out.lower(), out
+    assert "Running stage" not in out
+
+
+def test_stage_runs_are_in_mlflow_with_tags(reproduced: Path):
+    _, runs = mlflow_runs(reproduced)
+    stages = {r.data.tags["stage"] for r in runs}
+    assert set(stage_order()) <= stages
+    for r in runs:
+        assert r.data.tags["params_hash"] and r.data.tags["git_revision"] != "unknown"
+        assert r.data.params["bench.points"] == "128"
+
+
+def test_experiment_shows_changed_params_and_metrics(reproduced: Path):
+    run([*DVC, "exp", "run", "-S", "eval.success_threshold=0.5", "-n", "loose-threshold"], reproduced)
+    shown = json.loads(run([*DVC, "exp", "show", "--json"], reproduced).stdout)
+    names = {e.get("name") for commit in shown for e in commit.get("experiments") or []}
+    assert "loose-threshold" in names, shown
+    diff = json.loads(run([*DVC, "metrics", "diff", "--json"], reproduced).stdout)
+    changed = diff["metrics/eval.json"]
+    assert any(k.startswith("identity.test.All.sr") for k in changed), changed
+    _, runs = mlflow_runs(reproduced)
+    evaluate = [r for r in runs if r.data.tags["stage"] == "evaluate"]
+    thresholds = {r.data.params["eval.success_threshold"] for r in evaluate}
+    assert {"0.02", "0.5"} <= thresholds
+    assert "loose-threshold" in {r.data.tags["dvc_experiment"] for r in evaluate}
+    run(["git", "checkout", "--", "params.yaml", "dvc.lock", "metrics"], reproduced)
+    run([*DVC, "checkout"], reproduced)
+
+
+def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_harness):
+    sys.path.insert(0, str(reproduced / "flows"))
+    try:
+        from pipeline import pipeline
+    finally:
+        sys.path.pop(0)
+    from prefect.client.orchestration import get_client
+
+    results = pipeline(overrides={"eval.success_threshold": 0.05}, workdir=str(reproduced), experiment_name="flow-exp")
+    assert list(results) == stage_order()
+    assert results["evaluate"]["oracle-quantized"]["test"]["All"]["sr"] == 1.0
+    with get_client(sync_client=True) as client:
+        keys = {a.key for a in client.read_artifacts()}
+    assert {f"{name}-metrics" for name in stage_order()} <= keys
+    client_ml, runs = mlflow_runs(reproduced)
+    parents = [r for r in runs if r.data.tags["stage"] == "pipeline"]
+    assert parents and parents[-1].data.params["eval.success_threshold"] == "0.05"
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
+    assert {r.data.tags["stage"] for r in children} == {"evaluate"}  # only evaluate was out of date
+    shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
+    assert "flow-exp" in shown
