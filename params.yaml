@@ -74,5 +74,3 @@ tracking:
 orchestration:              # Prefect flow (flows/pipeline.py)
   retries: 1
   retry_delay_s: 5.0
-  task_runner: process      # process | dask
-  dask_address: null        # e.g. tcp://scheduler:8786 with task_runner: dask

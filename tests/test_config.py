@@ -61,7 +61,7 @@ def test_paper_profile_has_the_paper_sizes():
         ({"eval.methods": ["nope"]}, "eval.methods", "allowed: ["),
         ({"assets.procedural.categories": ["sofa"]}, "assets.procedural.categories", "allowed: ["),
         ({"warmup.lr": "fast"}, "warmup.lr", "valid number"),
-        ({"orchestration.task_runner": "dask"}, "orchestration", "dask_address"),
+        ({"bench.surface_samples": 100}, "bench", "must be >= points"),
     ],
 )
 def test_bad_values_name_the_key(override, key, hint):

@@ -50,3 +50,10 @@ def test_dvc_yaml_check_fails_when_stale(tmp_path):
         [sys.executable, "-m", "assemlm.cli", "dvc-yaml", "--check", "--output", str(stale)], capture_output=True, text=True
     )
     assert check.returncode == 1 and "differs" in check.stderr
+
+
+def test_readme_stage_table_lists_exactly_the_registered_stages():
+    readme = (PROJECT_ROOT / "README.md").read_text()
+    table = readme.split("## Stages", 1)[1].split("\n## ", 1)[0]
+    listed = [line.split("|")[1].strip().strip("`") for line in table.splitlines() if line.startswith("| `")]
+    assert listed == stage_order()

@@ -172,16 +172,8 @@ class TrackingConfig(_Section):
 
 
 class OrchestrationConfig(_Section):
-    retries: int = Field(default=1, ge=0, le=10)
+    retries: int = Field(default=1, ge=0, le=10, description="Prefect retries per stage task.")
     retry_delay_s: float = Field(default=5.0, ge=0, le=3600)
-    task_runner: Literal["process", "dask"] = "process"
-    dask_address: str | None = Field(default=None, description="Scheduler address for 'dask'.")
-
-    @model_validator(mode="after")
-    def _dask_needs_address(self) -> OrchestrationConfig:
-        if self.task_runner == "dask" and not self.dask_address:
-            raise ValueError("task_runner 'dask' needs dask_address (e.g. tcp://10.0.0.5:8786)")
-        return self
 
 
 class Params(_Section):

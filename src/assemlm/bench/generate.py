@@ -5,7 +5,9 @@ FPS to ``bench.points``); the order comes from contacts (or the source); step k 
 moves part ``order[k]`` onto FPS(union of the parts before it), perturbed by the configured
 policy, with the exact label (DESIGN 3). Labels outside the pose tokenizer's range are
 rejected and counted. Objects are assigned to shards by split, round-robin over their
-sorted ids; a shard is written atomically, and the same params give byte-identical shards.
+sorted ids (``bench.num_shards`` per split; a split with fewer objects than that has fewer,
+never empty, files); a shard is written atomically, and the same params give byte-identical
+shards.
 """
 
 from __future__ import annotations
@@ -174,6 +176,8 @@ def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = T
                     if steps.invalid_reason:
                         invalid.append({"object": steps.key, "reason": steps.invalid_reason})
                     rows.extend(steps.rows)
+                if not rows:  # fewer objects than shards: no empty files (readers reject them)
+                    continue
                 name = shard_name(split, index, len(shards))
                 digest = write_table_atomic(rows_to_table(rows), out_dir / name)
                 shards_info.append({"file": name, "split": split, "rows": len(rows), "sha256": digest})

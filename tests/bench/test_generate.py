@@ -1,0 +1,146 @@
+"""The generate stage: exact labels in the shards, determinism, splits, rejections."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from assemlm.assets.ingest import ingest
+from assemlm.assets.store import iter_object_dirs, read_object
+from assemlm.bench.generate import generate, part_clouds
+from assemlm.bench.shards import clouds, fixed_arrays, read_split, split_shards
+from assemlm.config import PROJECT_ROOT, load_params
+from assemlm.geometry.perturb import apply_rigid, to_canonical
+
+SMALL = {
+    "assets.procedural.instances_per_category": 2,
+    "bench.points": 64,
+    "bench.surface_samples": 1024,
+    "bench.test_fraction": 0.5,
+    "bench.workers": 1,
+}
+
+
+def small_params(**extra):
+    return load_params(PROJECT_ROOT / "params.yaml", overrides=SMALL | extra)
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("assets")
+    ingest(small_params(), out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def bench(assets: Path, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("bench") / "bench"
+    generate(small_params(), assets, out, progress=False)
+    return out
+
+
+def all_rows(bench: Path):
+    import pyarrow as pa
+
+    return pa.concat_tables([read_split(bench, s) for s in ("train", "test")])
+
+
+def test_labels_reassemble_the_canonical_clouds(assets: Path, bench: Path):
+    """``X_m @ R.T + t`` is the moving part assembled, in the fixed input frame; the canonical
+    clouds come back from (A, b) and are the FPS clouds of the stored parts."""
+    table = all_rows(bench)
+    X_f, X_m = clouds(table, "fixed_cloud").astype(np.float64), clouds(table, "moving_cloud").astype(np.float64)
+    R, t = fixed_arrays(table, "label_R", (3, 3)), fixed_arrays(table, "label_t", (3,))
+    A_f, b_f = fixed_arrays(table, "A_f", (3, 3)), fixed_arrays(table, "b_f", (3,))
+    A_m, b_m = fixed_arrays(table, "A_m", (3, 3)), fixed_arrays(table, "b_m", (3,))
+    params = small_params()
+    by_object = {d.name: d for d in iter_object_dirs(assets)}
+    for i, row in enumerate(table.to_pylist()):
+        P_m = to_canonical(X_m[i], A_m[i], b_m[i])
+        np.testing.assert_allclose(apply_rigid(X_m[i], R[i], t[i]), apply_rigid(P_m, A_f[i], b_f[i]), atol=1e-5)
+        record, meshes = read_object(by_object[row["object_id"]])
+        _, part = part_clouds(meshes, params, record.source, record.id)
+        np.testing.assert_allclose(P_m, part[row["moving_part"]], atol=1e-5)
+        P_f = to_canonical(X_f[i], A_f[i], b_f[i])
+        fixed_union = np.concatenate([part[j] for j in row["fixed_parts"]])
+        assert np.min(np.linalg.norm(P_f[:, None] - fixed_union[None], axis=-1), axis=1).max() < 1e-5
+        # so3 policy: each cloud is centred (its centroid goes to the origin).
+        np.testing.assert_allclose(X_m[i].mean(axis=0), 0, atol=1e-5)
+
+
+def test_steps_follow_the_order_and_cover_every_part(bench: Path):
+    table = all_rows(bench).to_pylist()
+    by_object: dict[str, list] = {}
+    for row in table:
+        by_object.setdefault(row["object_id"], []).append(row)
+    for rows in by_object.values():
+        rows.sort(key=lambda r: r["step"])
+        assert [r["step"] for r in rows] == list(range(1, rows[0]["n_steps"] + 1))
+        last = rows[-1]
+        assert sorted(last["fixed_parts"] + [last["moving_part"]]) == list(range(last["n_steps"] + 1))
+        for a, b in zip(rows, rows[1:]):
+            assert b["fixed_parts"] == a["fixed_parts"] + [a["moving_part"]]
+
+
+def test_splits_are_by_object(bench: Path):
+    train = set(read_split(bench, "train").column("object_id").to_pylist())
+    test = set(read_split(bench, "test").column("object_id").to_pylist())
+    assert train and test and not train & test
+    for split, objects in (("train", train), ("test", test)):
+        shards = split_shards(bench, split)
+        assert len(shards) == min(8, len(objects))
+        assert all(s.name.endswith("-of-00008.parquet") for s in shards)
+
+
+def test_same_params_give_byte_identical_shards(assets: Path, bench: Path, tmp_path: Path):
+    again = tmp_path / "again"
+    generate(small_params(**{"bench.workers": 2}), assets, again, progress=False)
+    for shard in sorted(bench.glob("*.parquet")):
+        assert shard.read_bytes() == (again / shard.name).read_bytes(), shard.name
+    first, second = (json.loads((d / "manifest.json").read_text()) for d in (bench, again))
+    assert first["content_hash"] == second["content_hash"]
+    assert first["params_hash"] != second["params_hash"] or first == second  # workers are params too
+
+
+def test_other_seed_changes_the_shards(assets: Path, bench: Path, tmp_path: Path):
+    other = tmp_path / "other"
+    generate(small_params(seed=1), assets, other, progress=False)
+    a = json.loads((bench / "manifest.json").read_text())
+    b = json.loads((other / "manifest.json").read_text())
+    assert a["content_hash"] != b["content_hash"]
+
+
+def test_out_of_range_labels_are_rejected_and_counted(assets: Path, bench: Path, tmp_path: Path):
+    total = sum(s["rows"] for s in json.loads((bench / "manifest.json").read_text())["shards"])
+    out = tmp_path / "narrow"
+    manifest = generate(small_params(**{"pose.translation_range": 0.05}), assets, out, progress=False)
+    kept = sum(s["rows"] for s in manifest["shards"])
+    rejected = manifest["rejected"]["label_out_of_range"]
+    assert rejected > 0 and kept + rejected == total
+    t = np.concatenate([fixed_arrays(read_split(out, s), "label_t", (3,)) for s in ("train", "test")])
+    assert len(t) == 0 or np.abs(t).max() <= 0.05
+
+
+def test_manifest_counts_match_the_shards(bench: Path):
+    manifest = json.loads((bench / "manifest.json").read_text())
+    for split in ("train", "test"):
+        table = read_split(bench, split)
+        counts = manifest["counts"][split]
+        assert counts["steps"] == table.num_rows
+        assert counts["objects"] == len(set(table.column("object_id").to_pylist()))
+        assert sum(v for k, v in counts.items() if k.startswith("macro/")) == table.num_rows
+
+
+def test_empty_asset_store_is_a_clear_error(tmp_path: Path):
+    with pytest.raises(FileNotFoundError, match="no objects"):
+        generate(small_params(), tmp_path / "empty", tmp_path / "out", progress=False)
+
+
+def test_huggingface_datasets_reads_the_shards(bench: Path):
+    datasets = pytest.importorskip("datasets")
+    ds = datasets.load_dataset("parquet", data_files={"test": [str(p) for p in split_shards(bench, "test")]})
+    assert ds["test"].num_rows == read_split(bench, "test").num_rows
+    assert len(ds["test"][0]["moving_cloud"]) == 64

@@ -1,0 +1,73 @@
+"""Metric tables (hand-computed aggregation) and the training-free methods."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from assemlm.config import PROJECT_ROOT, load_params
+from assemlm.eval.evaluate import sample_metrics
+from assemlm.eval.methods import METHODS, StepBatch
+from assemlm.eval.tables import SampleMetrics, markdown_table, table_rows
+from assemlm.geometry.rotations import random_rotations
+
+
+def three_category_metrics() -> SampleMetrics:
+    # daily: cat a (2 samples), furniture: cat b (1) and c (1)
+    return SampleMetrics(
+        category=np.array(["a", "a", "b", "c"]),
+        macro=np.array(["daily", "daily", "furniture", "furniture"]),
+        values={"scd": np.array([0.0, 0.2, 0.4, 0.8]), "sr": np.array([1.0, 0.0, 0.0, 1.0])},
+    )
+
+
+def test_weighted_all_is_weighted_by_macro_counts():
+    rows = table_rows(three_category_metrics(), "weighted")
+    assert list(rows) == ["category/a", "macro/daily", "category/b", "category/c", "macro/furniture", "All"]
+    assert rows["macro/daily"]["scd"] == pytest.approx(0.1)
+    assert rows["macro/furniture"]["scd"] == pytest.approx(0.6)
+    assert rows["All"]["scd"] == pytest.approx((0.1 * 2 + 0.6 * 2) / 4)
+    assert rows["All"]["sr"] == pytest.approx(0.5) and rows["All"]["n"] == 4
+
+
+def test_unweighted_all_averages_the_category_rows():
+    rows = table_rows(three_category_metrics(), "unweighted")
+    assert rows["All"]["scd"] == pytest.approx((0.1 + 0.4 + 0.8) / 3)
+    assert rows["All"]["sr"] == pytest.approx((0.5 + 0 + 1) / 3)
+
+
+def test_markdown_puts_methods_side_by_side():
+    rows = table_rows(three_category_metrics())
+    text = markdown_table({"m1": rows, "m2": rows}, columns=("scd", "sr"))
+    assert text.splitlines()[0] == "| Category | n | m1 SCD | m1 SR | m2 SCD | m2 SR |"
+    assert "| **Daily Objects** | 2 | 0.1000 | 50.0% | 0.1000 | 50.0% |" in text
+    assert "| **All** | 4 |" in text
+
+
+def random_batch(b: int = 16, n: int = 64, seed: int = 0) -> StepBatch:
+    rng = np.random.default_rng(seed)
+    return StepBatch(
+        fixed_cloud=rng.uniform(-0.5, 0.5, (b, n, 3)),
+        moving_cloud=rng.uniform(-0.3, 0.3, (b, n, 3)),
+        label_R=random_rotations(rng, b),
+        label_t=rng.uniform(-0.5, 0.5, (b, 3)),
+    )
+
+
+def test_identity_metrics_match_hand_computation():
+    params = load_params(PROJECT_ROOT / "params.yaml")
+    batch = random_batch()
+    R_hat, t_hat = METHODS["identity"].predict(batch, params)
+    values = sample_metrics(batch, R_hat, t_hat, threshold=0.02)
+    np.testing.assert_allclose(values["rmse_t"], np.linalg.norm(batch.label_t, axis=1) / np.sqrt(3))
+    assert values["sr"].mean() < 0.2
+
+
+def test_oracle_quantized_is_the_quantization_floor():
+    params = load_params(PROJECT_ROOT / "params.yaml")
+    batch = random_batch(b=64)
+    R_hat, t_hat = METHODS["oracle-quantized"].predict(batch, params)
+    values = sample_metrics(batch, R_hat, t_hat, threshold=0.02)
+    assert values["sr"].mean() == 1.0
+    assert values["rmse_t"].max() <= 0.005 + 1e-12
+    assert values["geodesic_deg"].max() < 2.0
