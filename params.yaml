@@ -7,7 +7,7 @@ assets:                     # `assemlm ingest`
   sources: [procedural]
   procedural:
     categories: [peg_in_hole, four_leg_table, broken_box]
-    instances_per_category: 4
+    instances_per_category: 10
   contact_tau: 0.06         # contact distance, canonical units (DESIGN 3.3)
 
 bench:                      # `assemlm generate`

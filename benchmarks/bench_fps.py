@@ -7,24 +7,12 @@ ratio. For context it also times fpsample's vanilla ``fps_sampling`` (the exact 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
-from collections.abc import Callable
 
 import fpsample
 import numpy as np
 
 from assemlm.geometry.sampling import farthest_point_sampling, farthest_point_sampling_reference
-
-
-def median_seconds(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from timing import median_seconds
 
 
 def main() -> None:

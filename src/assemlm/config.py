@@ -30,6 +30,16 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+def _registered(names: list[str], registry: dict[str, Any], what: str) -> list[str]:
+    """``names`` when each is a key of ``registry`` (imported lazily by the caller) once."""
+    unknown = [n for n in names if n not in registry]
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown}; allowed: {sorted(registry)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{what} listed twice: {names}")
+    return names
+
+
 # ----------------------------------------------------------------------------- assets
 class ProceduralConfig(_Section):
     categories: list[str] = Field(
@@ -37,19 +47,14 @@ class ProceduralConfig(_Section):
         min_length=1,
         description="Registered procedural generators to run (see `assemlm.assets.procedural`).",
     )
-    instances_per_category: int = Field(default=4, ge=1, le=1_000_000)
+    instances_per_category: int = Field(default=10, ge=1, le=1_000_000)
 
     @field_validator("categories")
     @classmethod
     def _known_categories(cls, names: list[str]) -> list[str]:
         from assemlm.assets.procedural import GENERATORS
 
-        unknown = [n for n in names if n not in GENERATORS]
-        if unknown:
-            raise ValueError(f"unknown categories {unknown}; allowed: {sorted(GENERATORS)}")
-        if len(set(names)) != len(names):
-            raise ValueError(f"categories listed twice: {names}")
-        return names
+        return _registered(names, GENERATORS, "categories")
 
 
 class AssetsConfig(_Section):
@@ -145,10 +150,7 @@ class EvalConfig(_Section):
     def _known_methods(cls, names: list[str]) -> list[str]:
         from assemlm.eval.methods import METHODS
 
-        unknown = [n for n in names if n not in METHODS]
-        if unknown:
-            raise ValueError(f"unknown methods {unknown}; allowed: {sorted(METHODS)}")
-        return names
+        return _registered(names, METHODS, "methods")
 
 
 class SimConfig(_Section):

@@ -28,6 +28,7 @@ from assemlm.assets.store import (
 )
 from assemlm.assets.validate import check_parts, validate_object
 from assemlm.config import Params
+from assemlm.fileio import write_text_atomic
 from assemlm.geometry.frames import CanonicalTransform, UpAxis, canonical_transform
 from assemlm.seeding import stable_seed
 
@@ -96,9 +97,8 @@ class IngestReport(BaseModel):
     def write(self, out_dir: Path) -> None:
         """Write ``report.json`` and ``report.md`` into ``out_dir``."""
         out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / REPORT_JSON).write_text(self.model_dump_json(indent=2) + "\n")
-        (out_dir / REPORT_MD).write_text(self.markdown())
+        write_text_atomic(out_dir / REPORT_JSON, self.model_dump_json(indent=2) + "\n")
+        write_text_atomic(out_dir / REPORT_MD, self.markdown())
 
     def markdown(self) -> str:
         """A readable summary with one table per section."""
