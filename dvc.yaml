@@ -7,6 +7,7 @@ stages:
     - seed
     - assets
     deps:
+    - data/raw
     - src/assemlm/assets
     - src/assemlm/geometry
     - src/assemlm/seeding.py

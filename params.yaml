@@ -4,10 +4,10 @@
 seed: 0
 
 assets:                     # `assemlm ingest`
-  sources: [procedural]
-  procedural:
+  procedural:               # the procedural library (categories: [] for none)
     categories: [peg_in_hole, four_leg_table, broken_box]
     instances_per_category: 10
+  sources: []               # file-based sources: {adapter, path (under data/raw/), source, options}
   contact_tau: 0.06         # contact distance, canonical units (DESIGN 3.3)
 
 bench:                      # `assemlm generate`

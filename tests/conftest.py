@@ -39,7 +39,7 @@ def run(cmd: list[str], cwd: Path, **extra: str) -> subprocess.CompletedProcess:
 
 def make_workspace(dest: Path, settings: dict | None = None) -> Path:
     """A copy of the project's pipeline files in ``dest`` as a fresh git + DVC repository."""
-    for name in ("params.yaml", "dvc.yaml", "profiles", "flows", "src"):
+    for name in ("params.yaml", "dvc.yaml", "profiles", "flows", "src", "data/raw"):
         src = PROJECT_ROOT / name
         if src.is_dir():
             shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))

@@ -44,8 +44,7 @@ def _registered(names: list[str], registry: dict[str, Any], what: str) -> list[s
 class ProceduralConfig(_Section):
     categories: list[str] = Field(
         default=["peg_in_hole", "four_leg_table", "broken_box"],
-        min_length=1,
-        description="Registered procedural generators to run (see `assemlm.assets.procedural`).",
+        description="Registered procedural generators to run (see `assemlm.assets.procedural`); [] for none.",
     )
     instances_per_category: int = Field(default=10, ge=1, le=1_000_000)
 
@@ -57,12 +56,46 @@ class ProceduralConfig(_Section):
         return _registered(names, GENERATORS, "categories")
 
 
+class SourceConfig(_Section):
+    """One file-based source: an adapter over a folder (or file) of inputs."""
+
+    adapter: str = Field(description="A registered adapter (see `assemlm.assets.adapters`).")
+    path: str = Field(min_length=1, description="Input folder or file, relative to the workspace.")
+    source: str | None = Field(default=None, description="Store source name (default: the adapter's).")
+    options: dict[str, Any] = Field(default={}, description="Adapter options (validated by the adapter).")
+
+    @model_validator(mode="after")
+    def _known_adapter(self) -> SourceConfig:
+        from assemlm.assets.adapters import ADAPTERS
+
+        file_adapters = {k: a for k, a in ADAPTERS.items() if a.needs_path}
+        _registered([self.adapter], file_adapters, "adapter")
+        try:
+            file_adapters[self.adapter].options(self.options)
+        except ValidationError as err:
+            raise ValueError(f"options for adapter {self.adapter!r}: {_format_error(err, 'options')}") from None
+        return self
+
+    @property
+    def source_name(self) -> str:
+        return self.source or self.adapter
+
+
 class AssetsConfig(_Section):
-    sources: list[Literal["procedural"]] = Field(default=["procedural"], min_length=1)
     procedural: ProceduralConfig = ProceduralConfig()
+    sources: list[SourceConfig] = Field(default=[], description="File-based sources, ingested in order.")
     contact_tau: float = Field(
         default=0.06, gt=0, le=1, description="Contact distance (canonical units), DESIGN 3.3."
     )
+
+    @model_validator(mode="after")
+    def _some_source_once(self) -> AssetsConfig:
+        names = [s.source_name for s in self.sources]
+        if not names and not self.procedural.categories:
+            raise ValueError("no sources: list procedural.categories and/or sources")
+        if "procedural" in names or len(set(names)) != len(names):
+            raise ValueError(f"source names must be unique and not 'procedural', got {names}")
+        return self
 
 
 # ----------------------------------------------------------------------------- bench

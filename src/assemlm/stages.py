@@ -45,7 +45,7 @@ STAGES: tuple[Stage, ...] = (
         function="assemlm.assets.ingest:run_stage",
         description="Build the asset store (canonical frame) from the configured sources.",
         params=("seed", "assets"),
-        deps=("src/assemlm/assets", "src/assemlm/geometry", "src/assemlm/seeding.py"),
+        deps=("data/raw", "src/assemlm/assets", "src/assemlm/geometry", "src/assemlm/seeding.py"),
         outs=("data/assets",),
         metrics="metrics/ingest.json",
     ),

@@ -24,7 +24,7 @@ def test_registry_names_and_macros() -> None:
 
 
 def test_config_checks_categories_against_registry() -> None:
-    assert validate({}).assets.procedural.categories == list(GENERATORS)
+    assert set(validate({}).assets.procedural.categories) <= set(GENERATORS)
     with pytest.raises(ParamsError, match="unknown categories"):
         validate({"assets": {"procedural": {"categories": ["sofa"]}}})
 

@@ -11,13 +11,14 @@ import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
 from pydantic import BaseModel, ConfigDict
 from rich.progress import Progress
 
-from assemlm.assets.procedural import GENERATORS, ProceduralObject
+from assemlm.assets.adapters import ADAPTERS, Adapter, ObjectRef
 from assemlm.assets.store import (
     MacroCategory,
     ObjectRecord,
@@ -32,8 +33,6 @@ from assemlm.fileio import write_text_atomic
 from assemlm.geometry.frames import CanonicalTransform, UpAxis, canonical_transform
 from assemlm.seeding import stable_seed
 
-PROCEDURAL_LICENSE = "Apache-2.0"
-PROCEDURAL_ATTRIBUTION = "AssemLM procedural library"
 #: The asset store, relative to the workspace (DESIGN 7).
 ASSETS_DIR = "data/assets"
 REPORT_JSON = "report.json"
@@ -146,54 +145,37 @@ def _table(header: list[str], rows: list[list[object]]) -> list[str]:
 # ----------------------------------------------------------------------------- inputs
 @dataclass(frozen=True)
 class SourceInput:
-    """One object to ingest: where it comes from, its source frame (``up`` axis) and unit
-    (``metres_per_unit``; procedural objects are built in metres)."""
+    """One object to ingest: the adapter that loads it, its options, and where it is."""
 
     source: str
-    object_id: str
-    category: str
-    file: str
-    seed: int
-    license: str
-    attribution: str
-    up: UpAxis
-    metres_per_unit: float = 1.0
+    adapter: Adapter
+    options: Any
+    ref: ObjectRef
 
-    def load(self) -> ProceduralObject:
-        if self.source == "procedural":
-            return GENERATORS[self.category].generate(np.random.default_rng(self.seed))
-        raise ValueError(f"unknown source {self.source!r}")
+    @property
+    def object_id(self) -> str:
+        return self.ref.object_id
 
+    @property
+    def category(self) -> str:
+        return self.ref.category
 
-def object_seed(base_seed: int, category: str, index: int) -> int:
-    """The stable seed of procedural instance ``index`` of ``category`` under ``params.seed``."""
-    return stable_seed(base_seed, "procedural", category, index)
+    @property
+    def file(self) -> str:
+        return str(self.ref.path)
 
 
-def procedural_inputs(params: Params) -> Iterator[SourceInput]:
-    """The procedural objects of ``params``: category by category, instance by instance."""
-    cfg = params.assets.procedural
-    for category in cfg.categories:
-        generator = GENERATORS[category]
-        for i in range(cfg.instances_per_category):
-            yield SourceInput(
-                source="procedural",
-                object_id=f"{category}_{i:05d}",
-                category=category,
-                file=generator.source_file,
-                seed=object_seed(params.seed, category, i),
-                license=PROCEDURAL_LICENSE,
-                attribution=PROCEDURAL_ATTRIBUTION,
-                up="z",
-            )
-
-
-SOURCES = {"procedural": procedural_inputs}
-
-
-def all_inputs(params: Params) -> list[SourceInput]:
-    """Every input of every configured source, in a fixed order."""
-    return [item for source in params.assets.sources for item in SOURCES[source](params)]
+def source_inputs(params: Params, workdir: Path) -> Iterator[SourceInput]:
+    """The procedural objects, then every configured file-based source's, in order."""
+    if params.assets.procedural.categories:
+        procedural = ADAPTERS["procedural"]
+        for ref in procedural.discover(workdir, params.assets.procedural, params.seed):
+            yield SourceInput("procedural", procedural, params.assets.procedural, ref)
+    for cfg in params.assets.sources:
+        adapter = ADAPTERS[cfg.adapter]
+        options = adapter.options(cfg.options)
+        for ref in adapter.discover(workdir / cfg.path, options, params.seed):
+            yield SourceInput(cfg.source_name, adapter, options, ref)
 
 
 # ----------------------------------------------------------------------------- one object
@@ -215,16 +197,18 @@ class _Rejected(Exception):
 
 
 def ingest_one(item: SourceInput, params: Params, out_dir: Path) -> tuple[AcceptedObject, list[str]]:
-    """Build, canonicalize, validate and store one object; returns its row and the repairs.
+    """Load, check, canonicalize, validate and store one object; returns its row and what was
+    changed (the adapter's changes, then the safe repairs).
 
     Raises :class:`_Rejected` (validation) or any exception (a broken input).
     """
-    obj = item.load()
+    obj = item.adapter.load(item.ref, item.options)
     raw = check_parts(obj.meshes, obj.names)
     if not raw.ok:
         raise _Rejected("; ".join(raw.reasons))
-    meshes, transform = canonicalize(raw.meshes, item.up)
-    result = validate_object(meshes, obj.names, params.assets.contact_tau, seed=item.seed)
+    meshes, transform = canonicalize(raw.meshes, obj.up)
+    seed = stable_seed(params.seed, item.source, item.object_id)
+    result = validate_object(meshes, obj.names, params.assets.contact_tau, seed=seed)
     if not result.ok:
         raise _Rejected("; ".join(result.reasons))
     record = ObjectRecord(
@@ -232,17 +216,18 @@ def ingest_one(item: SourceInput, params: Params, out_dir: Path) -> tuple[Accept
         source=item.source,
         category=obj.category,
         macro_category=obj.macro_category,
-        license=item.license,
-        attribution=item.attribution,
-        scale_m=transform.scale_m(item.metres_per_unit),
-        original_up=item.up,
+        license=obj.license,
+        attribution=obj.attribution,
+        scale_m=None if obj.metres_per_unit is None else transform.scale_m(obj.metres_per_unit),
+        original_up=obj.up,
+        split=obj.split,
         order=obj.order,
         parts=[PartRecord(file=part_file_name(i), name=n) for i, n in enumerate(obj.names)],
     )
     write_object(out_dir, record, result.meshes)
     row = AcceptedObject(id=record.id, source=record.source, category=record.category,
                          macro_category=record.macro_category, n_parts=len(record.parts))
-    return row, raw.repairs + result.repairs
+    return row, obj.changes + raw.repairs + result.repairs
 
 
 def remove_stale_objects(out_dir: Path, keep: set[Path]) -> None:
@@ -253,13 +238,15 @@ def remove_stale_objects(out_dir: Path, keep: set[Path]) -> None:
 
 
 # ----------------------------------------------------------------------------- all
-def ingest(params: Params, out_dir: Path, progress: bool = True) -> IngestReport:
-    """Ingest every source of ``params.assets`` into the store at ``out_dir`` and write the
-    report there. One failing object is recorded as a rejection and never stops the others."""
+def ingest(params: Params, out_dir: Path, progress: bool = True, workdir: Path | None = None) -> IngestReport:
+    """Ingest every source of ``params.assets`` (source paths relative to ``workdir``, default
+    the cwd) into the store at ``out_dir`` and write the report there. One failing object is
+    recorded as a rejection and never stops the others."""
     out_dir = Path(out_dir)
+    workdir = Path(workdir) if workdir is not None else Path.cwd()
     report = IngestReport()
     written: set[Path] = set()
-    items = all_inputs(params)
+    items = list(source_inputs(params, workdir))
     with Progress(disable=not progress) as bar:
         task = bar.add_task("ingest assets", total=len(items))
         for item in items:
@@ -285,4 +272,4 @@ def ingest(params: Params, out_dir: Path, progress: bool = True) -> IngestReport
 
 def run_stage(params: Params, workdir: Path) -> dict:
     """DVC stage entry: ingest into ``<workdir>/data/assets``; returns the report summary."""
-    return ingest(params, Path(workdir) / ASSETS_DIR).summary()
+    return ingest(params, Path(workdir) / ASSETS_DIR, workdir=Path(workdir)).summary()

@@ -56,8 +56,13 @@ class ObjectRecord(_Record):
     macro_category: MacroCategory
     license: str
     attribution: str
-    scale_m: float = Field(gt=0, allow_inf_nan=False, description="Metres per canonical unit.")
+    scale_m: float | None = Field(
+        gt=0, allow_inf_nan=False, description="Metres per canonical unit; null when the source has no unit."
+    )
     original_up: UpAxis
+    split: Literal["train", "test", "zeroshot"] | None = Field(
+        default=None, description="The source's official split; null: by object hash (DESIGN 7)."
+    )
     order: list[int] | None = Field(
         default=None, description="Explicit assembly order (part indices); wins over contacts."
     )

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from rich.progress import Progress
 
-from assemlm.assets.store import iter_object_dirs, read_object
+from assemlm.assets.store import iter_object_dirs, read_object, read_record
 from assemlm.bench.order import assembly_order, check_explicit_order
 from assemlm.bench.shards import (
     SCHEMA_VERSION,
@@ -80,7 +80,7 @@ def object_steps(object_dir: Path, params: Params) -> ObjectSteps:
     except ValueError as exc:
         result.invalid_reason = f"{object_dir}: {exc}"
         return result
-    split = split_of(record.source, record.id, params.bench.test_fraction)
+    split = split_of(record.source, record.id, params.bench.test_fraction, record.split)
     tokenizer = PoseTokenizer(params.pose.translation_range)
     names = [p.name for p in record.parts]
     n_steps = len(order) - 1
@@ -134,10 +134,9 @@ def plan_shards(object_dirs: list[Path], params: Params) -> dict[str, list[list[
     """Objects per shard per split: round-robin over the sorted object keys of each split."""
     by_split: dict[str, list[tuple[str, Path]]] = {s: [] for s in SPLITS}
     for d in object_dirs:
-        source, object_id = d.parent.name, d.name
-        by_split[split_of(source, object_id, params.bench.test_fraction)].append(
-            (f"{source}/{object_id}", d)
-        )
+        record = read_record(d)
+        split = split_of(record.source, record.id, params.bench.test_fraction, record.split)
+        by_split[split].append((f"{record.source}/{record.id}", d))
     plan: dict[str, list[list[Path]]] = {}
     n = params.bench.num_shards
     for split, items in by_split.items():

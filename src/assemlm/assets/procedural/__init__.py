@@ -1,25 +1,42 @@
 """Procedural asset library: ``GENERATORS`` maps a category name to its seeded generator.
 
-Adding a category: write one module defining ``build(rng) -> [(part name, mesh), ...]``
-(watertight meshes in metres, z up, assembled) and ``GENERATOR = ProceduralGenerator(...)``,
-then add it to :data:`_MODULES` below.
+Adding a category: one module in this package defining ``build(rng) -> [(part name, mesh),
+...]`` (watertight meshes in metres, z up, assembled) and ``GENERATOR =
+ProceduralGenerator(...)`` (or ``GENERATORS = (...)`` for a module defining several). Every
+such module is registered, sorted by module name; helper modules start with ``_`` or are
+``base`` / ``shapes``.
 """
 
 from __future__ import annotations
 
-from assemlm.assets.procedural import broken_box, four_leg_table, peg_in_hole
+import importlib
+import pkgutil
+
 from assemlm.assets.procedural.base import (
     GeneratorError,
     ProceduralGenerator,
     ProceduralObject,
 )
 
-_MODULES = (
-    peg_in_hole,
-    four_leg_table,
-    broken_box,
-)
+_NOT_GENERATORS = {"base", "shapes"}
 
-GENERATORS: dict[str, ProceduralGenerator] = {m.GENERATOR.name: m.GENERATOR for m in _MODULES}
+
+def _discover() -> dict[str, ProceduralGenerator]:
+    found: dict[str, ProceduralGenerator] = {}
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        if info.name in _NOT_GENERATORS or info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        generators = getattr(module, "GENERATORS", None) or (getattr(module, "GENERATOR", None),)
+        for generator in generators:
+            if generator is None:
+                continue
+            if generator.name in found:
+                raise RuntimeError(f"procedural category {generator.name!r} registered twice")
+            found[generator.name] = generator
+    return found
+
+
+GENERATORS: dict[str, ProceduralGenerator] = _discover()
 
 __all__ = ["GENERATORS", "GeneratorError", "ProceduralGenerator", "ProceduralObject"]
