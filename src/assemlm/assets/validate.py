@@ -3,9 +3,12 @@
 - Part checks (any frame): at least 2 parts; no empty, non-finite or malformed mesh; no
   zero-area part. Safe repairs, each recorded: drop degenerate and duplicate faces, merge
   duplicate vertices, drop unreferenced vertices. Repairs never move a vertex.
-- Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame and
-  the contact graph (min distance between surface samples < ``contact_tau``, canonical units)
-  reaches every part from the base (the part with the lowest min z).
+- Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame, the
+  contact graph (min distance between surface samples < ``contact_tau``, canonical units)
+  reaches every part from the base (the part with the lowest min z), and no two watertight
+  parts overlap by more than ``PENETRATION_TOL`` of the smaller one's volume (exact boolean
+  intersection with manifold3d; parts that are not watertight have no inside and are not
+  checked for overlap).
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ CONTACT_SAMPLES = 2048
 FRAME_TOL = 1e-6
 #: A part with less surface than this (squared mesh units) counts as zero-area.
 MIN_AREA = 1e-12
+#: Largest allowed overlap of two parts, as a share of the smaller part's volume.
+PENETRATION_TOL = 0.01
 
 
 @dataclass
@@ -170,6 +175,39 @@ def contact_problems(
     ]
 
 
+def _boxes_overlap(a: trimesh.Trimesh, b: trimesh.Trimesh) -> bool:
+    (alo, ahi), (blo, bhi) = a.bounds, b.bounds
+    return bool(np.all(alo < bhi) and np.all(blo < ahi))
+
+
+def overlap_fraction(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
+    """Volume of ``a`` ∩ ``b`` over the smaller volume, for watertight meshes (0 when their
+    bounding boxes do not overlap)."""
+    if not _boxes_overlap(a, b):
+        return 0.0
+    shared = trimesh.boolean.intersection([a, b], engine="manifold")
+    smaller = min(abs(a.volume), abs(b.volume))
+    return float(abs(shared.volume) / smaller) if smaller > 0 else 0.0
+
+
+def penetration_problems(
+    meshes: list[trimesh.Trimesh], names: list[str], tol: float = PENETRATION_TOL
+) -> list[str]:
+    """One reason per pair of watertight parts overlapping by more than ``tol`` of the smaller
+    part's volume."""
+    closed = [i for i, m in enumerate(meshes) if m.is_watertight]
+    problems = []
+    for k, i in enumerate(closed):
+        for j in closed[k + 1 :]:
+            fraction = overlap_fraction(meshes[i], meshes[j])
+            if fraction > tol:
+                problems.append(
+                    f"interpenetration: {_label(names, i)} and {_label(names, j)} overlap by "
+                    f"{100 * fraction:.2f}% of the smaller volume (tolerance {100 * tol:g}%)"
+                )
+    return problems
+
+
 def validate_object(
     meshes: list[trimesh.Trimesh],
     names: list[str] | None,
@@ -189,4 +227,6 @@ def validate_object(
         result.reasons += canonical_frame_problems(result.meshes)
     if result.ok:
         result.reasons += contact_problems(result.meshes, names, contact_tau, samples, seed)
+    if result.ok:
+        result.reasons += penetration_problems(result.meshes, names)
     return result

@@ -100,6 +100,11 @@ class Adapter(ABC):
         for adapters whose objects are drawn). Raises :class:`AdapterError` when ``root``
         itself is unusable (missing, wrong layout)."""
 
+    def fetch(self, root: Path, options: Any) -> list[Path]:
+        """Obtain the source's inputs into ``root`` (for sources published as a package, e.g.
+        FurnitureBench's wheel); returns the files written. Most sources have nothing to fetch."""
+        raise AdapterError(f"adapter {self.name!r} has nothing to fetch: put its inputs under {root}")
+
     @abstractmethod
     def load(self, ref: ObjectRef, options: Any) -> RawObject:
         """The object ``ref`` names. Raises :class:`AdapterError` naming the file and the
