@@ -9,6 +9,7 @@ assets:                     # `assemlm ingest`
     instances_per_category: 10
   sources: []               # file-based sources: {adapter, path (under data/raw/), source, options}
   contact_tau: 0.06         # contact distance, canonical units (DESIGN 3.3)
+  workers: 2                # processes ingesting objects in parallel
 
 bench:                      # `assemlm generate`
   points: 256               # N per cloud after FPS (paper: 1024)

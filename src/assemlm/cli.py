@@ -5,6 +5,7 @@
     assemlm dvc-yaml [--check]      write (or check) dvc.yaml from the registry
     assemlm params [--profile P] [-S key=value ...] [--dvc-args]
                                     validate settings and print them (or as dvc -S args)
+    assemlm assets list|preview|fetch   look into the asset store (see assemlm.assets.cli)
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
+from assemlm.assets.cli import add_assets_commands
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
 
@@ -97,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-S", "--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
     p.add_argument("--dvc-args", action="store_true", help="print the profile/overrides as `dvc exp run` -S args")
     p.set_defaults(func=cmd_params)
+    add_assets_commands(sub.add_parser("assets", help="look into the asset store: list, preview, fetch"))
     return parser
 
 

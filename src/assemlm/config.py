@@ -63,6 +63,7 @@ class SourceConfig(_Section):
     path: str = Field(min_length=1, description="Input folder or file, relative to the workspace.")
     source: str | None = Field(default=None, description="Store source name (default: the adapter's).")
     options: dict[str, Any] = Field(default={}, description="Adapter options (validated by the adapter).")
+    required: bool = Field(default=True, description="False: a missing path is skipped (and reported).")
 
     @model_validator(mode="after")
     def _known_adapter(self) -> SourceConfig:
@@ -73,7 +74,7 @@ class SourceConfig(_Section):
         try:
             file_adapters[self.adapter].options(self.options)
         except ValidationError as err:
-            raise ValueError(f"options for adapter {self.adapter!r}: {_format_error(err, 'options')}") from None
+            raise ValueError(f"options for adapter {self.adapter!r}: {format_validation_error(err, 'options')}") from None
         return self
 
     @property
@@ -87,6 +88,7 @@ class AssetsConfig(_Section):
     contact_tau: float = Field(
         default=0.06, gt=0, le=1, description="Contact distance (canonical units), DESIGN 3.3."
     )
+    workers: int = Field(default=2, ge=1, le=512, description="Processes ingesting objects in parallel.")
 
     @model_validator(mode="after")
     def _some_source_once(self) -> AssetsConfig:
@@ -238,7 +240,7 @@ def _jsonable(value: Any) -> Any:
     return value.model_dump(mode="json") if isinstance(value, BaseModel) else value
 
 
-def _format_error(err: ValidationError, source: str) -> str:
+def format_validation_error(err: ValidationError, source: str) -> str:
     """One line per bad key: ``bench.points: Input should be ... (got -3)``."""
     lines = [f"{source}: invalid settings"]
     for e in err.errors():
@@ -325,7 +327,7 @@ def validate(data: dict[str, Any], source: str = "params") -> Params:
     try:
         return Params.model_validate(data)
     except ValidationError as err:
-        raise ParamsError(_format_error(err, source)) from None
+        raise ParamsError(format_validation_error(err, source)) from None
 
 
 def load_params(

@@ -39,10 +39,11 @@ def test_same_params_byte_identical_tree(tmp_path: Path) -> None:
 
 
 def test_store_content_and_report(tmp_path: Path) -> None:
-    report = ingest(params_for(), tmp_path, progress=False)
+    params = params_for()
+    report = ingest(params, tmp_path, progress=False)
     dirs = iter_object_dirs(tmp_path)
     assert [d.relative_to(tmp_path).as_posix() for d in dirs] == sorted(
-        f"procedural/{c}_{i:05d}" for c in GENERATORS for i in range(2)
+        f"procedural/{c}_{i:05d}" for c in params.assets.procedural.categories for i in range(2)
     )
     for d in dirs:
         record, meshes = read_object(d)

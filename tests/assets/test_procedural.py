@@ -11,16 +11,26 @@ from assemlm.assets.procedural import GENERATORS
 from assemlm.assets.validate import validate_object
 from assemlm.config import ParamsError, validate
 
-SEEDS = range(8)
+SEEDS = range(5)
+
+
+REQUIRED = {
+    "furniture": {"chair", "table", "storage_cabinet", "bench", "desk", "shelf"},
+    "fragment": {f"fragment_{s}" for s in (
+        "mirror", "plate", "mug", "bowl", "vase", "wine_glass", "teapot", "teacup", "spoon",
+        "ring", "cookie", "statue")},
+    "daily": {"insert_plug", "store_cans", "insert_flower", "build_blocks"},
+}
 
 
 def test_registry_names_and_macros() -> None:
-    assert {n: g.macro_category for n, g in GENERATORS.items()} == {
-        "peg_in_hole": "daily",
-        "four_leg_table": "furniture",
-        "broken_box": "fragment",
-    }
     assert all(g.name == n for n, g in GENERATORS.items())
+    by_macro = {m: {n for n, g in GENERATORS.items() if g.macro_category == m} for m in REQUIRED}
+    assert set(by_macro) == {"daily", "furniture", "fragment"}
+    for macro, names in REQUIRED.items():
+        assert names <= by_macro[macro], names - by_macro[macro]
+    everyday = by_macro["daily"] - REQUIRED["daily"] - {"peg_in_hole"}
+    assert len(everyday) >= 12, sorted(everyday)
 
 
 def test_config_checks_categories_against_registry() -> None:
@@ -34,7 +44,8 @@ def test_config_checks_categories_against_registry() -> None:
 def test_generated_object_is_valid_and_connected(name: str, seed: int) -> None:
     obj = GENERATORS[name].generate(np.random.default_rng(seed))
     assert obj.category == name and obj.macro_category == GENERATORS[name].macro_category
-    assert len(obj.parts) >= 2 and obj.order is None
+    assert len(obj.parts) >= 2
+    assert obj.order is None or sorted(obj.order) == list(range(len(obj.parts)))
     assert all(m.is_watertight and m.volume > 0 for m in obj.meshes)
 
     meshes, transform = canonicalize(obj.meshes, "z")

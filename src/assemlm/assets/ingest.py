@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,14 +70,22 @@ class Repair(_Row):
     repair: str
 
 
+class SkippedSource(_Row):
+    source: str
+    path: str
+    reason: str
+
+
 class IngestReport(BaseModel):
-    """Everything one ingestion accepted, rejected and repaired, in processing order."""
+    """Everything one ingestion accepted, rejected and repaired, in processing order, and the
+    optional sources it skipped."""
 
     model_config = ConfigDict(extra="forbid")
 
     accepted: list[AcceptedObject] = []
     rejected: list[Rejection] = []
     repairs: list[Repair] = []
+    skipped_sources: list[SkippedSource] = []
 
     def summary(self) -> dict:
         """Small numbers for a DVC metrics JSON."""
@@ -90,6 +99,7 @@ class IngestReport(BaseModel):
             "objects_rejected": len(self.rejected),
             "parts": sum(a.n_parts for a in self.accepted),
             "repairs": len(self.repairs),
+            "sources_skipped": len(self.skipped_sources),
             "per_category": dict(sorted(per_category.items())),
         }
 
@@ -115,6 +125,11 @@ class IngestReport(BaseModel):
             "",
             *_table(["source", "object", "file", "reason"],
                     [[r.source, r.object_id, r.file, r.reason] for r in self.rejected]),
+            "",
+            "## Skipped sources",
+            "",
+            *_table(["source", "path", "reason"],
+                    [[r.source, r.path, r.reason] for r in self.skipped_sources]),
             "",
             "## Repairs",
             "",
@@ -165,17 +180,26 @@ class SourceInput:
         return str(self.ref.path)
 
 
-def source_inputs(params: Params, workdir: Path) -> Iterator[SourceInput]:
-    """The procedural objects, then every configured file-based source's, in order."""
+def source_inputs(params: Params, workdir: Path, report: IngestReport) -> list[SourceInput]:
+    """The procedural objects, then every configured file-based source's, in order. A missing
+    optional source (``required: false``) is recorded in ``report`` and skipped; a missing or
+    unusable required one raises the adapter's error."""
+    items: list[SourceInput] = []
     if params.assets.procedural.categories:
         procedural = ADAPTERS["procedural"]
         for ref in procedural.discover(workdir, params.assets.procedural, params.seed):
-            yield SourceInput("procedural", procedural, params.assets.procedural, ref)
+            items.append(SourceInput("procedural", procedural, params.assets.procedural, ref))
     for cfg in params.assets.sources:
+        root = workdir / cfg.path
+        if not root.exists() and not cfg.required:
+            report.skipped_sources.append(
+                SkippedSource(source=cfg.source_name, path=str(root), reason="path does not exist (required: false)"))
+            continue
         adapter = ADAPTERS[cfg.adapter]
         options = adapter.options(cfg.options)
-        for ref in adapter.discover(workdir / cfg.path, options, params.seed):
-            yield SourceInput(cfg.source_name, adapter, options, ref)
+        for ref in adapter.discover(root, options, params.seed):
+            items.append(SourceInput(cfg.source_name, adapter, options, ref))
+    return items
 
 
 # ----------------------------------------------------------------------------- one object
@@ -238,30 +262,56 @@ def remove_stale_objects(out_dir: Path, keep: set[Path]) -> None:
 
 
 # ----------------------------------------------------------------------------- all
+@dataclass(frozen=True)
+class _Outcome:
+    """What one object's ingestion gave: a stored row and its changes, or a rejection reason."""
+
+    row: AcceptedObject | None
+    repairs: list[str]
+    reason: str | None
+
+
+def _ingest_task(args: tuple[SourceInput, Params, Path]) -> _Outcome:
+    item, params, out_dir = args
+    try:
+        row, repairs = ingest_one(item, params, out_dir)
+    except Exception as exc:  # one bad object never stops the others
+        reason = str(exc) if isinstance(exc, _Rejected) else f"{type(exc).__name__}: {exc}"
+        return _Outcome(None, [], reason)
+    return _Outcome(row, repairs, None)
+
+
+def _outcomes(tasks: list[tuple[SourceInput, Params, Path]], workers: int) -> Iterator[_Outcome]:
+    """Outcomes in task order, from ``workers`` processes (in this process when 1)."""
+    if workers == 1:
+        yield from map(_ingest_task, tasks)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        yield from pool.map(_ingest_task, tasks, chunksize=4)
+
+
 def ingest(params: Params, out_dir: Path, progress: bool = True, workdir: Path | None = None) -> IngestReport:
     """Ingest every source of ``params.assets`` (source paths relative to ``workdir``, default
-    the cwd) into the store at ``out_dir`` and write the report there. One failing object is
-    recorded as a rejection and never stops the others."""
+    the cwd) into the store at ``out_dir`` with ``assets.workers`` processes, and write the
+    report there. One failing object is recorded as a rejection and never stops the others;
+    the store and the report do not depend on the number of workers."""
     out_dir = Path(out_dir)
     workdir = Path(workdir) if workdir is not None else Path.cwd()
     report = IngestReport()
     written: set[Path] = set()
-    items = list(source_inputs(params, workdir))
+    items = source_inputs(params, workdir, report)
+    tasks = [(item, params, out_dir) for item in items]
     with Progress(disable=not progress) as bar:
         task = bar.add_task("ingest assets", total=len(items))
-        for item in items:
-            bar.update(task, description=f"ingest {item.object_id}")
-            try:
-                row, repairs = ingest_one(item, params, out_dir)
-            except Exception as exc:  # one bad object never stops the others
-                reason = str(exc) if isinstance(exc, _Rejected) else f"{type(exc).__name__}: {exc}"
+        for item, outcome in zip(items, _outcomes(tasks, params.assets.workers)):
+            if outcome.row is None:
                 report.rejected.append(Rejection(
                     source=item.source, object_id=item.object_id, category=item.category,
-                    file=item.file, reason=reason))
+                    file=item.file, reason=outcome.reason))
             else:
-                report.accepted.append(row)
+                report.accepted.append(outcome.row)
                 report.repairs += [
-                    Repair(source=item.source, object_id=item.object_id, repair=r) for r in repairs
+                    Repair(source=item.source, object_id=item.object_id, repair=r) for r in outcome.repairs
                 ]
                 written.add(out_dir / item.source / item.object_id)
             bar.advance(task)

@@ -32,6 +32,8 @@ def load_mesh(path: Path) -> trimesh.Trimesh:
         raise MeshReadError(f"{path}: unknown mesh format {suffix!r}; allowed: {', '.join(MESH_SUFFIXES)}")
     if not path.is_file():
         raise MeshReadError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise MeshReadError(f"{path}: empty file (0 bytes)")
     try:
         loaded = trimesh.load(path, process=False, force=None)
     except Exception as exc:  # trimesh raises many kinds for a broken file
@@ -48,7 +50,10 @@ def _as_mesh(loaded: object, path: Path) -> trimesh.Trimesh:
     if isinstance(loaded, trimesh.Scene):
         geometry = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geometry:
-            raise MeshReadError(f"{path}: the scene holds no triangle meshes")
+            raise MeshReadError(
+                f"{path}: the scene holds no triangle meshes (empty, truncated or not a "
+                f"{path.suffix[1:].upper()} file)"
+            )
         return trimesh.util.concatenate(geometry) if len(geometry) > 1 else geometry[0]
     raise MeshReadError(f"{path}: holds {type(loaded).__name__}, not a triangle mesh")
 

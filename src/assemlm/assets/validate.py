@@ -2,7 +2,8 @@
 
 - Part checks (any frame): at least 2 parts; no empty, non-finite or malformed mesh; no
   zero-area part. Safe repairs, each recorded: drop degenerate and duplicate faces, merge
-  duplicate vertices, drop unreferenced vertices. Repairs never move a vertex.
+  duplicate vertices, drop unreferenced vertices, make the winding consistent and closed
+  meshes outward-facing. Repairs never move a vertex.
 - Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame, the
   contact graph (min distance between surface samples < ``contact_tau``, canonical units)
   reaches every part from the base (the part with the lowest min z), and no two watertight
@@ -94,7 +95,24 @@ def repair_part(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, list[str]]:
     if not referenced.all():
         mesh.remove_unreferenced_vertices()
         repairs.append(f"removed {int((~referenced).sum())} unreferenced vertices")
+    repairs += _repair_orientation(mesh)
     return mesh, repairs
+
+
+def _repair_orientation(mesh: trimesh.Trimesh) -> list[str]:
+    """Make the face winding consistent (e.g. after dropping one copy of each face of a
+    double-sided mesh) and point a closed mesh's normals outwards, in place."""
+    repairs = []
+    if len(mesh.faces) and not mesh.is_winding_consistent:
+        before = mesh.faces.copy()
+        trimesh.repair.fix_winding(mesh)
+        flipped = int((mesh.faces != before).any(axis=1).sum())
+        if flipped:
+            repairs.append(f"flipped {flipped} faces to a consistent winding")
+    if mesh.is_watertight and mesh.is_winding_consistent and mesh.volume < 0:
+        mesh.invert()
+        repairs.append("inverted all faces (normals pointed inwards)")
+    return repairs
 
 
 def check_parts(meshes: list[trimesh.Trimesh], names: list[str] | None = None) -> ValidationResult:
@@ -186,6 +204,8 @@ def overlap_fraction(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
     if not _boxes_overlap(a, b):
         return 0.0
     shared = trimesh.boolean.intersection([a, b], engine="manifold")
+    if len(shared.faces) == 0:
+        return 0.0
     smaller = min(abs(a.volume), abs(b.volume))
     return float(abs(shared.volume) / smaller) if smaller > 0 else 0.0
 

@@ -1,5 +1,6 @@
 """The procedural library as a source: ``assets.procedural`` names the categories and how many
-seeded instances of each; objects are built in metres, z up."""
+seeded instances of each; objects are built in metres, z up. Instance 0 of a generator with a
+reference object (``exact_first_instance``, e.g. the real-task sets) is that object."""
 
 from __future__ import annotations
 
@@ -33,11 +34,14 @@ class ProceduralAdapter(Adapter):
         for category in options.categories:
             path = Path(GENERATORS[category].source_file)
             for i in range(options.instances_per_category):
-                refs.append(ObjectRef(f"{category}_{i:05d}", category, path, instance_seed(seed, category, i)))
+                refs.append(ObjectRef(f"{category}_{i:05d}", category, path, (i, instance_seed(seed, category, i))))
         return refs
 
     def load(self, ref: ObjectRef, options: Any) -> RawObject:
-        obj = GENERATORS[ref.category].generate(np.random.default_rng(ref.key))
+        generator = GENERATORS[ref.category]
+        index, seed = ref.key
+        exact = index == 0 and generator.exact_first_instance
+        obj = generator.generate(None if exact else np.random.default_rng(seed))
         return RawObject(
             object_id=ref.object_id,
             category=obj.category,

@@ -57,15 +57,21 @@ class ProceduralGenerator:
     macro_category: MacroCategory
     build: BuildFn
     order: OrderFn | None = None
+    #: ``build(None)`` gives a fixed reference object (e.g. a real-task set at the paper's
+    #: dimensions), which instance 0 then is; other instances are drawn from their seeds.
+    exact_first_instance: bool = False
 
     @property
     def source_file(self) -> str:
         """The module defining ``build``, as a package-relative path (for reports)."""
         return self.build.__module__.replace(".", "/") + ".py"
 
-    def generate(self, rng: np.random.Generator) -> ProceduralObject:
-        """Build one object from ``rng``; raises :class:`GeneratorError` if a part is empty,
+    def generate(self, rng: np.random.Generator | None) -> ProceduralObject:
+        """Build one object from ``rng`` (``None``: the reference object, only where
+        ``exact_first_instance``); raises :class:`GeneratorError` if a part is empty,
         not watertight, or names repeat."""
+        if rng is None and not self.exact_first_instance:
+            raise GeneratorError(f"{self.name}: has no reference object; give a seeded rng")
         parts = self.build(rng)
         names = [name for name, _ in parts]
         if len(set(names)) != len(names):
