@@ -5,9 +5,21 @@ seed: 0
 
 assets:                     # `assemlm ingest`
   procedural:               # the procedural library (categories: [] for none)
-    categories: [peg_in_hole, four_leg_table, broken_box]
-    instances_per_category: 10
-  sources: []               # file-based sources: {adapter, path (under data/raw/), source, options}
+    categories: [
+      # daily objects (incl. the four real-task sets)
+      bottle_cap, build_blocks, coin_slot_box, cup_saucer, flower_vase, insert_flower,
+      insert_plug, kettle_lid, key_lock, nut_bolt, peg_in_hole, plate_rack, plug_socket,
+      postbox_letter, pot_lid, shape_sorter, store_cans, toaster_bread, usb_plug_port,
+      # furniture
+      bench, chair, desk, four_leg_table, shelf, storage_cabinet, table,
+      # fragments
+      broken_box, fragment_bowl, fragment_cookie, fragment_mirror, fragment_mug,
+      fragment_plate, fragment_ring, fragment_spoon, fragment_statue, fragment_teacup,
+      fragment_teapot, fragment_vase, fragment_wine_glass]
+    instances_per_category: 2
+  sources:                  # file-based sources: {adapter, path, source, options, required}
+    - adapter: furniture_bench    # the real FurnitureBench parts (wheel fetched from PyPI, sha256-checked)
+      path: .cache/furniture_bench
   contact_tau: 0.06         # contact distance, canonical units (DESIGN 3.3)
   workers: 2                # processes ingesting objects in parallel
 

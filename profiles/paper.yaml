@@ -3,7 +3,20 @@
 # or the Prefect deployment 'assemlm-pipeline/paper'.
 assets:
   procedural:
-    instances_per_category: 2000
+    instances_per_category: 800   # x 39 categories: about 31K objects
+  workers: 16
+  sources:
+    - adapter: furniture_bench
+      path: .cache/furniture_bench
+    - adapter: ikea_manual        # the zero-shot set: put data/parts/ of IKEA-Manuals-at-Work here
+      path: data/raw/ikea_manual
+      required: false
+    - adapter: partnet
+      path: data/raw/partnet
+      required: false
+    - adapter: breaking_bad
+      path: data/raw/breaking_bad
+      required: false
 bench:
   points: 1024
   test_fraction: 0.1

@@ -15,7 +15,9 @@ from assemlm.config import PROJECT_ROOT, write_overrides
 SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
 #: Settings that make the end-to-end workspace fast but keep every stage real.
 FAST_SETTINGS = {
+    "assets.procedural.categories": ["peg_in_hole", "four_leg_table", "broken_box"],
     "assets.procedural.instances_per_category": 3,
+    "assets.sources": [],
     "bench.points": 128,
     "bench.surface_samples": 2048,
     "bench.test_fraction": 0.5,

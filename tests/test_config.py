@@ -111,3 +111,9 @@ def test_write_overrides_keeps_comments(tmp_path: Path):
     assert "# N per cloud after FPS" in text
     params = load_params(path)
     assert (params.sft.lr, params.bench.points) == (1e-4, 128)
+
+
+def test_tiny_profile_ingests_every_registered_generator():
+    from assemlm.assets.procedural import GENERATORS
+
+    assert sorted(load_params(PARAMS).assets.procedural.categories) == sorted(GENERATORS)

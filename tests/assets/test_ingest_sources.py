@@ -63,7 +63,7 @@ def test_worker_count_does_not_change_the_store(tmp_path: Path):
 
     for workers in (1, 2):
         params = load_params(PROJECT_ROOT / "params.yaml", overrides={
-            "assets.procedural.categories": ["peg_in_hole", "four_leg_table"],
+            "assets.procedural.categories": ["peg_in_hole", "four_leg_table"], "assets.sources": [],
             "assets.procedural.instances_per_category": 3, "assets.workers": workers})
         ingest(params, tmp_path / f"w{workers}", progress=False, workdir=tmp_path)
     assert tree(tmp_path / "w1") == tree(tmp_path / "w2")

@@ -16,6 +16,8 @@ from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.geometry.perturb import apply_rigid, to_canonical
 
 SMALL = {
+    "assets.procedural.categories": ["peg_in_hole", "four_leg_table", "broken_box"],
+    "assets.sources": [],
     "assets.procedural.instances_per_category": 2,
     "bench.points": 64,
     "bench.surface_samples": 1024,
