@@ -6,9 +6,6 @@ name, so the registry does not depend on import order). See :mod:`.base` for the
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from assemlm.assets.adapters.base import (
     Adapter,
     AdapterError,
@@ -16,21 +13,19 @@ from assemlm.assets.adapters.base import (
     ObjectRef,
     RawObject,
 )
+from assemlm.registry import plugin_modules
 
 _NOT_ADAPTERS = {"base"}
 
 
 def _discover() -> dict[str, Adapter]:
     found: dict[str, Adapter] = {}
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name in _NOT_ADAPTERS or info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
+    for module in plugin_modules(__path__, __name__, _NOT_ADAPTERS):
         adapter = getattr(module, "ADAPTER", None)
         if adapter is None:
             continue
         if adapter.name in found:
-            raise RuntimeError(f"adapter {adapter.name!r} registered twice ({info.name})")
+            raise RuntimeError(f"adapter {adapter.name!r} registered twice ({module.__name__})")
         found[adapter.name] = adapter
     return found
 

@@ -9,24 +9,19 @@ such module is registered, sorted by module name; helper modules start with ``_`
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from assemlm.assets.procedural.base import (
     GeneratorError,
     ProceduralGenerator,
     ProceduralObject,
 )
+from assemlm.registry import plugin_modules
 
 _NOT_GENERATORS = {"base", "shapes"}
 
 
 def _discover() -> dict[str, ProceduralGenerator]:
     found: dict[str, ProceduralGenerator] = {}
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name in _NOT_GENERATORS or info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
+    for module in plugin_modules(__path__, __name__, _NOT_GENERATORS):
         generators = getattr(module, "GENERATORS", None) or (getattr(module, "GENERATOR", None),)
         for generator in generators:
             if generator is None:
