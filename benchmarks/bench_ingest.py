@@ -116,6 +116,14 @@ def timed_ingest(params: Any, adapter_names: list[str]) -> tuple[float, StepTime
     return wall, times, report
 
 
+def parallel_ingest(params: Any) -> float:
+    """Wall seconds of one uninstrumented ingestion with ``assets.workers`` processes."""
+    with tempfile.TemporaryDirectory(prefix="bench-ingest-") as tmp:
+        start = time.perf_counter()
+        ingest_module.ingest(params, Path(tmp) / "assets", progress=False, workdir=PROJECT_ROOT)
+        return time.perf_counter() - start
+
+
 def print_report(wall: float, times: StepTimes, report: Any, paper: Any) -> None:
     n = len(report.accepted) + len(report.rejected)
     print(f"ingest: {n} objects ({len(report.accepted)} accepted, {len(report.rejected)} rejected, "
@@ -135,7 +143,7 @@ def print_report(wall: float, times: StepTimes, report: Any, paper: Any) -> None
     serial = count * wall / n
     print(f"EXTRAPOLATION (not measured) to profiles/paper.yaml: {paper.assets.procedural.instances_per_category}"
           f" instances x {len(categories)} categories = {count} objects, assuming this run's mix and cost per object:")
-    print(f"    serial (as ingest runs today): {serial / 60:8.1f} min")
+    print(f"    serial:                        {serial / 60:8.1f} min")
     print(f"    {PAPER_WORKERS} workers, perfect scaling:  {serial / PAPER_WORKERS / 60:8.1f} min "
           f"({count / serial * PAPER_WORKERS:.1f} objects/s)")
 
@@ -148,11 +156,17 @@ def main() -> None:
     args = parser.parse_args()
     overrides = {"assets.procedural.categories": args.categories} if args.categories else None
     params = load_params(args.params, overrides=overrides)
+    serial_params = load_params(args.params, overrides=(overrides or {}) | {"assets.workers": 1})
     paper = load_params(args.params, profile="paper", overrides=overrides)
     adapters = ["procedural"] * bool(params.assets.procedural.categories) + [s.adapter for s in params.assets.sources]
-    runs = [timed_ingest(params, sorted(set(adapters))) for _ in range(max(1, args.repeats))]
-    print(f"fastest of {len(runs)} runs: " + ", ".join(f"{r[0]:.2f} s" for r in runs))
+    # the step timers wrap functions in this process, so the instrumented runs are serial
+    runs = [timed_ingest(serial_params, sorted(set(adapters))) for _ in range(max(1, args.repeats))]
+    print(f"fastest of {len(runs)} serial runs: " + ", ".join(f"{r[0]:.2f} s" for r in runs))
     print_report(*min(runs, key=lambda r: r[0]), paper)
+    serial = min(r[0] for r in runs)
+    parallel = min(parallel_ingest(params) for _ in range(max(1, args.repeats)))
+    print(f"measured with assets.workers = {params.assets.workers}: {parallel:.2f} s, "
+          f"{serial / parallel:.2f}x the serial run")
 
 
 if __name__ == "__main__":
