@@ -117,3 +117,18 @@ def test_tiny_profile_ingests_every_registered_generator():
     from assemlm.assets.procedural import GENERATORS
 
     assert sorted(load_params(PARAMS).assets.procedural.categories) == sorted(GENERATORS)
+
+
+def test_dvc_args_parse_back_to_the_profile_with_hydra(capsys):
+    """`dvc exp run -S` reads values in Hydra's override grammar: ours must parse back exactly."""
+    import shlex
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from assemlm.config import profile_overrides
+
+    assert cli.main(["params", "--profile", "paper", "--dvc-args"]) == 0
+    words = shlex.split(capsys.readouterr().out)
+    assert words[::2] == ["-S"] * (len(words) // 2)
+    parsed = {o.key_or_group: o.value() for o in OverridesParser.create().parse_overrides(words[1::2])}
+    assert parsed == profile_overrides("paper")

@@ -11,8 +11,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -33,6 +33,23 @@ def parse_override(text: str) -> tuple[str, object]:
     if not sep or not key:
         raise ParamsError(f"override {text!r}: expected key=value")
     return key.strip(), yaml.safe_load(value)
+
+
+def hydra_value(value: object) -> str:
+    """``value`` in the Hydra override grammar that ``dvc exp run -S`` parses."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(hydra_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{hydra_value(v)}" for k, v in value.items()) + "}"
+    raise ParamsError(f"cannot write {value!r} as a dvc -S override")
 
 
 def cmd_stages(args: argparse.Namespace) -> int:
@@ -74,7 +91,7 @@ def cmd_params(args: argparse.Namespace) -> int:
     params = load_params(args.params, profile=args.profile, overrides=overrides)
     if args.dvc_args:
         chosen = (profile_overrides(args.profile, Path(args.params).resolve().parent) if args.profile else {}) | overrides
-        print(" ".join(f"-S '{k}={json.dumps(v)}'" for k, v in chosen.items()))
+        print(" ".join(f"-S {shlex.quote(f'{k}={hydra_value(v)}')}" for k, v in chosen.items()))
     else:
         print(yaml.safe_dump(params.model_dump(mode="json"), sort_keys=False), end="")
         err.print(f"[green]valid[/green] ({len(flatten(params.model_dump()))} settings)")
