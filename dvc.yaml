@@ -31,7 +31,8 @@ stages:
     - src/assemlm/assets/store.py
     - src/assemlm/seeding.py
     outs:
-    - data/bench
+    - data/bench:
+        persist: true
     metrics:
     - metrics/generate.json:
         cache: false

@@ -33,6 +33,9 @@ class Stage:
     outs: tuple[str, ...]  # cached outputs (folders of shards)
     metrics: str  # a small JSON file, not cached
     plots: tuple[str, ...] = field(default=())
+    #: DVC keeps these outs before rerunning the stage (``persist``): the stage resumes or
+    #: clears them itself.
+    persist: bool = False
 
     def load(self) -> StageFunction:
         module, _, attr = self.function.partition(":")
@@ -63,6 +66,7 @@ STAGES: tuple[Stage, ...] = (
         ),
         outs=("data/bench",),
         metrics="metrics/generate.json",
+        persist=True,
     ),
     Stage(
         name="evaluate",
@@ -111,7 +115,7 @@ def dvc_yaml_text() -> str:
             "cmd": f"assemlm {s.name}",
             "params": list(s.params),
             "deps": list(s.deps),
-            "outs": list(s.outs),
+            "outs": [{o: {"persist": True}} for o in s.outs] if s.persist else list(s.outs),
             "metrics": [{s.metrics: {"cache": False}}],
         }
         if s.plots:

@@ -146,3 +146,54 @@ def test_huggingface_datasets_reads_the_shards(bench: Path):
     ds = datasets.load_dataset("parquet", data_files={"test": [str(p) for p in split_shards(bench, "test")]})
     assert ds["test"].num_rows == read_split(bench, "test").num_rows
     assert len(ds["test"][0]["moving_cloud"]) == 64
+
+
+def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_path: Path):
+    """A real SIGKILL after two finished shards, then a rerun: same bytes as one clean run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "resumed"
+    settings = json.dumps(SMALL | {"bench.workers": 1})
+    code = (
+        "import json, sys; from pathlib import Path\n"
+        "from assemlm.bench.generate import generate\n"
+        "from assemlm.config import PROJECT_ROOT, load_params\n"
+        "params = load_params(PROJECT_ROOT / 'params.yaml', overrides=json.loads(sys.argv[1]))\n"
+        "generate(params, Path(sys.argv[2]), Path(sys.argv[3]), progress=False)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code, settings, str(assets), str(out)])
+    progress = out / ".progress.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if len(json.loads(progress.read_text())["shards"]) >= 2:
+                break
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            pass
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "manifest.json").exists(), "the run finished before it could be killed"
+    finished = json.loads(progress.read_text())["shards"]
+    assert len(finished) >= 2
+
+    manifest = generate(small_params(), assets, out, progress=False)
+    assert not (out / ".progress.json").exists()
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in bench.iterdir())
+    for shard in bench.glob("*.parquet"):
+        assert shard.read_bytes() == (out / shard.name).read_bytes(), shard.name
+    assert manifest["content_hash"] == json.loads((bench / "manifest.json").read_text())["content_hash"]
+
+
+def test_changed_settings_do_not_reuse_interrupted_shards(assets: Path, tmp_path: Path):
+    out = tmp_path / "out"
+    generate(small_params(), assets, out, progress=False)
+    (out / "manifest.json").unlink()
+    (out / "stale-00000-of-00008.parquet").write_bytes(b"left over")
+    manifest = generate(small_params(seed=1), assets, out, progress=False)
+    assert not (out / "stale-00000-of-00008.parquet").exists()
+    assert {p.name for p in out.iterdir()} == {"manifest.json"} | {s["file"] for s in manifest["shards"]}

@@ -13,6 +13,7 @@ shards.
 from __future__ import annotations
 
 import hashlib
+import json
 import shutil
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
@@ -33,7 +34,7 @@ from assemlm.bench.shards import (
 )
 from assemlm.bench.splits import SPLITS, split_of
 from assemlm.config import Params, params_hash
-from assemlm.fileio import write_json_atomic
+from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry.perturb import apply_rigid, perturbation_for, pose_label
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.sampling import fps_points, sample_surface
@@ -42,8 +43,12 @@ from assemlm.seeding import stable_seed
 
 ASSETS_DIR = "data/assets"
 BENCH_DIR = "data/bench"
-#: The settings that decide the shards' bytes (recorded as the manifest's params hash).
-GENERATE_KEYS = ("seed", "assets.contact_tau", "bench", "pose")
+#: The settings that decide the shards' bytes (recorded as the manifest's params hash);
+#: not ``bench.workers``, which changes nothing in the output.
+GENERATE_KEYS = (
+    "seed", "assets.contact_tau", "bench.points", "bench.surface_samples", "bench.perturbation",
+    "bench.local", "bench.test_fraction", "bench.num_shards", "bench.manual_size", "pose",
+)
 
 
 @dataclass
@@ -149,50 +154,117 @@ def plan_shards(object_dirs: list[Path], params: Params) -> dict[str, list[list[
     return plan
 
 
+PROGRESS_FILE = ".progress.json"
+
+
+def _object_digest(object_dir: Path) -> str:
+    """sha256 over an object's files (record and meshes), for resume keys."""
+    h = hashlib.sha256()
+    for f in sorted(p for p in object_dir.iterdir() if p.is_file()):
+        h.update(f"{f.name}:{file_sha256(f)}\n".encode())
+    return h.hexdigest()
+
+
+def shard_key(params_digest: str, split: str, index: int, objects: list[Path]) -> str:
+    """What a shard's bytes depend on: the settings, its place and its objects' content."""
+    h = hashlib.sha256(f"{params_digest}|{split}|{index}".encode())
+    for d in objects:
+        h.update(f"|{d.parent.name}/{d.name}:{_object_digest(d)}".encode())
+    return h.hexdigest()
+
+
+def _shard(split: str, index: int, count: int, objects: list[Path], params: Params, pool, out_dir: Path) -> dict[str, Any]:
+    """Generate and write one shard; returns its manifest entry (``file`` None when empty)."""
+    rows: list[dict[str, Any]] = []
+    out_of_range, invalid = 0, []
+    for steps in pool.map(_object_steps_task, [(d, params) for d in objects]):
+        out_of_range += steps.out_of_range
+        if steps.invalid_reason:
+            invalid.append({"object": steps.key, "reason": steps.invalid_reason})
+        rows.extend(steps.rows)
+    counts = Counter()
+    for row in rows:
+        counts.update(["steps", f"category/{row['category']}", f"macro/{row['macro_category']}"])
+    counts["objects"] = len({r["object_id"] for r in rows})
+    entry = {"file": None, "split": split, "rows": len(rows), "sha256": None, "counts": dict(counts),
+             "label_out_of_range": out_of_range, "invalid_objects": invalid}
+    if rows:  # fewer objects than shards: no empty files (readers reject them)
+        entry["file"] = shard_name(split, index, count)
+        entry["sha256"] = write_table_atomic(rows_to_table(rows), out_dir / entry["file"])
+    return entry
+
+
+def _resumable(out_dir: Path, params_digest: str) -> dict[str, dict[str, Any]]:
+    """Finished shards of an interrupted run with the same settings, by shard key (files
+    checked against their recorded sha256); anything else in ``out_dir`` is cleared."""
+    progress = out_dir / PROGRESS_FILE
+    done: dict[str, dict[str, Any]] = {}
+    if progress.is_file():
+        try:
+            state = json.loads(progress.read_text())
+        except json.JSONDecodeError:
+            state = {}
+        if state.get("params_hash") == params_digest:
+            for key, entry in state.get("shards", {}).items():
+                path = out_dir / entry["file"] if entry["file"] else None
+                if path is None or (path.is_file() and file_sha256(path) == entry["sha256"]):
+                    done[key] = entry
+    keep = {PROGRESS_FILE} | {e["file"] for e in done.values() if e["file"]}
+    if out_dir.exists():
+        for child in out_dir.iterdir():
+            if child.name not in keep:
+                shutil.rmtree(child) if child.is_dir() else child.unlink()
+    return done
+
+
 def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = True) -> dict[str, Any]:
-    """Write all shards and ``manifest.json`` into ``out_dir``; returns the manifest."""
+    """Write all shards and ``manifest.json`` into ``out_dir``; returns the manifest.
+
+    Resumable: after each shard, ``.progress.json`` records it; a rerun with the same settings
+    and assets keeps the finished shards and produces the same bytes as an uninterrupted run.
+    """
     object_dirs = iter_object_dirs(assets_dir)
     if not object_dirs:
         raise FileNotFoundError(f"{assets_dir}: no objects in the asset store (run `assemlm ingest`)")
     plan = plan_shards(object_dirs, params)
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True)
-    shards_info: list[dict[str, Any]] = []
-    counts: dict[str, Counter] = {}
-    out_of_range = 0
-    invalid: list[dict[str, str]] = []
-    total_objects = sum(len(o) for shards in plan.values() for o in shards)
+    digest = params_hash(params, GENERATE_KEYS)
+    done = _resumable(out_dir, digest)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    entries: dict[str, dict[str, Any]] = {}
+    total = sum(len(shards) for shards in plan.values())
     with ProcessPoolExecutor(max_workers=params.bench.workers) as pool, Progress(disable=not progress) as bar:
-        task = bar.add_task("generate: objects", total=total_objects)
+        task = bar.add_task("generate: shards", total=total)
         for split, shards in plan.items():
-            counts[split] = Counter()
-            for index, shard_objects in enumerate(shards):
-                rows: list[dict[str, Any]] = []
-                for steps in pool.map(_object_steps_task, [(d, params) for d in shard_objects]):
-                    bar.advance(task)
-                    out_of_range += steps.out_of_range
-                    if steps.invalid_reason:
-                        invalid.append({"object": steps.key, "reason": steps.invalid_reason})
-                    rows.extend(steps.rows)
-                if not rows:  # fewer objects than shards: no empty files (readers reject them)
-                    continue
-                name = shard_name(split, index, len(shards))
-                digest = write_table_atomic(rows_to_table(rows), out_dir / name)
-                shards_info.append({"file": name, "split": split, "rows": len(rows), "sha256": digest})
-                for row in rows:
-                    counts[split].update(["steps", f"category/{row['category']}", f"macro/{row['macro_category']}"])
-                counts[split]["objects"] += len({r["object_id"] for r in rows})
-    manifest = {
-        "schema_version": SCHEMA_VERSION,
-        "params_hash": params_hash(params, GENERATE_KEYS),
-        "content_hash": _content_hash(shards_info),
-        "counts": {split: dict(sorted(c.items())) for split, c in counts.items()},
-        "rejected": {"label_out_of_range": out_of_range, "invalid_objects": invalid},
-        "shards": shards_info,
-    }
+            for index, objects in enumerate(shards):
+                key = shard_key(digest, split, index, objects)
+                entries[key] = done.get(key) or _shard(split, index, len(shards), objects, params, pool, out_dir)
+                write_json_atomic(out_dir / PROGRESS_FILE, {"params_hash": digest, "shards": entries})
+                bar.advance(task)
+    manifest = _manifest(list(entries.values()), digest)
     write_json_atomic(out_dir / "manifest.json", manifest)
+    planned = {"manifest.json"} | {s["file"] for s in manifest["shards"]}
+    for child in out_dir.iterdir():  # the progress file, and shards an interrupted run left
+        if child.name not in planned:
+            shutil.rmtree(child) if child.is_dir() else child.unlink()
     return manifest
+
+
+def _manifest(entries: list[dict[str, Any]], digest: str) -> dict[str, Any]:
+    counts: dict[str, Counter] = {}
+    for e in entries:
+        counts.setdefault(e["split"], Counter()).update(e["counts"])
+    written = [e for e in entries if e["file"]]
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "params_hash": digest,
+        "content_hash": _content_hash(written),
+        "counts": {split: dict(sorted(c.items())) for split, c in counts.items()},
+        "rejected": {
+            "label_out_of_range": sum(e["label_out_of_range"] for e in entries),
+            "invalid_objects": [o for e in entries for o in e["invalid_objects"]],
+        },
+        "shards": [{k: e[k] for k in ("file", "split", "rows", "sha256")} for e in written],
+    }
 
 
 def _content_hash(shards_info: list[dict[str, Any]]) -> str:
