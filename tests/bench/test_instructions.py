@@ -1,0 +1,229 @@
+"""Instruction relations, templates, judge and rejection sampling on hand-built clouds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from assemlm.bench.instructions import (
+    Candidate,
+    StepGeometry,
+    compute_relations,
+    generate_candidates,
+    judge,
+    parse,
+    rejection_sample,
+    rejection_sample_detail,
+    spoken_name,
+    vague_candidates,
+)
+
+
+def box(lo, hi, n=12):
+    """Surface grid of an axis-aligned box (faces sampled on an n x n grid)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    u = np.linspace(0, 1, n)
+    a, b = np.meshgrid(u, u, indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    pts = []
+    for ax in range(3):
+        o = [i for i in range(3) if i != ax]
+        for v in (lo[ax], hi[ax]):
+            p = np.empty((a.size, 3))
+            p[:, ax] = v
+            p[:, o[0]] = lo[o[0]] + a * (hi[o[0]] - lo[o[0]])
+            p[:, o[1]] = lo[o[1]] + b * (hi[o[1]] - lo[o[1]])
+            pts.append(p)
+    return np.unique(np.concatenate(pts), axis=0)
+
+
+def tube(r, z0, z1, n=48, m=12):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    z = np.linspace(z0, z1, m)
+    tt, zz = np.meshgrid(t, z, indexing="ij")
+    return np.stack([r * np.cos(tt.ravel()), r * np.sin(tt.ravel()), zz.ravel()], axis=1)
+
+
+def disk_ring(r0, r1, z, n=48, m=4):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rr = np.linspace(r0, r1, m)
+    tt, r = np.meshgrid(t, rr, indexing="ij")
+    return np.stack([r.ravel() * np.cos(tt.ravel()), r.ravel() * np.sin(tt.ravel()),
+                     np.full(tt.size, z)], axis=1)
+
+
+def kinds(rels, target=None):
+    return {(r.kind, r.side) for r in rels if target is None or r.target_part == target}
+
+
+# ------------------------------------------------------------------ scenes
+
+@pytest.fixture
+def stacked():
+    """A lid box resting on a base box, plus a far-away post."""
+    base = box([-0.3, -0.3, 0.0], [0.3, 0.3, 0.3])
+    lid = box([-0.2, -0.2, 0.3], [0.2, 0.2, 0.45])
+    post = box([0.8, 0.8, 0.0], [0.9, 0.9, 0.2])
+    return StepGeometry("lid", lid, [("post", post), ("base", base)], "storage_box", "daily")
+
+
+@pytest.fixture
+def chair():
+    legs = []
+    for fb, y in (("front", -0.27), ("back", 0.27)):
+        for lr, x in (("left", -0.27), ("right", 0.27)):
+            legs.append((f"leg_{fb}_{lr}", box([x - 0.03, y - 0.03, 0.0], [x + 0.03, y + 0.03, 0.4], 8)))
+    seat = box([-0.3, -0.3, 0.4], [0.3, 0.3, 0.46])
+    return StepGeometry("seat", seat, legs, "chair", "furniture")
+
+
+@pytest.fixture
+def peg_socket():
+    """A plug (peg) pushed into the hole of a socket block."""
+    frame = np.concatenate([
+        box([-0.3, -0.3, 0.0], [-0.1, 0.3, 0.3]), box([0.1, -0.3, 0.0], [0.3, 0.3, 0.3]),
+        box([-0.1, -0.3, 0.0], [0.1, -0.1, 0.3]), box([-0.1, 0.1, 0.0], [0.1, 0.3, 0.3])])
+    peg = box([-0.08, -0.08, 0.05], [0.08, 0.08, 0.5])
+    return StepGeometry("plug", peg, [("socket", frame)], "plug_socket", "daily")
+
+
+@pytest.fixture
+def ring_post():
+    post = np.concatenate([tube(0.1, 0.0, 0.8), disk_ring(0.0, 0.1, 0.8)])
+    ring = np.concatenate([tube(0.13, 0.3, 0.4), tube(0.2, 0.3, 0.4),
+                           disk_ring(0.13, 0.2, 0.3), disk_ring(0.13, 0.2, 0.4)])
+    return StepGeometry("nut", ring, [("bolt", post)], "nut_bolt", "daily")
+
+
+@pytest.fixture
+def side_by_side():
+    tower = box([0.0, -0.2, 0.0], [0.4, 0.2, 0.5])
+    cube = box([-0.3, -0.15, 0.0], [-0.02, 0.15, 0.3])
+    return StepGeometry("cube", cube, [("tower", tower)], "toy_blocks", "daily")
+
+
+# ------------------------------------------------------------------ relations
+
+def test_on_top_of(stacked):
+    rels = compute_relations(stacked)
+    assert ("on_top_of", None) in kinds(rels, "base")
+    assert ("attached_to", None) in kinds(rels, "base")
+    assert kinds(rels, "post") == set()
+    assert not {k for k, _ in kinds(rels, "base")} & {"into", "around", "under", "beside"}
+    assert all(0.0 <= r.margin <= 1.0 for r in rels)
+
+
+def test_under_is_mirror(stacked):
+    g = StepGeometry("base", stacked.fixed[1][1], [("lid", stacked.moving)], "storage_box", "daily")
+    assert ("under", None) in kinds(compute_relations(g), "lid")
+
+
+def test_into(peg_socket):
+    ks = kinds(compute_relations(peg_socket), "socket")
+    assert ("into", None) in ks and ("on_top_of", None) not in ks
+
+
+def test_around(ring_post):
+    ks = kinds(compute_relations(ring_post), "bolt")
+    assert ("around", None) in ks and ("into", None) not in ks
+
+
+def test_sides(side_by_side):
+    assert ("beside", "left") in kinds(compute_relations(side_by_side), "tower")
+    mirrored = side_by_side.moving * [-1, 1, 1]
+    tower = side_by_side.fixed[0][1] * [-1, 1, 1]
+    g = StepGeometry("cube", mirrored, [("tower", tower)], "toy_blocks", "daily")
+    assert ("beside", "right") in kinds(compute_relations(g))
+    # front is -y: swap x and y
+    front = side_by_side.moving[:, [1, 0, 2]]
+    tower_y = side_by_side.fixed[0][1][:, [1, 0, 2]]
+    g = StepGeometry("cube", front, [("tower", tower_y)], "toy_blocks", "daily")
+    ks = kinds(compute_relations(g))
+    assert ("beside", "front") in ks and ("in_front_of", None) in ks
+
+
+def test_chair_seat_on_each_leg(chair):
+    rels = compute_relations(chair)
+    for name in chair.fixed_names:
+        assert ("on_top_of", None) in kinds(rels, name)
+
+
+# ------------------------------------------------------------------ generation
+
+def test_precise_candidates_name_both_parts(stacked):
+    cands = [c for c in generate_candidates(stacked) if c.family != "weak"]
+    fams = {c.family for c in cands}
+    assert {"imperative", "descriptive", "goal"} <= fams
+    assert all("lid" in c.text and "base" in c.text and "post" not in c.text for c in cands)
+    assert any("on top of" in c.text for c in cands)
+    assert all(judge(c, stacked) >= 0.5 for c in cands)
+
+
+def test_spoken_name():
+    assert spoken_name("leg_front_left") == "front left leg"
+    assert spoken_name("piece_3") == "piece 3"
+
+
+def test_parse(chair):
+    c = parse("Attach the seat so that it rests on top of the four legs.", chair)
+    assert c.kind == "on_top_of" and c.target.plural and c.target.count == 4
+    assert "seat" in c.moving.tokens
+
+
+# ------------------------------------------------------------------ judge
+
+def test_judge_true_and_planted_false(stacked, peg_socket, ring_post, side_by_side):
+    assert judge("Place the lid on top of the base.", stacked) >= 0.5
+    assert judge("The lid goes under the base.", stacked) == 0.0  # wrong relation
+    assert judge("Place the lid on top of the post.", stacked) == 0.0  # wrong part
+    assert judge("Place the base on top of the lid.", stacked) == 0.0  # wrong moving part
+    assert judge("Insert the plug into the socket.", peg_socket) >= 0.5
+    assert judge("Place the plug on top of the socket.", peg_socket) == 0.0
+    assert judge("Fit the nut around the bolt.", ring_post) >= 0.5
+    assert judge("Insert the nut into the bolt.", ring_post) == 0.0
+    assert judge("Place the cube to the left of the tower.", side_by_side) >= 0.5
+    assert judge("Place the cube to the right of the tower.", side_by_side) == 0.0  # wrong side
+    assert judge("Place the cube behind the tower.", side_by_side) == 0.0
+
+
+def test_judge_ambiguity(chair, stacked):
+    assert judge("Place the seat on top of the leg.", chair) < 0.5  # four legs
+    assert judge("Place the seat on top of the front left leg.", chair) >= 0.5
+    assert judge("Place the seat on top of the four legs.", chair) >= 0.5
+    assert judge("Place the seat on top of the three legs.", chair) == 0.0
+    assert judge("Attach it.", stacked) < 0.5
+    assert judge("Place it on top of the base.", stacked) < 0.5
+    assert judge("Put the lid down.", stacked) < 0.5  # no relation
+
+
+# ------------------------------------------------------------------ rejection sampling
+
+@pytest.mark.parametrize("scene", ["stacked", "chair", "peg_socket", "ring_post", "side_by_side"])
+def test_rejection_sampling(scene, request):
+    g = request.getfixturevalue(scene)
+    a = rejection_sample(g, np.random.default_rng(7), 24)
+    b = rejection_sample(g, np.random.default_rng(7), 24)
+    assert a == b
+    text, score, n_rej = a
+    assert text is not None and score >= 0.5 and judge(text, g) == pytest.approx(score)
+    detail = rejection_sample_detail(g, np.random.default_rng(7), 24)
+    assert n_rej == sum(s < 0.5 for _, s in detail.scored) == detail.n_rejected
+    assert n_rej > 0  # weak family got drawn and rejected
+    assert spoken_name(g.moving_name) in text
+
+
+def test_vague(chair, peg_socket, stacked):
+    for g, cat in ((chair, "chair"), (stacked, "storage box")):
+        vs = vague_candidates(g)
+        assert vs and all(cat in c.text for c in vs)
+        assert all(judge(c, g) >= 0.5 for c in vs)
+        for c in vs:  # no part-level relation claimed
+            assert not parse(c.text, g).target.tokens
+    vs = [c.text for c in vague_candidates(peg_socket)]
+    assert "Put the plug into the socket." in vs
+    assert judge(Candidate("Put the plug on top of the socket.", "vague"), peg_socket) == 0.0
+    assert judge(Candidate("Assemble the next part.", "vague"), chair) < 0.5
+    frag = StepGeometry("piece_1", stacked.moving, [("piece_0", stacked.fixed[1][1])],
+                        "fragment_mug", "fragment")
+    text, score, _ = rejection_sample(frag, np.random.default_rng(0), 6, kind="vague")
+    assert "mug" in text and score >= 0.5
