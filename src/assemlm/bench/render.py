@@ -268,16 +268,16 @@ def _normals_from_depth(r: StateRender) -> np.ndarray:
     differences of the unprojected points; meaningless on the background)."""
     size = r.size
     tan_half = math.tan(math.radians(r.camera.fov_deg) / 2.0)
-    centres = (np.arange(size) + 0.5) / size * 2.0 - 1.0
-    z = np.where(np.isfinite(r.depth), r.depth, 0.0).astype(np.float64)
-    x = centres[None, :] * tan_half * z
-    y = -centres[:, None] * tan_half * z
+    centres = ((np.arange(size) + 0.5) / size * 2.0 - 1.0).astype(np.float32)
+    z = np.where(np.isfinite(r.depth), r.depth, np.float32(0.0)).astype(np.float32)
+    x = centres[None, :] * np.float32(tan_half) * z
+    y = -centres[:, None] * np.float32(tan_half) * z
     points = np.stack([x, y, -z], axis=-1)
     du = np.gradient(points, axis=1)
     dv = np.gradient(points, axis=0)
     normals = np.cross(dv, du)
     norm = np.linalg.norm(normals, axis=-1, keepdims=True)
-    return normals / np.maximum(norm, 1e-12)
+    return normals / np.maximum(norm, np.float32(1e-12))
 
 
 def _shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
@@ -294,7 +294,7 @@ def feature_lines(r: StateRender) -> np.ndarray:
     """Boolean line mask (size x size): silhouettes and part boundaries (segmentation
     changes, drawn on the nearer side), depth jumps inside a part and creases (depth-buffer
     normals of the pixels either side more than ``CREASE_DEG`` apart)."""
-    seg, depth = r.segmentation, r.depth.astype(np.float64)
+    seg, depth = r.segmentation, r.depth
     foreground = seg >= 0
     size = r.size
     footprint = 2.0 * math.tan(math.radians(r.camera.fov_deg) / 2.0) / size

@@ -1,0 +1,149 @@
+"""Manual renderer: styles, highlight, occlusion, camera framing, sizes, determinism."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from assemlm.bench import render as R
+
+
+def _box(extents, centre) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=extents, transform=trimesh.transformations.translation_matrix(centre))
+
+
+@pytest.fixture(scope="module")
+def meshes() -> list[trimesh.Trimesh]:
+    """A tiny table in the canonical frame: longest side 1, centred, on the ground."""
+    return [
+        _box((1.0, 0.6, 0.06), (0.0, 0.0, 0.47)),  # top
+        _box((0.08, 0.08, 0.44), (-0.4, -0.22, 0.22)),  # legs
+        _box((0.08, 0.08, 0.44), (0.4, -0.22, 0.22)),
+        _box((0.08, 0.08, 0.44), (-0.4, 0.22, 0.22)),
+        _box((0.3, 0.3, 0.2), (0.0, 0.0, 0.60)),  # a block on top
+    ]
+
+
+@pytest.fixture(scope="module")
+def camera(meshes):
+    return R.camera_for(meshes)
+
+
+@pytest.fixture(scope="module")
+def states(meshes, camera):
+    order = list(range(len(meshes)))
+    return [R.render_state(meshes, order[:k], order[k - 1], camera, 96) for k in range(1, len(order) + 1)]
+
+
+def test_lineart_is_black_on_white(states):
+    for r in states:
+        art = R.lineart(r)
+        assert art.shape == (r.size, r.size, 3) and art.dtype == np.uint8
+        assert (art[..., 0] == art[..., 1]).all() and (art[..., 1] == art[..., 2]).all()
+        assert np.isin(art, (0, 255)).mean() > 0.99
+        assert (art == 0).any()
+
+
+def test_freestyle_is_non_freestyle_plus_lines(states):
+    for r in states:
+        plain, lined, lines = R.non_freestyle(r), R.freestyle(r), R.feature_lines(r)
+        assert lines.any()
+        np.testing.assert_array_equal(lined[~lines], plain[~lines])
+        assert (lined[lines] == 0).all()
+        # No pure-black pixels at all without lines, in particular not on the silhouette.
+        assert not (plain == 0).all(axis=-1).any()
+        fg = r.segmentation >= 0
+        silhouette = fg & ~np.pad(fg, 1, constant_values=False)[2:, 1:-1]  # foreground above background
+        assert (lines & silhouette).sum() > 0.8 * silhouette.sum()
+        # Shaded parts: more than one grey level on the parts; white background.
+        assert len(np.unique(plain[fg].reshape(-1, 3), axis=0)) > 2
+        assert (plain[~fg] == 255).all()
+
+
+def test_lineart_lines_match_freestyle_lines(states):
+    r = states[-1]
+    assert ((R.lineart(r)[..., 0] == 0) == R.feature_lines(r)).all()
+    styles = R.all_styles(r)
+    np.testing.assert_array_equal(styles["freestyle"], R.freestyle(r))
+    np.testing.assert_array_equal(styles["lineart"], R.lineart(r))
+
+
+def test_new_part_is_highlighted(states):
+    # A new part may be hidden entirely (here the far leg under the top): skip those.
+    assert sum((r.segmentation == r.new_part).any() for r in states) >= len(states) - 1
+    for r in states:
+        plain = R.non_freestyle(r).astype(int)
+        new = r.segmentation == r.new_part
+        old = (r.segmentation >= 0) & ~new
+        if not new.any():
+            continue
+        chroma_new = plain[new, 0] - plain[new, 2]
+        assert (chroma_new > 60).all()  # orange: red well above blue
+        if old.any():
+            assert (np.abs(plain[old, 0] - plain[old, 2]) < 30).all()  # soft, near grey
+
+
+def test_later_state_covers_earlier(states):
+    for before, after in zip(states, states[1:]):
+        fg_before = before.segmentation >= 0
+        assert ((after.segmentation >= 0) | ~fg_before).all()
+        # Only the new part can take a pixel over; everything else is unchanged.
+        changed = after.segmentation != before.segmentation
+        assert (after.segmentation[changed] == after.new_part).all()
+        keep = ~changed & fg_before
+        np.testing.assert_allclose(after.depth[keep], before.depth[keep])
+        assert (after.depth <= before.depth).all()
+
+
+def test_camera_fixed_and_frames_object(meshes, camera, states):
+    assert all(r.camera == camera for r in states)
+    assert R.camera_for(meshes) == camera
+    # Three-quarter view from above.
+    eye, target = np.array(camera.eye), np.array(camera.target)
+    d = eye - target
+    elevation = np.degrees(np.arcsin(d[2] / np.linalg.norm(d)))
+    azimuth = np.degrees(np.arctan2(d[1], d[0]))
+    assert 25 <= elevation <= 35 and 35 <= azimuth <= 45
+    size = states[-1].size
+    for m in meshes:
+        uv = camera.project(m.vertices, size)
+        assert (uv >= 0).all() and (uv <= size).all()
+    # The projection agrees with the rendered pixels and leaves a margin.
+    full = states[-1].segmentation >= 0
+    rows, cols = np.nonzero(full)
+    uv = camera.project(np.concatenate([m.vertices for m in meshes]), size)
+    assert cols.min() >= np.floor(uv[:, 0].min()) - 1 and cols.max() <= np.ceil(uv[:, 0].max()) + 1
+    assert rows.min() >= np.floor(uv[:, 1].min()) - 1 and rows.max() <= np.ceil(uv[:, 1].max()) + 1
+    assert not (full[0].any() or full[-1].any() or full[:, 0].any() or full[:, -1].any())
+    assert full.mean() > 0.1  # framed, not tiny
+
+
+@pytest.mark.parametrize("size", [32, 64, 576])
+def test_size(meshes, camera, size):
+    r = R.render_state(meshes, [0, 1, 2], 2, camera, size)
+    assert r.rgb.shape == (size, size, 3) and r.segmentation.shape == (size, size)
+    assert r.depth.shape == (size, size)
+    for style in (R.freestyle, R.non_freestyle, R.lineart):
+        image = style(r)
+        assert image.shape == (size, size, 3) and image.dtype == np.uint8
+        decoded = np.asarray(Image.open(io.BytesIO(R.encode_png(image))).convert("RGB"))
+        np.testing.assert_array_equal(decoded, image)
+
+
+def test_deterministic(meshes, camera):
+    def pngs():
+        r = R.render_state(meshes, [0, 1, 4], 4, camera, 64)
+        return [R.encode_png(im) for im in R.all_styles(r).values()]
+
+    first = pngs()
+    R.render_state(meshes[:2], [0, 1], None, R.camera_for(meshes[:2]), 48)  # another object between
+    assert pngs() == first
+
+
+def test_new_part_must_be_present(meshes, camera):
+    with pytest.raises(ValueError):
+        R.render_state(meshes, [0, 1], 3, camera, 32)
