@@ -33,7 +33,17 @@ bench:                      # `assemlm generate`
   test_fraction: 0.2        # share of objects (by stable id hash) in the test split
   num_shards: 8             # per split; a multiple of 8
   manual_size: 64           # manual image side in px (paper: 576)
-  workers: 2                # processes for the per-object fan-out
+  workers: 2                # processes of the local pool for the per-shard fan-out
+  dask_address: null        # null: process pool | local: local Dask cluster | tcp://host:8786
+  instructions:
+    candidates: 8           # candidates drawn per step and kind (rejection sampling)
+    threshold: 0.5          # judge scores below this are rejected
+    llm:                    # optional OpenAI-compatible chat endpoint (off: url null)
+      url: null
+      model: null
+      api_key_env: OPENAI_API_KEY
+      candidates: 2
+      timeout_s: 30.0
 
 pose:
   translation_range: 1.0    # translation / range before the 201-bin tokenizer

@@ -106,6 +106,31 @@ class LocalPerturbationConfig(_Section):
     max_trans: float = Field(default=0.1, ge=0, le=1)
 
 
+class LLMConfig(_Section):
+    """An optional OpenAI-compatible chat endpoint that adds instruction candidates and
+    judges them; ``url: null`` (the default) keeps generation fully offline."""
+
+    url: str | None = Field(default=None, description="Base URL, e.g. http://127.0.0.1:8000/v1.")
+    model: str | None = None
+    api_key_env: str = Field(default="OPENAI_API_KEY", description="Env var with the key.")
+    candidates: int = Field(default=2, ge=1, le=32, description="Extra candidates per kind.")
+    timeout_s: float = Field(default=30.0, gt=0, le=600)
+
+    @model_validator(mode="after")
+    def _model_with_url(self) -> LLMConfig:
+        if self.url is not None and not self.model:
+            raise ValueError("llm.url is set but llm.model is not")
+        if self.url is not None and not self.url.startswith(("http://", "https://")):
+            raise ValueError(f"llm.url must start with http:// or https://, got {self.url!r}")
+        return self
+
+
+class InstructionsConfig(_Section):
+    candidates: int = Field(default=8, ge=1, le=256, description="Candidates drawn per kind.")
+    threshold: float = Field(default=0.5, gt=0, le=1, description="Judge scores below are rejected.")
+    llm: LLMConfig = LLMConfig()
+
+
 class BenchConfig(_Section):
     points: int = Field(default=256, ge=16, le=65_536, description="N points per cloud after FPS.")
     surface_samples: int = Field(default=10_240, ge=16, le=1_000_000)
@@ -114,7 +139,20 @@ class BenchConfig(_Section):
     test_fraction: float = Field(default=0.1, gt=0, lt=1)
     num_shards: int = Field(default=8, ge=8, le=65_536, description="A multiple of 8.")
     manual_size: int = Field(default=64, ge=32, le=2048, description="Manual image side (px).")
-    workers: int = Field(default=2, ge=1, le=512)
+    workers: int = Field(default=2, ge=1, le=512, description="Process-pool size (one machine).")
+    dask_address: str | None = Field(
+        default=None,
+        description="null: a local process pool of `workers`; 'local': a local Dask cluster of "
+        "`workers` processes; tcp://host:8786: an existing Dask scheduler (prefect-dask).",
+    )
+    instructions: InstructionsConfig = InstructionsConfig()
+
+    @field_validator("dask_address")
+    @classmethod
+    def _dask_address(cls, address: str | None) -> str | None:
+        if address is not None and address != "local" and "://" not in address:
+            raise ValueError(f"expected null, 'local' or a scheduler URL like tcp://host:8786, got {address!r}")
+        return address
 
     @field_validator("num_shards")
     @classmethod

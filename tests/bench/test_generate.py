@@ -11,7 +11,16 @@ import pytest
 from assemlm.assets.ingest import ingest
 from assemlm.assets.store import iter_object_dirs, read_object
 from assemlm.bench.generate import generate, part_clouds
-from assemlm.bench.shards import clouds, fixed_arrays, read_split, split_shards
+from assemlm.bench.instructions import category_words
+from assemlm.bench.shards import (
+    STYLES,
+    clouds,
+    fixed_arrays,
+    instruction_column,
+    manual_column,
+    read_split,
+    split_shards,
+)
 from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.geometry.perturb import apply_rigid, to_canonical
 
@@ -165,9 +174,14 @@ def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_p
         "params = load_params(PROJECT_ROOT / 'params.yaml', overrides=json.loads(sys.argv[1]))\n"
         "generate(params, Path(sys.argv[2]), Path(sys.argv[3]), progress=False)\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", code, settings, str(assets), str(out)])
+    from prefect.settings import get_current_settings
+
+    env = dict(os.environ, PREFECT_API_URL=str(get_current_settings().api.url))
+    # Its own session: the kill takes the shard workers with it, as a real crash would.
+    proc = subprocess.Popen([sys.executable, "-c", code, settings, str(assets), str(out)], env=env,
+                            start_new_session=True)
     progress = out / ".progress.json"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:
         try:
             if len(json.loads(progress.read_text())["shards"]) >= 2:
@@ -175,7 +189,7 @@ def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_p
         except (FileNotFoundError, json.JSONDecodeError, KeyError):
             pass
         time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)
+    os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (out / "manifest.json").exists(), "the run finished before it could be killed"
     finished = json.loads(progress.read_text())["shards"]
@@ -197,3 +211,75 @@ def test_changed_settings_do_not_reuse_interrupted_shards(assets: Path, tmp_path
     manifest = generate(small_params(seed=1), assets, out, progress=False)
     assert not (out / "stale-00000-of-00008.parquet").exists()
     assert {p.name for p in out.iterdir()} == {"manifest.json"} | {s["file"] for s in manifest["shards"]}
+
+
+def _steps_by_object(bench: Path) -> dict[str, list[dict]]:
+    by_object: dict[str, list[dict]] = {}
+    for row in all_rows(bench).to_pylist():
+        by_object.setdefault(f"{row['source']}/{row['object_id']}", []).append(row)
+    return {k: sorted(v, key=lambda r: r["step"]) for k, v in by_object.items()}
+
+
+def _png(data: bytes) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def test_after_of_a_step_is_the_before_of_the_next(bench: Path):
+    """One render per assembly state: after(k) and before(k + 1) are the same PNG bytes, in
+    every style; a step's after image differs from its before image (the new part shows)."""
+    pairs = 0
+    for steps in _steps_by_object(bench).values():
+        for style in STYLES:
+            for row, nxt in zip(steps, steps[1:]):
+                if nxt["step"] == row["step"] + 1:
+                    assert row[manual_column("after", style)] == nxt[manual_column("before", style)]
+                    pairs += 1
+            for row in steps:
+                assert row[manual_column("after", style)] != row[manual_column("before", style)]
+    assert pairs > 0
+
+
+def test_manual_images_have_the_three_styles(bench: Path):
+    """Lineart: black on white only; Non-Freestyle: shading, no black line pixels; Freestyle:
+    Non-Freestyle with the line pixels painted black. Sizes follow ``bench.manual_size``."""
+    size = small_params().bench.manual_size
+    for row in all_rows(bench).to_pylist():
+        for state in ("before", "after"):
+            free, plain, line = (_png(row[manual_column(state, s)]) for s in STYLES)
+            assert free.shape == plain.shape == line.shape == (size, size, 3)
+            assert set(np.unique(line)) <= {0, 255} and (line == 0).any()
+            assert not (plain == 0).all(axis=-1).any() and len(np.unique(plain)) > 3
+            black = (free == 0).all(axis=-1)
+            assert black.any()
+            assert np.array_equal(free[~black], plain[~black])
+
+
+def test_instructions_name_the_step_and_pass_the_judge(bench: Path):
+    threshold = small_params().bench.instructions.threshold
+    for row in all_rows(bench).to_pylist():
+        precise, vague = row[instruction_column("precise")], row[instruction_column("vague")]
+        heads = [t for t in row["moving_part_name"].split("_") if not t.isdigit()]
+        assert any(h in precise.lower() for h in heads), (precise, row["moving_part_name"])
+        assert all(w in vague.lower() for w in category_words(row["category"])), (vague, row["category"])
+        for kind in ("precise", "vague"):
+            assert row[f"{instruction_column(kind)}_score"] >= threshold
+            assert 0 <= row[f"{instruction_column(kind)}_rejected"] <= small_params().bench.instructions.candidates
+
+
+def test_dask_cluster_gives_the_same_shards_as_the_process_pool(assets: Path, bench: Path, tmp_path: Path):
+    """The fan-out on a 2-worker local Dask cluster (by its scheduler address in params)
+    writes the same bytes as the process pool."""
+    from distributed import LocalCluster
+
+    out = tmp_path / "dask"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        manifest = generate(small_params(**{"bench.dask_address": cluster.scheduler_address}), assets, out,
+                            progress=False)
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in bench.iterdir())
+    for shard in bench.glob("*.parquet"):
+        assert shard.read_bytes() == (out / shard.name).read_bytes(), shard.name
+    assert manifest["content_hash"] == json.loads((bench / "manifest.json").read_text())["content_hash"]

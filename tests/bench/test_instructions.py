@@ -18,23 +18,7 @@ from assemlm.bench.instructions import (
     vague_candidates,
 )
 
-
-def box(lo, hi, n=12):
-    """Surface grid of an axis-aligned box (faces sampled on an n x n grid)."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    u = np.linspace(0, 1, n)
-    a, b = np.meshgrid(u, u, indexing="ij")
-    a, b = a.ravel(), b.ravel()
-    pts = []
-    for ax in range(3):
-        o = [i for i in range(3) if i != ax]
-        for v in (lo[ax], hi[ax]):
-            p = np.empty((a.size, 3))
-            p[:, ax] = v
-            p[:, o[0]] = lo[o[0]] + a * (hi[o[0]] - lo[o[0]])
-            p[:, o[1]] = lo[o[1]] + b * (hi[o[1]] - lo[o[1]])
-            pts.append(p)
-    return np.unique(np.concatenate(pts), axis=0)
+from .scenes import box
 
 
 def tube(r, z0, z1, n=48, m=12):
@@ -227,3 +211,14 @@ def test_vague(chair, peg_socket, stacked):
                         "fragment_mug", "fragment")
     text, score, _ = rejection_sample(frag, np.random.default_rng(0), 6, kind="vague")
     assert "mug" in text and score >= 0.5
+
+
+def test_category_name_with_a_relation_word_is_not_a_claim():
+    """``peg_in_hole`` is spoken "peg in hole": its "in" must not read as an unverifiable
+    category-level "into" claim that sinks every vague candidate."""
+    block = np.random.default_rng(0).uniform([-0.5, -0.5, 0.0], [0.5, 0.5, 0.5], (400, 3))
+    peg = np.random.default_rng(1).uniform([-0.05, -0.05, 0.1], [0.05, 0.05, 0.7], (200, 3))
+    geometry = StepGeometry("peg", peg, [("block", block)], "peg_in_hole", "daily")
+    text, score, _ = rejection_sample(geometry, np.random.default_rng(0), kind="vague")
+    assert text is not None and "peg in hole" in text
+    assert score == 1.0

@@ -16,18 +16,28 @@ import hashlib
 import json
 import shutil
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from prefect import task
+from prefect.cache_policies import NO_CACHE
 from rich.progress import Progress
 
 from assemlm.assets.store import iter_object_dirs, read_object, read_record
+from assemlm.bench.fanout import describe_runner, run_tasks
+from assemlm.bench.instructions import StepGeometry, rejection_sample_detail
+from assemlm.bench.llm import client_from_config
 from assemlm.bench.order import assembly_order, check_explicit_order
+from assemlm.bench.render import all_styles, camera_for, encode_png, render_state
 from assemlm.bench.shards import (
+    INSTRUCTION_KINDS,
+    MANUAL_STATES,
     SCHEMA_VERSION,
+    STYLES,
+    instruction_column,
+    manual_column,
     rows_to_table,
     shard_name,
     write_table_atomic,
@@ -44,10 +54,10 @@ from assemlm.seeding import stable_seed
 ASSETS_DIR = "data/assets"
 BENCH_DIR = "data/bench"
 #: The settings that decide the shards' bytes (recorded as the manifest's params hash);
-#: not ``bench.workers``, which changes nothing in the output.
+#: not ``bench.workers`` nor ``bench.dask_address``, which change nothing in the output.
 GENERATE_KEYS = (
     "seed", "assets.contact_tau", "bench.points", "bench.surface_samples", "bench.perturbation",
-    "bench.local", "bench.test_fraction", "bench.num_shards", "bench.manual_size", "pose",
+    "bench.local", "bench.test_fraction", "bench.num_shards", "bench.manual_size", "bench.instructions", "pose",
 )
 
 
@@ -58,6 +68,7 @@ class ObjectSteps:
     key: str
     rows: list[dict[str, Any]] = field(default_factory=list)
     out_of_range: int = 0
+    no_instruction: int = 0
     invalid_reason: str | None = None
 
 
@@ -70,8 +81,37 @@ def part_clouds(meshes: list, params: Params, source: str, object_id: str) -> tu
     return dense, [fps_points(d, params.bench.points) for d in dense]
 
 
-def object_steps(object_dir: Path, params: Params) -> ObjectSteps:
-    """All steps of the object stored in ``object_dir``."""
+def manual_states(meshes: list, order: list[int], size: int) -> list[dict[str, bytes]]:
+    """PNG bytes per style of every assembly state of one object, from its fixed manual
+    camera: state s shows the parts ``order[:s + 1]`` with ``order[s]`` highlighted (state 0,
+    the base part alone, highlights nothing). Step k's manuals are states k - 1 and k."""
+    camera = camera_for(meshes)
+    states = []
+    for s in range(len(order)):
+        render = render_state(meshes, list(order[: s + 1]), order[s] if s else None, camera, size)
+        states.append({style: encode_png(image) for style, image in all_styles(render).items()})
+    return states
+
+
+def step_instructions(geometry: StepGeometry, params: Params, seed_parts: tuple, llm=None) -> dict[str, Any] | None:
+    """The precise and vague instruction columns of one step (text, judge score, rejected
+    candidates), or None when every candidate of a kind was rejected. ``llm``: the optional
+    chat endpoint's client (:func:`assemlm.bench.llm.client_from_config`), or None."""
+    cfg = params.bench.instructions
+    columns: dict[str, Any] = {}
+    for kind in INSTRUCTION_KINDS:
+        rng = np.random.default_rng(stable_seed(params.seed, *seed_parts, "instruction", kind))
+        result = rejection_sample_detail(geometry, rng, cfg.candidates, kind, cfg.threshold,
+                                         llm=llm, llm_candidates=cfg.llm.candidates)
+        if result.best is None:
+            return None
+        col = instruction_column(kind)
+        columns |= {col: result.best.text, f"{col}_score": result.score, f"{col}_rejected": result.n_rejected}
+    return columns
+
+
+def object_steps(object_dir: Path, params: Params, llm=None) -> ObjectSteps:
+    """All steps of the object stored in ``object_dir`` (``llm``: see :func:`step_instructions`)."""
     record, meshes = read_object(object_dir)
     key = f"{record.source}/{record.id}"
     result = ObjectSteps(key=key)
@@ -88,6 +128,7 @@ def object_steps(object_dir: Path, params: Params) -> ObjectSteps:
     split = split_of(record.source, record.id, params.bench.test_fraction, record.split)
     tokenizer = PoseTokenizer(params.pose.translation_range)
     names = [p.name for p in record.parts]
+    states = manual_states(meshes, order, params.bench.manual_size)
     n_steps = len(order) - 1
     for k in range(1, len(order)):
         fixed_parts = order[:k]
@@ -103,6 +144,18 @@ def object_steps(object_dir: Path, params: Params) -> ObjectSteps:
         if not tokenizer.in_range(pose9):
             result.out_of_range += 1
             continue
+        geometry = StepGeometry(
+            names[order[k]], moving, [(names[i], clouds[i]) for i in fixed_parts],
+            record.category, record.macro_category, tau=params.assets.contact_tau,
+        )
+        instructions = step_instructions(geometry, params, (record.source, record.id, k), llm)
+        if instructions is None:
+            result.no_instruction += 1
+            continue
+        manuals = {
+            manual_column(state, style): states[k - 1 if state == "before" else k][style]
+            for state in MANUAL_STATES for style in STYLES
+        }
         result.rows.append({
             "sample_id": f"{key}/{k:03d}",
             "object_id": record.id,
@@ -127,12 +180,10 @@ def object_steps(object_dir: Path, params: Params) -> ObjectSteps:
             "b_f": perturbation.b_f,
             "A_m": perturbation.A_m,
             "b_m": perturbation.b_m,
+            **manuals,
+            **instructions,
         })
     return result
-
-
-def _object_steps_task(args: tuple[Path, Params]) -> ObjectSteps:
-    return object_steps(*args)
 
 
 def plan_shards(object_dirs: list[Path], params: Params) -> dict[str, list[list[Path]]]:
@@ -173,12 +224,17 @@ def shard_key(params_digest: str, split: str, index: int, objects: list[Path]) -
     return h.hexdigest()
 
 
-def _shard(split: str, index: int, count: int, objects: list[Path], params: Params, pool, out_dir: Path) -> dict[str, Any]:
-    """Generate and write one shard; returns its manifest entry (``file`` None when empty)."""
+def write_shard(split: str, index: int, count: int, objects: list[Path], params: Params, out_dir: Path) -> dict[str, Any]:
+    """Generate the steps of ``objects`` and write them as shard ``index`` of ``count`` of
+    ``split`` (atomically); returns the shard's manifest entry (``file`` None when it has no
+    rows). One Prefect task of the fan-out (:mod:`assemlm.bench.fanout`)."""
     rows: list[dict[str, Any]] = []
-    out_of_range, invalid = 0, []
-    for steps in pool.map(_object_steps_task, [(d, params) for d in objects]):
-        out_of_range += steps.out_of_range
+    rejected = Counter()
+    invalid = []
+    llm = client_from_config(params.bench.instructions.llm)  # None unless an endpoint is set
+    for object_dir in objects:
+        steps = object_steps(object_dir, params, llm)
+        rejected.update(label_out_of_range=steps.out_of_range, no_instruction=steps.no_instruction)
         if steps.invalid_reason:
             invalid.append({"object": steps.key, "reason": steps.invalid_reason})
         rows.extend(steps.rows)
@@ -187,11 +243,18 @@ def _shard(split: str, index: int, count: int, objects: list[Path], params: Para
         counts.update(["steps", f"category/{row['category']}", f"macro/{row['macro_category']}"])
     counts["objects"] = len({r["object_id"] for r in rows})
     entry = {"file": None, "split": split, "rows": len(rows), "sha256": None, "counts": dict(counts),
-             "label_out_of_range": out_of_range, "invalid_objects": invalid}
+             "label_out_of_range": rejected["label_out_of_range"], "no_instruction": rejected["no_instruction"],
+             "invalid_objects": invalid}
     if rows:  # fewer objects than shards: no empty files (readers reject them)
         entry["file"] = shard_name(split, index, count)
         entry["sha256"] = write_table_atomic(rows_to_table(rows), out_dir / entry["file"])
     return entry
+
+
+#: The fan-out's task (module level, and ``write_shard`` keeps its name: worker processes
+#: import both by name).
+write_shard_task = task(write_shard, name="generate-shard", task_run_name="shard-{split}-{index}",
+                        cache_policy=NO_CACHE)
 
 
 def _resumable(out_dir: Path, params_digest: str) -> dict[str, dict[str, Any]]:
@@ -220,8 +283,10 @@ def _resumable(out_dir: Path, params_digest: str) -> dict[str, dict[str, Any]]:
 def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = True) -> dict[str, Any]:
     """Write all shards and ``manifest.json`` into ``out_dir``; returns the manifest.
 
-    Resumable: after each shard, ``.progress.json`` records it; a rerun with the same settings
-    and assets keeps the finished shards and produces the same bytes as an uninterrupted run.
+    One Prefect task per shard on the configured runner (:mod:`assemlm.bench.fanout`).
+    Resumable: as each shard finishes, ``.progress.json`` records it; a rerun with the same
+    settings and assets keeps the finished shards and produces the same bytes as an
+    uninterrupted run, whatever the runner and the order in which shards finished.
     """
     object_dirs = iter_object_dirs(assets_dir)
     if not object_dirs:
@@ -230,17 +295,25 @@ def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = T
     digest = params_hash(params, GENERATE_KEYS)
     done = _resumable(out_dir, digest)
     out_dir.mkdir(parents=True, exist_ok=True)
-    entries: dict[str, dict[str, Any]] = {}
-    total = sum(len(shards) for shards in plan.values())
-    with ProcessPoolExecutor(max_workers=params.bench.workers) as pool, Progress(disable=not progress) as bar:
-        task = bar.add_task("generate: shards", total=total)
-        for split, shards in plan.items():
-            for index, objects in enumerate(shards):
-                key = shard_key(digest, split, index, objects)
-                entries[key] = done.get(key) or _shard(split, index, len(shards), objects, params, pool, out_dir)
-                write_json_atomic(out_dir / PROGRESS_FILE, {"params_hash": digest, "shards": entries})
-                bar.advance(task)
-    manifest = _manifest(list(entries.values()), digest)
+    keys: list[str] = []  # plan order: the manifest's order, whatever the completion order
+    jobs: list[tuple[str, tuple]] = []
+    for split, shards in plan.items():
+        for index, objects in enumerate(shards):
+            key = shard_key(digest, split, index, objects)
+            keys.append(key)
+            if key not in done:
+                jobs.append((key, (split, index, len(shards), objects, params, out_dir)))
+    entries = dict(done)
+    with Progress(disable=not progress) as bar:
+        task = bar.add_task(f"generate: shards on a {describe_runner(params)}", total=len(keys), completed=len(done))
+
+        def record(key: str, entry: dict[str, Any]) -> None:
+            entries[key] = entry
+            write_json_atomic(out_dir / PROGRESS_FILE, {"params_hash": digest, "shards": entries})
+            bar.advance(task)
+
+        run_tasks(write_shard_task, jobs, params, record)
+    manifest = _manifest([entries[k] for k in keys], digest)
     write_json_atomic(out_dir / "manifest.json", manifest)
     planned = {"manifest.json"} | {s["file"] for s in manifest["shards"]}
     for child in out_dir.iterdir():  # the progress file, and shards an interrupted run left
@@ -261,6 +334,7 @@ def _manifest(entries: list[dict[str, Any]], digest: str) -> dict[str, Any]:
         "counts": {split: dict(sorted(c.items())) for split, c in counts.items()},
         "rejected": {
             "label_out_of_range": sum(e["label_out_of_range"] for e in entries),
+            "no_instruction": sum(e["no_instruction"] for e in entries),
             "invalid_objects": [o for e in entries for o in e["invalid_objects"]],
         },
         "shards": [{k: e[k] for k in ("file", "split", "rows", "sha256")} for e in written],
@@ -282,5 +356,6 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
         for split, c in manifest["counts"].items()
     }
     metrics["rejected_label_out_of_range"] = manifest["rejected"]["label_out_of_range"]
+    metrics["rejected_no_instruction"] = manifest["rejected"]["no_instruction"]
     metrics["rejected_objects"] = len(manifest["rejected"]["invalid_objects"])
     return metrics

@@ -50,8 +50,21 @@ Pipeline
    :func:`rejection_sample` draws candidates from the families with a ``numpy`` Generator,
    rejects those under ``threshold`` and keeps the best (same seed -> same output).
 
-Not built: the optional OpenAI-compatible chat endpoint (an LLM generator/judge) is left
-out on purpose; only the rule-based generator and judge exist.
+Optional LLM endpoint
+---------------------
+Off by default (``bench.instructions.llm.url: null``). With a
+:class:`assemlm.bench.llm.ChatClient` passed as ``llm=`` to :func:`rejection_sample` /
+:func:`rejection_sample_detail`, the OpenAI-compatible chat endpoint (a) proposes
+``llm_candidates`` extra candidates from the step's part names, category and *computed*
+relations, added to the pool as their own family ``llm`` (drawn like any other family), and
+(b) rates every drawn candidate; the final score is ``min(rule judge, llm score)`` so the
+geometry check can never be overridden (a rule score of 0 is final and the LLM is not
+asked; repeated draws of one text are rated once). Drawn LLM candidates are rejected and
+counted like the others. With the endpoint on, one seed for the endpoint is drawn from the
+``numpy`` Generator first (so the draws differ from an offline run, reproducibly). Endpoint
+failures raise :class:`assemlm.bench.llm.LLMError` (never a silent offline fallback). With
+``llm=None`` nothing network-related is imported or created and the outputs for a seed are
+exactly those of the offline sampler.
 """
 
 from __future__ import annotations
@@ -59,9 +72,13 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
+
+if TYPE_CHECKING:  # pragma: no cover
+    from assemlm.bench.llm import ChatClient
 
 TAU = 0.06  # contact distance, canonical units (DESIGN 3.3)
 EPS_Z = 0.015  # "strictly below the top" slack
@@ -413,7 +430,11 @@ def judge(candidate: Candidate | str, geometry: StepGeometry) -> float:
     if isinstance(candidate, str):
         candidate = Candidate(candidate)
     rels = geometry.relations
-    claim = parse(candidate.text, geometry)
+    text = candidate.text
+    if candidate.kind == "vague":
+        # The category's own name is not a claim ("peg in hole" holds no "into").
+        text = re.sub(rf"\b{re.escape(_category_spoken(geometry.category))}\b", "object", text, flags=re.I)
+    claim = parse(text, geometry)
     fixed = geometry.fixed_names
     all_names = [geometry.moving_name] + fixed
     if candidate.kind == "vague":
@@ -589,14 +610,22 @@ class SampleResult:
     score: float
     n_rejected: int
     scored: list[tuple[Candidate, float]] = field(default_factory=list)
+    # only with an LLM: its rating per (text, kind) asked (final score = min(rule, rating))
+    llm_scores: dict[tuple[str, str], float] = field(default_factory=dict)
 
 
 def rejection_sample_detail(geometry: StepGeometry, rng: np.random.Generator, n_candidates: int = 8,
-                            kind: str = "precise", threshold: float = THRESHOLD) -> SampleResult:
-    """Draw ``n_candidates``: a family uniformly (precise: the three families + weak), then a
-    candidate of that family uniformly; score, reject under ``threshold``, keep the best
-    (ties: the earliest drawn)."""
+                            kind: str = "precise", threshold: float = THRESHOLD, *,
+                            llm: ChatClient | None = None, llm_candidates: int = 2) -> SampleResult:
+    """Draw ``n_candidates``: a family uniformly (precise: the three families + weak, plus
+    ``llm`` when an endpoint is given), then a candidate of that family uniformly; score,
+    reject under ``threshold``, keep the best (ties: the earliest drawn). With ``llm`` the
+    score is ``min(judge, llm.score)`` (see the module docstring)."""
     pool = generate_candidates(geometry, kind)
+    seed = None
+    if llm is not None:
+        seed = int(rng.integers(2**31 - 1))
+        pool = pool + list(llm.propose(geometry, kind, llm_candidates, seed=seed))
     fams: dict[str, list[Candidate]] = {}
     for c in pool:
         fams.setdefault(c.family, []).append(c)
@@ -606,6 +635,11 @@ def rejection_sample_detail(geometry: StepGeometry, rng: np.random.Generator, n_
         fam = fams[names[int(rng.integers(len(names)))]]
         cand = fam[int(rng.integers(len(fam)))]
         s = judge(cand, geometry)
+        if llm is not None and s > 0.0:
+            key = (cand.text, cand.kind)
+            if key not in res.llm_scores:
+                res.llm_scores[key] = float(llm.score(cand.text, geometry, kind=cand.kind, seed=seed))
+            s = min(s, res.llm_scores[key])
         res.scored.append((cand, s))
         if s < threshold:
             res.n_rejected += 1
@@ -615,7 +649,10 @@ def rejection_sample_detail(geometry: StepGeometry, rng: np.random.Generator, n_
 
 
 def rejection_sample(geometry: StepGeometry, rng: np.random.Generator, n_candidates: int = 8,
-                     kind: str = "precise", threshold: float = THRESHOLD) -> tuple[str | None, float, int]:
+                     kind: str = "precise", threshold: float = THRESHOLD, *,
+                     llm: ChatClient | None = None,
+                     llm_candidates: int = 2) -> tuple[str | None, float, int]:
     """(best instruction text or None when all were rejected, its score, number rejected)."""
-    r = rejection_sample_detail(geometry, rng, n_candidates, kind, threshold)
+    r = rejection_sample_detail(geometry, rng, n_candidates, kind, threshold,
+                                llm=llm, llm_candidates=llm_candidates)
     return (r.best.text if r.best else None), r.score, r.n_rejected

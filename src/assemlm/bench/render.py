@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -198,14 +199,15 @@ class _Renderer:
         return self.shapes[key]
 
 
-_RENDERER: _Renderer | None = None
+_LOCAL = threading.local()
 
 
 def _renderer() -> _Renderer:
-    global _RENDERER
-    if _RENDERER is None:
-        _RENDERER = _Renderer()
-    return _RENDERER
+    """This thread's renderer (pybullet clients are not shared across threads: a Dask worker
+    may run several tasks at once)."""
+    if getattr(_LOCAL, "renderer", None) is None:
+        _LOCAL.renderer = _Renderer()
+    return _LOCAL.renderer
 
 
 def render_state(

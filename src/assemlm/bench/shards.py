@@ -2,7 +2,10 @@
 
 A shard is ``<split>-<index:05d>-of-<count:05d>.parquet`` (the naming Hugging Face
 ``datasets`` maps to splits). One row per assembly step; clouds are float32 (N, 3) as the
-model sees them; the label and the four perturbation terms are float64.
+model sees them; the label and the four perturbation terms are float64. Manual images are
+PNG bytes, before and after the step in each of :data:`STYLES` (after(i) is byte-identical
+to before(i + 1): one render per assembly state); instructions are text with the judge's
+score and the number of candidates rejected.
 """
 
 from __future__ import annotations
@@ -16,8 +19,43 @@ import pyarrow.parquet as pq
 
 from assemlm.fileio import file_sha256, temporary_sibling
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 _CLOUD = pa.list_(pa.list_(pa.float32(), 3))
+#: Manual styles (DESIGN 7), in storage order; the paper's training default is Freestyle.
+STYLES = ("freestyle", "non_freestyle", "lineart")
+#: Instruction kinds; the paper's training default is vague.
+INSTRUCTION_KINDS = ("precise", "vague")
+MANUAL_STATES = ("before", "after")
+
+
+def manual_column(state: str, style: str) -> str:
+    """The PNG column of one manual image, e.g. ``manual_column("after", "lineart")``
+    -> ``"manual_after_lineart"``."""
+    if state not in MANUAL_STATES or style not in STYLES:
+        raise ValueError(f"no manual column for state {state!r} and style {style!r}: "
+                         f"states {MANUAL_STATES}, styles {STYLES}")
+    return f"manual_{state}_{style}"
+
+
+def instruction_column(kind: str) -> str:
+    """The text column of one instruction kind, e.g. ``"instruction_vague"``; its judge
+    score is ``<column>_score`` and its rejected-candidate count ``<column>_rejected``."""
+    if kind not in INSTRUCTION_KINDS:
+        raise ValueError(f"no instruction kind {kind!r}: kinds {INSTRUCTION_KINDS}")
+    return f"instruction_{kind}"
+
+
+def _manual_fields() -> list[tuple[str, pa.DataType]]:
+    return [(manual_column(state, style), pa.binary()) for state in MANUAL_STATES for style in STYLES]
+
+
+def _instruction_fields() -> list[tuple[str, pa.DataType]]:
+    out = []
+    for kind in INSTRUCTION_KINDS:
+        col = instruction_column(kind)
+        out += [(col, pa.string()), (f"{col}_score", pa.float32()), (f"{col}_rejected", pa.int32())]
+    return out
+
 
 STEP_SCHEMA = pa.schema(
     [
@@ -44,6 +82,8 @@ STEP_SCHEMA = pa.schema(
         ("b_f", pa.list_(pa.float64(), 3)),
         ("A_m", pa.list_(pa.float64(), 9)),
         ("b_m", pa.list_(pa.float64(), 3)),
+        *_manual_fields(),
+        *_instruction_fields(),
     ],
     metadata={"assemlm_schema_version": str(SCHEMA_VERSION)},
 )

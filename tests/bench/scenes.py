@@ -1,0 +1,23 @@
+"""Hand-built point clouds for the instruction tests (canonical units, z up)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def box(lo, hi, n=12):
+    """Surface grid of an axis-aligned box (faces sampled on an n x n grid): (M, 3)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    u = np.linspace(0, 1, n)
+    a, b = np.meshgrid(u, u, indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    pts = []
+    for ax in range(3):
+        o = [i for i in range(3) if i != ax]
+        for v in (lo[ax], hi[ax]):
+            p = np.empty((a.size, 3))
+            p[:, ax] = v
+            p[:, o[0]] = lo[o[0]] + a * (hi[o[0]] - lo[o[0]])
+            p[:, o[1]] = lo[o[1]] + b * (hi[o[1]] - lo[o[1]])
+            pts.append(p)
+    return np.unique(np.concatenate(pts), axis=0)
