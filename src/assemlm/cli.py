@@ -6,6 +6,7 @@
     assemlm params [--profile P] [-S key=value ...] [--dvc-args]
                                     validate settings and print them (or as dvc -S args)
     assemlm assets list|preview|fetch   look into the asset store (see assemlm.assets.cli)
+    assemlm bench preview|stats         look into the AssemBench shards (see assemlm.bench.cli)
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from rich.console import Console
 from rich.table import Table
 
 from assemlm.assets.cli import add_assets_commands
+from assemlm.bench.cli import add_bench_commands
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
 
@@ -117,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dvc-args", action="store_true", help="print the profile/overrides as `dvc exp run` -S args")
     p.set_defaults(func=cmd_params)
     add_assets_commands(sub.add_parser("assets", help="look into the asset store: list, preview, fetch"))
+    add_bench_commands(sub.add_parser("bench", help="look into the AssemBench shards: preview, stats"))
     return parser
 
 

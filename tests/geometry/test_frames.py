@@ -72,3 +72,8 @@ def test_min_distance_and_matrix_match_brute_force() -> None:
         for j in range(3):
             if i != j:
                 assert matrix[i, j] == pytest.approx(brute(clouds[i], clouds[j]), rel=1e-12)
+    # With a cutoff: exact below it, inf from it on.
+    cutoff = float(np.sort(matrix[np.triu_indices(3, 1)])[1]) + 1e-9  # between the 2nd and 3rd pair
+    bounded = min_distance_matrix(clouds, cutoff=cutoff)
+    np.testing.assert_array_equal(bounded == np.inf, matrix >= cutoff)
+    np.testing.assert_array_equal(bounded[matrix < cutoff], matrix[matrix < cutoff])

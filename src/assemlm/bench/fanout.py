@@ -76,6 +76,7 @@ def prefect_api() -> Iterator[str]:
     else:
         from prefect.server.api.server import SubprocessASGIServer
 
+        os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")  # offline machines
         server = SubprocessASGIServer()
         server.start(timeout=SERVER_STARTUP_TIMEOUT_S)
         url = server.api_url
@@ -89,9 +90,9 @@ def prefect_api() -> Iterator[str]:
         else:
             os.environ[API_URL_ENV] = previous
         if server is not None:
-            from prefect.logging.handlers import APILogHandler
+            from prefect.logging.handlers import APILogWorker
 
-            APILogHandler.flush()  # the run's last logs, while the server still listens
+            APILogWorker.drain_all(timeout=5)  # the run's last logs, while the server listens
             server.stop()
 
 

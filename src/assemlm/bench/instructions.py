@@ -75,7 +75,7 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import Delaunay, cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 if TYPE_CHECKING:  # pragma: no cover
     from assemlm.bench.llm import ChatClient
@@ -146,21 +146,23 @@ class StepGeometry:
 
 
 def _in_hull_xy(hull_pts: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """(M,) bool: which ``query`` points fall inside the convex hull of ``hull_pts`` seen from
+    above (xy only; boundary included)."""
     xy = hull_pts[:, :2]
+    q = query[:, :2]
     try:
-        tri = Delaunay(xy)
-        return tri.find_simplex(query[:, :2], tol=1e-9) >= 0
-    except Exception:  # degenerate (flat) footprint: fall back to its box
+        hull = ConvexHull(xy)
+    except QhullError:  # degenerate (flat) footprint: fall back to its box
         lo, hi = xy.min(0) - 1e-9, xy.max(0) + 1e-9
-        q = query[:, :2]
         return np.all((q >= lo) & (q <= hi), axis=1)
+    # Facet equations n . x + c <= 0 inside.
+    return np.all(q @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9, axis=1)
 
 
 def _hull_area(pts: np.ndarray) -> float:
-    from scipy.spatial import ConvexHull
     try:
         return float(ConvexHull(pts[:, :2]).volume)
-    except Exception:
+    except QhullError:
         ext = np.ptp(pts[:, :2], axis=0)
         return float(ext[0] * ext[1])
 
@@ -178,7 +180,9 @@ def pair_relations(moving: np.ndarray, fixed: np.ndarray, target: str, tau: floa
     out: list[Relation] = []
     mlo, mhi = moving.min(0), moving.max(0)
     flo, fhi = fixed.min(0), fixed.max(0)
-    dmin = float(cKDTree(fixed).query(moving, k=1)[0].min())
+    box_gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(flo - mhi, mlo - fhi))))
+    # The boxes' gap bounds the point distance from below: no tree when it rules contact out.
+    dmin = float(cKDTree(fixed).query(moving, k=1)[0].min()) if box_gap < tau else box_gap
     touching = dmin < tau
     if touching:
         out.append(Relation("attached_to", None, target, _clip01(1 - dmin / tau)))
@@ -276,7 +280,8 @@ def category_words(category: str) -> list[str]:
     return toks
 
 
-def _category_spoken(category: str) -> str:
+def category_spoken(category: str) -> str:
+    """``fragment_wine_glass`` -> ``wine glass``: the category as the instructions say it."""
     return " ".join(category_words(category))
 
 
@@ -433,7 +438,7 @@ def judge(candidate: Candidate | str, geometry: StepGeometry) -> float:
     text = candidate.text
     if candidate.kind == "vague":
         # The category's own name is not a claim ("peg in hole" holds no "into").
-        text = re.sub(rf"\b{re.escape(_category_spoken(geometry.category))}\b", "object", text, flags=re.I)
+        text = re.sub(rf"\b{re.escape(category_spoken(geometry.category))}\b", "object", text, flags=re.I)
     claim = parse(text, geometry)
     fixed = geometry.fixed_names
     all_names = [geometry.moving_name] + fixed
@@ -580,7 +585,7 @@ def weak_candidates(geometry: StepGeometry) -> list[Candidate]:
 
 def vague_candidates(geometry: StepGeometry) -> list[Candidate]:
     """Category-level candidates (see the module docstring for the daily object-word case)."""
-    c = _category_spoken(geometry.category)
+    c = category_spoken(geometry.category)
     tpls = FRAGMENT_TEMPLATES if geometry.macro_category == "fragment" else VAGUE_TEMPLATES
     out = [Candidate(t.format(c=c), "vague", "category") for t in tpls]
     words = category_words(geometry.category)

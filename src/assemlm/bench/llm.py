@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 from assemlm.bench.instructions import (
     Candidate,
     StepGeometry,
-    _category_spoken,
+    category_spoken,
     spoken_name,
 )
 
@@ -96,7 +96,7 @@ def _step_block(geometry: StepGeometry) -> str:
     facts = relation_facts(geometry) or ["(none: the moving part touches no fixed part)"]
     fixed = "; ".join(spoken_name(n) for n in geometry.fixed_names) or "(none)"
     return "\n".join([
-        f"Object category: {_category_spoken(geometry.category)}",
+        f"Object category: {category_spoken(geometry.category)}",
         f"Moving part: {spoken_name(geometry.moving_name)}",
         f"Fixed parts: {fixed}",
         "Facts (computed from the geometry, all true):",
@@ -107,7 +107,7 @@ def _step_block(geometry: StepGeometry) -> str:
 def _kind_rule(kind: str, geometry: StepGeometry) -> str:
     if kind not in _KIND_RULES:
         raise ValueError(f"kind must be 'precise' or 'vague', got {kind!r}")
-    return _KIND_RULES[kind].format(c=_category_spoken(geometry.category))
+    return _KIND_RULES[kind].format(c=category_spoken(geometry.category))
 
 
 def propose_messages(geometry: StepGeometry, kind: str, n: int) -> list[dict[str, str]]:

@@ -13,7 +13,7 @@ class DisconnectedPartsError(ValueError):
 
 def contact_matrix(part_clouds: list[np.ndarray], tau: float) -> np.ndarray:
     """(K, K) bool: parts i, j touch when their clouds come closer than ``tau`` (canonical)."""
-    touching = min_distance_matrix(part_clouds) < tau
+    touching = min_distance_matrix(part_clouds, cutoff=tau) < tau
     np.fill_diagonal(touching, False)
     return touching
 

@@ -1,9 +1,9 @@
 """Manual-style images of assembly states: a CPU, in-process renderer (DESIGN 7).
 
-One :class:`ManualCamera` per object (three-quarter view from above, framing the whole
-ASSEMBLED object with a margin, the same for every state), one :func:`render_state` per
-assembly state (colour, depth, per-pixel part ids) through pybullet's TinyRenderer in a
-headless ``DIRECT`` client, and three styles built from that one render:
+One :class:`ManualCamera` per object (three-quarter view from the front right and above,
+framing the whole ASSEMBLED object with a margin, the same for every state), one
+:func:`render_state` per assembly state (colour, depth, per-pixel part ids) through pybullet's
+TinyRenderer in a headless ``DIRECT`` client, and three styles built from that one render:
 
 - :func:`freestyle`: shaded parts plus black feature lines (silhouettes and part boundaries
   from segmentation jumps, creases from depth jumps and from normals computed from the depth
@@ -18,6 +18,7 @@ deterministic too (same inputs, byte-identical PNGs).
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import io
 import math
@@ -43,8 +44,9 @@ BACKGROUND = 255
 LINE = 0
 #: Camera defaults: azimuth (degrees, from +x towards +y), elevation above the ground plane,
 #: vertical field of view (narrow perspective) and framing margin (fraction of the half
-#: image left free around the object).
-AZIMUTH_DEG = 40.0
+#: image left free around the object). -50 degrees puts the camera at the front right (front is
+#: -y, the direction the instructions call "front"), as assembly manuals show objects.
+AZIMUTH_DEG = -50.0
 ELEVATION_DEG = 30.0
 FOV_DEG = 20.0
 MARGIN = 0.08
@@ -162,7 +164,7 @@ class _Renderer:
     def __init__(self) -> None:
         self.client = p.connect(p.DIRECT)
         self.key: tuple | None = None
-        self.shapes: dict[tuple[int, bool], int] = {}
+        self.shapes: dict[int, int] = {}
         self.meshes: list[tuple[np.ndarray, np.ndarray]] = []
 
     def set_object(self, meshes: list[trimesh.Trimesh]) -> None:
@@ -183,20 +185,33 @@ class _Renderer:
             normals = np.repeat(np.asarray(m.face_normals, float), 3, axis=0)
             self.meshes.append((tris, normals))
 
-    def shape(self, part: int, accent: bool) -> int:
-        key = (part, accent)
-        if key not in self.shapes:
+    def shape(self, part: int) -> int:
+        """The visual shape of ``part`` (created once per object; bodies set its colour)."""
+        if part not in self.shapes:
             tris, normals = self.meshes[part]
-            rgb = ACCENT_RGB if accent else PART_RGBS[part % len(PART_RGBS)]
-            self.shapes[key] = p.createVisualShape(
-                p.GEOM_MESH,
-                vertices=tris.tolist(),
-                indices=list(range(len(tris))),
-                normals=normals.tolist(),
-                rgbaColor=[*rgb, 1.0],
-                physicsClientId=self.client,
-            )
-        return self.shapes[key]
+            # pybullet takes nested lists; building them allocates millions of small objects,
+            # which would set off the cyclic garbage collector again and again.
+            gc_was_enabled = gc.isenabled()
+            gc.disable()
+            try:
+                self.shapes[part] = p.createVisualShape(
+                    p.GEOM_MESH,
+                    vertices=tris.tolist(),
+                    indices=list(range(len(tris))),
+                    normals=normals.tolist(),
+                    physicsClientId=self.client,
+                )
+            finally:
+                if gc_was_enabled:
+                    gc.enable()
+        return self.shapes[part]
+
+    def body(self, part: int, accent: bool) -> int:
+        """A new body showing ``part`` in the assembled pose, in its colour or the accent."""
+        body = p.createMultiBody(baseVisualShapeIndex=self.shape(part), physicsClientId=self.client)
+        rgb = ACCENT_RGB if accent else PART_RGBS[part % len(PART_RGBS)]
+        p.changeVisualShape(body, -1, rgbaColor=[*rgb, 1.0], physicsClientId=self.client)
+        return body
 
 
 _LOCAL = threading.local()
@@ -229,9 +244,7 @@ def render_state(
     bodies: dict[int, int] = {}
     try:
         for part in sorted(set(present)):
-            shape = renderer.shape(part, part == new_part)
-            body = p.createMultiBody(baseVisualShapeIndex=shape, physicsClientId=client)
-            bodies[body] = part
+            bodies[renderer.body(part, part == new_part)] = part
         _, _, rgba, depth_buffer, seg_raw = p.getCameraImage(
             size,
             size,
@@ -246,87 +259,113 @@ def render_state(
         for body in bodies:
             p.removeBody(body, physicsClientId=client)
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)
-    depth_buffer = np.asarray(depth_buffer, dtype=np.float64).reshape(size, size)
-    seg_raw = np.asarray(seg_raw).reshape(size, size).astype(np.int64)
-    lut_ids = np.array(sorted(bodies), dtype=np.int64)
-    segmentation = np.full((size, size), -1, dtype=np.int32)
-    if len(lut_ids):
-        lut = np.full(int(lut_ids.max()) + 2, -1, dtype=np.int32)
-        lut[lut_ids] = [bodies[b] for b in lut_ids]
-        valid = seg_raw >= 0
-        segmentation[valid] = lut[np.clip(seg_raw[valid], 0, len(lut) - 1)]
+    depth_buffer = np.asarray(depth_buffer, dtype=np.float32).reshape(size, size)
+    seg_raw = np.asarray(seg_raw).reshape(size, size)
+    # Body ids -> part indices through a lookup table; index 0 is the background (-1).
+    lut = np.full(max(bodies, default=0) + 2, -1, dtype=np.int32)
+    for body, part in bodies.items():
+        lut[body + 1] = part
+    segmentation = lut[np.clip(seg_raw, -1, len(lut) - 2) + 1]
     foreground = segmentation >= 0
-    near, far = camera.near, camera.far
-    depth = (far * near / (far - (far - near) * depth_buffer)).astype(np.float32)
-    depth[~foreground] = np.inf
-    rgb = np.full((size, size, 3), BACKGROUND, dtype=np.uint8)
+    near, far = np.float32(camera.near), np.float32(camera.far)
+    depth = np.where(foreground, far * near / (far - (far - near) * depth_buffer), np.float32(np.inf))
     # Never pure black on the parts: black is reserved for lines.
-    rgb[foreground] = np.maximum(rgba[foreground, :3], 16)
+    rgb = np.where(foreground[..., None], np.maximum(rgba[..., :3], 16), np.uint8(BACKGROUND)).astype(np.uint8)
     return StateRender(rgb, depth, segmentation, camera, tuple(sorted(set(present))), new_part)
 
 
-def _normals_from_depth(r: StateRender) -> np.ndarray:
-    """Camera-space unit normals (size x size x 3) from the depth buffer (central
-    differences of the unprojected points; meaningless on the background)."""
+def _normals_from_depth(depth: np.ndarray, r: StateRender, rows: slice, cols: slice) -> tuple[np.ndarray, ...]:
+    """Camera-space unit normals of the window ``depth = r.depth[rows, cols]``, as three
+    float32 component arrays of its shape: the cross product of the central differences of
+    the unprojected points down a column and along a row. The window's one-pixel border is
+    left zero."""
     size = r.size
-    tan_half = math.tan(math.radians(r.camera.fov_deg) / 2.0)
-    centres = ((np.arange(size) + 0.5) / size * 2.0 - 1.0).astype(np.float32)
-    z = np.where(np.isfinite(r.depth), r.depth, np.float32(0.0)).astype(np.float32)
-    x = centres[None, :] * np.float32(tan_half) * z
-    y = -centres[:, None] * np.float32(tan_half) * z
-    points = np.stack([x, y, -z], axis=-1)
-    du = np.gradient(points, axis=1)
-    dv = np.gradient(points, axis=0)
-    normals = np.cross(dv, du)
-    norm = np.linalg.norm(normals, axis=-1, keepdims=True)
-    return normals / np.maximum(norm, np.float32(1e-12))
+    tan_half = np.float32(math.tan(math.radians(r.camera.fov_deg) / 2.0))
+    centres = ((np.arange(size, dtype=np.float32) + 0.5) / size * 2.0 - 1.0) * tan_half
+    cu, cv = centres[cols], -centres[rows]  # x / z per column, y / z per row (rows go down)
+    z = np.where(np.isfinite(depth), depth, np.float32(0.0)).astype(np.float32)
+    # The point is (cu * z, cv * z, -z); u: along a row (columns), v: down a column (rows).
+    dzu = z[1:-1, 2:] - z[1:-1, :-2]
+    ux, uy, uz = cu[2:] * z[1:-1, 2:] - cu[:-2] * z[1:-1, :-2], cv[1:-1, None] * dzu, -dzu
+    dzv = z[2:, 1:-1] - z[:-2, 1:-1]
+    vx, vy, vz = cu[1:-1] * dzv, cv[2:, None] * z[2:, 1:-1] - cv[:-2, None] * z[:-2, 1:-1], -dzv
+    nx, ny, nz = vy * uz - vz * uy, vz * ux - vx * uz, vx * uy - vy * ux
+    inv = np.float32(1.0) / np.maximum(np.sqrt(nx * nx + ny * ny + nz * nz), np.float32(1e-12))
+    out = []
+    for component in (nx, ny, nz):
+        full = np.zeros(depth.shape, dtype=np.float32)
+        full[1:-1, 1:-1] = component * inv
+        out.append(full)
+    return tuple(out)
 
 
-def _shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
-    """``a`` moved so that out[y, x] = a[y + dy, x + dx] (``fill`` outside)."""
-    out = np.full_like(a, fill)
-    h, w = a.shape[:2]
-    ys, yd = (slice(dy, h), slice(0, h - dy)) if dy >= 0 else (slice(0, h + dy), slice(-dy, h))
-    xs, xd = (slice(dx, w), slice(0, w - dx)) if dx >= 0 else (slice(0, w + dx), slice(-dx, w))
-    out[yd, xd] = a[ys, xs]
-    return out
+def _foreground_window(foreground: np.ndarray, pad: int = 2) -> tuple[slice, slice]:
+    """Rows and columns of the foreground's bounding box, ``pad`` pixels wider (clipped)."""
+    rows, cols = np.flatnonzero(foreground.any(axis=1)), np.flatnonzero(foreground.any(axis=0))
+    if not len(rows):
+        return slice(0, 0), slice(0, 0)
+    h, w = foreground.shape
+    return (slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+            slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)))
+
+
+def _pairs(a: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Views of the neighbour pairs of ``a`` along ``axis`` (rows: axis 0, columns: 1):
+    ``first[i]`` and ``second[i]`` are adjacent pixels."""
+    if axis == 1:
+        return a[:, :-1], a[:, 1:]
+    return a[:-1], a[1:]
+
+
+def _triples(a: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Views of the two neighbours either side of every interior pixel along ``axis``."""
+    if axis == 1:
+        return a[:, :-2], a[:, 2:]
+    return a[:-2], a[2:]
+
+
+def _interior(a: np.ndarray, axis: int) -> np.ndarray:
+    return a[:, 1:-1] if axis == 1 else a[1:-1]
 
 
 def feature_lines(r: StateRender) -> np.ndarray:
     """Boolean line mask (size x size): silhouettes and part boundaries (segmentation
-    changes, drawn on the nearer side), depth jumps inside a part and creases (depth-buffer
-    normals of the pixels either side more than ``CREASE_DEG`` apart)."""
-    seg, depth = r.segmentation, r.depth
-    foreground = seg >= 0
+    changes, drawn on the nearer side), depth jumps inside a part (drawn on the nearer side)
+    and creases (depth-buffer normals of the pixels either side more than ``CREASE_DEG``
+    apart). Every test runs on neighbour pairs/triples as array views (no shifted copies)."""
     size = r.size
+    lines_full = np.zeros((size, size), dtype=bool)
+    rows, cols = _foreground_window(r.segmentation >= 0)  # lines lie on the foreground only
+    seg, depth, lines = r.segmentation[rows, cols], r.depth[rows, cols], lines_full[rows, cols]
+    if seg.shape[0] < 3 or seg.shape[1] < 3:
+        return lines_full
     footprint = 2.0 * math.tan(math.radians(r.camera.fov_deg) / 2.0) / size
-    normals = _normals_from_depth(r)
-    cos_crease = math.cos(math.radians(CREASE_DEG))
-    lines = np.zeros_like(foreground)
-    for dy, dx in ((0, 1), (1, 0), (0, -1), (-1, 0)):
-        seg_n = _shift(seg, dy, dx, -1)
-        depth_n = _shift(depth, dy, dx, np.inf)
-        # Boundaries: this pixel is foreground and nearer than a differently labelled one.
-        lines |= foreground & (seg_n != seg) & (depth <= depth_n)
-        same = foreground & (seg_n == seg)
-        with np.errstate(invalid="ignore"):
-            jump = np.abs(depth_n - depth) > DEPTH_JUMP_PIXELS * footprint * depth
-        lines |= same & jump & (depth < depth_n)
-    # Creases: compare the normals either side of each pixel (skips the mixed normal
-    # of a pixel that straddles the crease).
-    for dy, dx in ((0, 1), (1, 0)):
-        seg_a, seg_b = _shift(seg, dy, dx, -1), _shift(seg, -dy, -dx, -1)
-        n_a, n_b = _shift(normals, dy, dx, 0.0), _shift(normals, -dy, -dx, 0.0)
-        d_a, d_b = _shift(depth, dy, dx, np.inf), _shift(depth, -dy, -dx, np.inf)
-        with np.errstate(invalid="ignore"):
-            smooth = (np.abs(d_a - depth) < DEPTH_JUMP_PIXELS * footprint * depth) & (
-                np.abs(d_b - depth) < DEPTH_JUMP_PIXELS * footprint * depth
-            )
-        ok = foreground & (seg_a == seg) & (seg_b == seg) & smooth
-        lines |= ok & (np.einsum("ijk,ijk->ij", n_a, n_b) < cos_crease)
-    grow = size // 400
-    for _ in range(grow):
-        lines = lines | _shift(lines, 0, 1, False) | _shift(lines, 1, 0, False)
+    jump = np.float32(DEPTH_JUMP_PIXELS * footprint)  # relative to the depth
+    with np.errstate(invalid="ignore"):
+        for axis in (0, 1):
+            (s0, s1), (d0, d1) = _pairs(seg, axis), _pairs(depth, axis)
+            l0, l1 = _pairs(lines, axis)
+            differ = s0 != s1
+            # Boundaries: the nearer pixel of a differently labelled pair (background: inf).
+            l0 |= differ & (s0 >= 0) & (d0 <= d1)
+            l1 |= differ & (s1 >= 0) & (d1 <= d0)
+            # Depth jumps inside one part, relative to the nearer pixel's depth.
+            same = ~differ & (s0 >= 0)
+            l0 |= same & (d1 - d0 > jump * d0)
+            l1 |= same & (d0 - d1 > jump * d1)
+        nx, ny, nz = _normals_from_depth(depth, r, rows, cols)
+        cos_crease = np.float32(math.cos(math.radians(CREASE_DEG)))
+        for axis in (0, 1):
+            (sa, sb), (da, db) = _triples(seg, axis), _triples(depth, axis)
+            sc, dc = _interior(seg, axis), _interior(depth, axis)
+            smooth = (np.abs(da - dc) < jump * dc) & (np.abs(db - dc) < jump * dc)
+            ok = (sc >= 0) & (sa == sc) & (sb == sc) & smooth
+            dot = sum(a * b for a, b in (_triples(n, axis) for n in (nx, ny, nz)))
+            _interior(lines, axis)[...] |= ok & (dot < cos_crease)
+    lines = lines_full
+    for _ in range(size // 400):  # about one pixel of line width per 400 px of image
+        lines[:, 1:] |= lines[:, :-1].copy()
+        lines[1:] |= lines[:-1].copy()
     return lines
 
 
@@ -363,8 +402,12 @@ def all_styles(r: StateRender) -> dict[str, np.ndarray]:
 
 def encode_png(image: np.ndarray) -> bytes:
     """Deterministic PNG bytes of a uint8 RGB image (size x size x 3): fixed compression
-    level, no optimisation pass, no metadata."""
-    pil = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), mode="RGB")
+    level, no optimisation pass, no metadata. An image whose three channels are equal (Lineart)
+    is stored as 8-bit grey, a third of the data; decoding with ``.convert("RGB")`` gives the
+    same pixels back."""
+    image = np.ascontiguousarray(image, dtype=np.uint8)
+    grey = (image[..., 0] == image[..., 1]).all() and (image[..., 1] == image[..., 2]).all()
+    pil = Image.fromarray(image[..., 0], mode="L") if grey else Image.fromarray(image, mode="RGB")
     buffer = io.BytesIO()
     pil.save(buffer, format="PNG", optimize=False, compress_level=PNG_COMPRESS_LEVEL)
     return buffer.getvalue()
