@@ -102,12 +102,12 @@ def test_later_state_covers_earlier(states):
 def test_camera_fixed_and_frames_object(meshes, camera, states):
     assert all(r.camera == camera for r in states)
     assert R.camera_for(meshes) == camera
-    # Three-quarter view from above.
+    # Three-quarter view from the front right (front is -y) and above.
     eye, target = np.array(camera.eye), np.array(camera.target)
     d = eye - target
     elevation = np.degrees(np.arcsin(d[2] / np.linalg.norm(d)))
     azimuth = np.degrees(np.arctan2(d[1], d[0]))
-    assert 25 <= elevation <= 35 and 35 <= azimuth <= 45
+    assert 25 <= elevation <= 35 and -60 <= azimuth <= -40
     size = states[-1].size
     for m in meshes:
         uv = camera.project(m.vertices, size)
