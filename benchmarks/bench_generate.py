@@ -59,7 +59,7 @@ def measure(params, object_dirs: list[Path]) -> dict[str, float]:
         dense, _ = part_clouds(meshes, params, record.source, record.id)
         order = record.order or assembly_order(dense, params.assets.contact_tau)
         t0 = time.perf_counter()
-        manual_states(meshes, order, params.bench.manual_size)
+        manual_states(meshes, order, params.bench.manual_size)  # incl. choosing the camera
         render += time.perf_counter() - t0
     buffer = io.BytesIO()
     pq.write_table(rows_to_table(rows), buffer, compression="zstd")

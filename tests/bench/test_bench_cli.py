@@ -27,6 +27,8 @@ from assemlm.cli import main
 from assemlm.fileio import write_json_atomic
 from assemlm.geometry.perturb import apply_rigid, pose_label, sample_so3_perturbation
 
+from .small import SMALL
+
 N = 64
 #: A distinct solid colour per manual image (state, style), planted in every synthetic row.
 PLANTED = {
@@ -97,6 +99,7 @@ def synthetic_row(index: int, split: str, source: str, object_id: str, category:
     }
     for (state, style), rgb in PLANTED.items():
         row[manual_column(state, style)] = planted_png(rgb)
+    row["manual_new_part_share"] = 0.25
     precise, vague = instruction_column("precise"), instruction_column("vague")
     row |= {
         precise: f"Place part_{step} on top of part_0 (step {step} of {object_id}).",
@@ -291,58 +294,27 @@ def test_missing_bench_or_no_shards(tmp_path: Path, capsys) -> None:
 
 
 # ----------------------------------------------------------------------------- a real bench
-REAL = {
-    "assets.procedural.categories": ["peg_in_hole", "four_leg_table", "broken_box"],
-    "assets.sources": [],
-    "assets.procedural.instances_per_category": 1,
-    "bench.points": 64,
-    "bench.surface_samples": 1024,
-    "bench.test_fraction": 0.5,
-    "bench.workers": 1,
-    "bench.manual_size": 32,
-}
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _prefect_api():
-    """Overrides the bench conftest's: only the real bench below needs a Prefect server."""
-    yield
-
-
-@pytest.fixture(scope="module")
-def real_bench(prefect_harness, tmp_path_factory) -> Path:
-    from assemlm.assets.ingest import ingest
-    from assemlm.bench.generate import generate
-    from assemlm.config import PROJECT_ROOT, load_params
-
-    params = load_params(PROJECT_ROOT / "params.yaml", overrides=REAL)
-    root = tmp_path_factory.mktemp("real")
-    ingest(params, root / "assets", progress=False)
-    generate(params, root / "assets", root / "bench", progress=False)
-    return root / "bench"
-
-
-def test_preview_and_stats_of_a_generated_bench(real_bench: Path, tmp_path: Path, capsys) -> None:
+def test_preview_and_stats_of_a_generated_bench(bench: Path, tmp_path: Path, capsys) -> None:
     from assemlm.bench.shards import read_split
 
-    stats = bench_stats(real_bench)
-    manifest = json.loads((real_bench / "manifest.json").read_text())
+    stats = bench_stats(bench)
+    manifest = json.loads((bench / "manifest.json").read_text())
     assert stats["warnings"] == []  # the shards agree with the manifest
     assert stats["total"]["steps"] == sum(c["steps"] for c in manifest["counts"].values()) > 0
-    assert set(stats["category"]) <= set(REAL["assets.procedural.categories"])
+    assert set(stats["category"]) <= set(SMALL["assets.procedural.categories"])
     assert stats["manifest"]["rejected"]["label_out_of_range"] == manifest["rejected"]["label_out_of_range"]
     for kind in INSTRUCTION_KINDS:
         assert stats["instructions"][kind]["scored"] == stats["total"]["steps"]
         assert 0 < stats["instructions"][kind]["min_score"] <= stats["instructions"][kind]["mean_score"] <= 1
 
     split = next(iter(stats["splits"]))
-    table = read_split(real_bench, split, columns=["sample_id", "step"]).to_pylist()
+    table = read_split(bench, split, columns=["sample_id", "step"]).to_pylist()
     sample_id = max(table, key=lambda r: r["step"])["sample_id"]  # a step with several fixed parts
     out = tmp_path / "real.png"
-    status, stdout, _ = run(capsys, "preview", sample_id, "--bench", str(real_bench), "--out", str(out))
+    status, stdout, _ = run(capsys, "preview", sample_id, "--bench", str(bench), "--out", str(out))
     assert status == 0 and f"wrote {out}" in stdout
     assert Image.open(out).size == DEFAULT_SIZE
-    row = find_step(real_bench, sample_id)
+    row = find_step(bench, sample_id)
     assert_manuals_drawn_exactly(out, row)
     fixed, moving = canonical_clouds(row)  # back in the canonical frame: z up from 0, |x|, |y| <= 1/2
     for cloud in (fixed, moving):

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assemlm.assets.ingest import ingest
 from assemlm.assets.store import iter_object_dirs, read_object
 from assemlm.bench.generate import generate, part_clouds
 from assemlm.bench.instructions import category_words
+from assemlm.bench.render import ACCENT_RGB
 from assemlm.bench.shards import (
     STYLES,
     clouds,
@@ -21,36 +21,12 @@ from assemlm.bench.shards import (
     read_split,
     split_shards,
 )
-from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.geometry.perturb import apply_rigid, to_canonical
 
-SMALL = {
-    "assets.procedural.categories": ["peg_in_hole", "four_leg_table", "broken_box"],
-    "assets.sources": [],
-    "assets.procedural.instances_per_category": 2,
-    "bench.points": 64,
-    "bench.surface_samples": 1024,
-    "bench.test_fraction": 0.5,
-    "bench.workers": 1,
-}
+from .small import SMALL, small_params
 
-
-def small_params(**extra):
-    return load_params(PROJECT_ROOT / "params.yaml", overrides=SMALL | extra)
-
-
-@pytest.fixture(scope="module")
-def assets(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("assets")
-    ingest(small_params(), out, progress=False)
-    return out
-
-
-@pytest.fixture(scope="module")
-def bench(assets: Path, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("bench") / "bench"
-    generate(small_params(), assets, out, progress=False)
-    return out
+#: Every test here runs ``generate``, which needs the Prefect API.
+pytestmark = pytest.mark.usefixtures("prefect_harness")
 
 
 def all_rows(bench: Path):
@@ -230,16 +206,22 @@ def _png(data: bytes) -> np.ndarray:
 
 def test_after_of_a_step_is_the_before_of_the_next(bench: Path):
     """One render per assembly state: after(k) and before(k + 1) are the same PNG bytes, in
-    every style; a step's after image differs from its before image (the new part shows)."""
+    every style; in the shaded styles the new part shows in the accent colour (Lineart has
+    no colour, and at 32 px the new part's lines may coincide with the old ones)."""
     pairs = 0
+    accent = np.array(ACCENT_RGB) * 255
     for steps in _steps_by_object(bench).values():
         for style in STYLES:
             for row, nxt in zip(steps, steps[1:]):
                 if nxt["step"] == row["step"] + 1:
                     assert row[manual_column("after", style)] == nxt[manual_column("before", style)]
                     pairs += 1
-            for row in steps:
-                assert row[manual_column("after", style)] != row[manual_column("before", style)]
+        for row in steps:
+            after = _png(row[manual_column("after", "non_freestyle")]).astype(float)
+            hue = after / np.maximum(after.max(axis=-1, keepdims=True), 1)  # shading-free colour
+            accent_share = np.mean(np.abs(hue - accent / accent.max()).max(axis=-1) < 0.12)
+            assert accent_share > 0, row["sample_id"]
+            assert row["manual_new_part_share"] == pytest.approx(accent_share, abs=0.02)
     assert pairs > 0
 
 
@@ -252,7 +234,7 @@ def test_manual_images_have_the_three_styles(bench: Path):
             free, plain, line = (_png(row[manual_column(state, s)]) for s in STYLES)
             assert free.shape == plain.shape == line.shape == (size, size, 3)
             assert set(np.unique(line)) <= {0, 255} and (line == 0).any()
-            assert not (plain == 0).all(axis=-1).any() and len(np.unique(plain)) > 3
+            assert not (plain == 0).all(axis=-1).any() and len(np.unique(plain)) > 2  # white + shades
             black = (free == 0).all(axis=-1)
             assert black.any()
             assert np.array_equal(free[~black], plain[~black])

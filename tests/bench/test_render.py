@@ -147,3 +147,22 @@ def test_deterministic(meshes, camera):
 def test_new_part_must_be_present(meshes, camera):
     with pytest.raises(ValueError):
         R.render_state(meshes, [0, 1], 3, camera, 32)
+
+
+def test_manual_camera_shows_every_new_part():
+    """A cube behind a wall as seen from the front right: the manual camera turns to the
+    next view in which every step's new part is seen, still from the front and above."""
+    wall = trimesh.creation.box(extents=(1.0, 0.05, 0.8))
+    wall.apply_transform(trimesh.transformations.rotation_matrix(np.radians(40.0), (0, 0, 1)))
+    wall.apply_translation((0.0, 0.0, 0.4))  # long side across the front-right line of sight
+    cube = _box((0.1, 0.1, 0.1), (-0.16, 0.19, 0.05))  # behind it, on the ground
+    meshes, order = [wall, cube], [0, 1]
+    front_right = R.camera_for(meshes)
+    assert R.new_part_visibility(meshes, order, front_right) == [0.0]
+    camera = R.manual_camera(meshes, order)
+    assert camera != front_right
+    assert min(R.new_part_visibility(meshes, order, camera)) >= R.MIN_VISIBLE_SHARE
+    d = np.array(camera.eye) - np.array(camera.target)
+    assert d[1] < 0 and d[2] > 0  # from the front (-y), above
+    # Where every new part shows from the front right, that view is kept.
+    assert R.manual_camera(meshes, [1, 0]) == front_right

@@ -30,7 +30,7 @@ from assemlm.bench.fanout import describe_runner, run_tasks
 from assemlm.bench.instructions import StepGeometry, rejection_sample_detail
 from assemlm.bench.llm import client_from_config
 from assemlm.bench.order import assembly_order, check_explicit_order
-from assemlm.bench.render import all_styles, camera_for, encode_png, render_state
+from assemlm.bench.render import all_styles, encode_png, manual_camera, render_state
 from assemlm.bench.shards import (
     INSTRUCTION_KINDS,
     MANUAL_STATES,
@@ -81,16 +81,20 @@ def part_clouds(meshes: list, params: Params, source: str, object_id: str) -> tu
     return dense, [fps_points(d, params.bench.points) for d in dense]
 
 
-def manual_states(meshes: list, order: list[int], size: int) -> list[dict[str, bytes]]:
+def manual_states(meshes: list, order: list[int], size: int) -> tuple[list[dict[str, bytes]], list[float]]:
     """PNG bytes per style of every assembly state of one object, from its fixed manual
-    camera: state s shows the parts ``order[:s + 1]`` with ``order[s]`` highlighted (state 0,
-    the base part alone, highlights nothing). Step k's manuals are states k - 1 and k."""
-    camera = camera_for(meshes)
-    states = []
+    camera (:func:`~assemlm.bench.render.manual_camera`): state s shows the parts
+    ``order[:s + 1]`` with ``order[s]`` highlighted (state 0, the base part alone, highlights
+    nothing). Step k's manuals are states k - 1 and k. Also, per state, the share of the
+    image's pixels where its highlighted part is seen (0 for state 0)."""
+    camera = manual_camera(meshes, order)
+    states, shares = [], []
     for s in range(len(order)):
-        render = render_state(meshes, list(order[: s + 1]), order[s] if s else None, camera, size)
+        new_part = order[s] if s else None
+        render = render_state(meshes, list(order[: s + 1]), new_part, camera, size)
         states.append({style: encode_png(image) for style, image in all_styles(render).items()})
-    return states
+        shares.append(float(np.mean(render.segmentation == new_part)) if s else 0.0)
+    return states, shares
 
 
 def step_instructions(geometry: StepGeometry, params: Params, seed_parts: tuple, llm=None) -> dict[str, Any] | None:
@@ -128,7 +132,7 @@ def object_steps(object_dir: Path, params: Params, llm=None) -> ObjectSteps:
     split = split_of(record.source, record.id, params.bench.test_fraction, record.split)
     tokenizer = PoseTokenizer(params.pose.translation_range)
     names = [p.name for p in record.parts]
-    states = manual_states(meshes, order, params.bench.manual_size)
+    states, new_part_shares = manual_states(meshes, order, params.bench.manual_size)
     n_steps = len(order) - 1
     for k in range(1, len(order)):
         fixed_parts = order[:k]
@@ -181,6 +185,7 @@ def object_steps(object_dir: Path, params: Params, llm=None) -> ObjectSteps:
             "A_m": perturbation.A_m,
             "b_m": perturbation.b_m,
             **manuals,
+            "manual_new_part_share": new_part_shares[k],
             **instructions,
         })
     return result

@@ -139,6 +139,45 @@ def camera_for(
     )
 
 
+#: Manual views tried in turn (azimuth, elevation; degrees): front right, front left, both
+#: from lower down (under a table top), then from higher up (into a box). The first that
+#: shows every new part well enough wins.
+VIEW_CANDIDATES = tuple(
+    (azimuth, elevation)
+    for elevation in (ELEVATION_DEG, 15.0, 55.0)
+    for azimuth in (AZIMUTH_DEG, -180.0 - AZIMUTH_DEG)
+)
+#: Probe render size and the share of its pixels a new part must cover to count as shown.
+PROBE_SIZE = 64
+MIN_VISIBLE_SHARE = 0.002
+
+
+def new_part_visibility(meshes: list[trimesh.Trimesh], order: list[int], camera: ManualCamera,
+                        size: int = PROBE_SIZE) -> list[float]:
+    """For each step k = 1..K-1: the share of the image's pixels where part ``order[k]`` is
+    seen (not hidden by the parts before it) in the state after the step."""
+    shares = []
+    for k in range(1, len(order)):
+        r = render_state(meshes, list(order[: k + 1]), order[k], camera, size)
+        shares.append(float(np.mean(r.segmentation == order[k])))
+    return shares
+
+
+def manual_camera(meshes: list[trimesh.Trimesh], order: list[int]) -> ManualCamera:
+    """The fixed camera of one object's manual: the first of :data:`VIEW_CANDIDATES` in which
+    every step's new part covers at least :data:`MIN_VISIBLE_SHARE` of a probe render (a leg
+    behind a table's front legs is not), else the candidate whose worst step shows most."""
+    best, best_share = None, -1.0
+    for azimuth, elevation in VIEW_CANDIDATES:
+        camera = camera_for(meshes, azimuth_deg=azimuth, elevation_deg=elevation)
+        worst = min(new_part_visibility(meshes, order, camera), default=1.0)
+        if worst >= MIN_VISIBLE_SHARE:
+            return camera
+        if worst > best_share:
+            best, best_share = camera, worst
+    return best
+
+
 @dataclass(frozen=True)
 class StateRender:
     """One rendered assembly state: ``rgb`` (size x size x 3 uint8, white background),

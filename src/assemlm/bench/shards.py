@@ -4,8 +4,9 @@ A shard is ``<split>-<index:05d>-of-<count:05d>.parquet`` (the naming Hugging Fa
 ``datasets`` maps to splits). One row per assembly step; clouds are float32 (N, 3) as the
 model sees them; the label and the four perturbation terms are float64. Manual images are
 PNG bytes, before and after the step in each of :data:`STYLES` (after(i) is byte-identical
-to before(i + 1): one render per assembly state); instructions are text with the judge's
-score and the number of candidates rejected.
+to before(i + 1): one render per assembly state), with the share of the after image's pixels
+where the new part is seen (``manual_new_part_share``); instructions are text with the
+judge's score and the number of candidates rejected.
 """
 
 from __future__ import annotations
@@ -83,6 +84,7 @@ STEP_SCHEMA = pa.schema(
         ("A_m", pa.list_(pa.float64(), 9)),
         ("b_m", pa.list_(pa.float64(), 3)),
         *_manual_fields(),
+        ("manual_new_part_share", pa.float32()),
         *_instruction_fields(),
     ],
     metadata={"assemlm_schema_version": str(SCHEMA_VERSION)},
