@@ -222,3 +222,25 @@ def test_category_name_with_a_relation_word_is_not_a_claim():
     text, score, _ = rejection_sample(geometry, np.random.default_rng(0), kind="vague")
     assert text is not None and "peg in hole" in text
     assert score == 1.0
+
+
+def test_plug_with_prongs_rests_on_top_not_beside():
+    """A plug body on a power strip with a prong deep (more than tau) in a hole: most of the
+    plug is above the strip's top, so it is on top of it, never "beside" or "in front of"."""
+    strip = box([-0.5, -0.1, 0.0], [0.5, 0.1, 0.15])
+    body = box([0.0, -0.12, 0.15], [0.12, 0.0, 0.27])
+    prong = box([0.05, -0.07, 0.05], [0.06, -0.06, 0.15], n=6)
+    plug = np.concatenate([body, prong])
+    assert 0.7 <= np.mean(plug[:, 2] >= 0.15 - 0.015) < 0.9
+    kinds = {(r.kind, r.side) for r in compute_relations(StepGeometry("plug", plug, [("strip", strip)], "p", "daily"))}
+    assert ("on_top_of", None) in kinds
+    assert not {k for k, _ in kinds} & {"beside", "in_front_of", "behind"}
+
+
+def test_cap_goes_around_a_bottle_neck_not_into_the_bottle():
+    """The cap lies within the bottle's wide footprint, but at the cap's heights there is only
+    the neck, which the cap encloses."""
+    bottle = np.concatenate([tube(0.3, 0.0, 0.5), disk_ring(0.08, 0.3, 0.5), tube(0.06, 0.5, 0.75)])
+    cap = np.concatenate([tube(0.075, 0.6, 0.8), disk_ring(0.0, 0.075, 0.8)])
+    kinds = {r.kind for r in compute_relations(StepGeometry("cap", cap, [("bottle", bottle)], "bottle_cap", "daily"))}
+    assert "around" in kinds and "into" not in kinds

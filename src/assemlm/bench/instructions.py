@@ -10,17 +10,21 @@ Pipeline
 1. :func:`compute_relations` -> ``Relation(kind, side, target_part, margin)`` for the moving
    part against every fixed part. Kinds:
 
-   - ``on_top_of``: moving min z within ``tau`` of the fixed max z, the moving points lie
-     above the fixed top, the xy boxes overlap (>= half the smaller one) and they touch.
-   - ``under``: the mirror image (moving max z ~ fixed min z).
-   - ``into``: >= 80 % of the moving points fall in the fixed part's horizontal convex hull,
-     >= 30 % of them lie inside its vertical range below its top, the moving footprint is
-     smaller (an insertion: peg in a hole, plug in a socket).
-   - ``around``: >= 80 % of the fixed points fall in the moving part's horizontal convex hull
-     and >= 30 % of the moving points lie below the fixed top (nut on a bolt, cap on a neck).
-   - ``beside`` with ``side`` in {left, right, front, back}: the z ranges overlap, the parts
-     touch, none of the above holds; the side is the dominant horizontal centroid offset.
-   - ``in_front_of`` / ``behind``: y-dominant offset, z and x ranges overlap, the moving part
+   - ``on_top_of``: moving min z at most ``tau`` above the fixed max z, >= 70 % of the
+     moving points lie above the fixed top (prongs and rims may reach below it), the xy boxes
+     overlap (>= half the smaller one) and they touch.
+   - ``under``: the mirror image (moving max z at most ``tau`` below the fixed min z, ...).
+   - ``into``: >= 80 % of the moving points fall in the horizontal convex hull of the fixed
+     points at the moving part's heights, >= 30 % of them lie inside its vertical range below
+     its top, the moving footprint is smaller (an insertion: peg in a hole, plug in a socket).
+   - ``around``: >= 80 % of the fixed points at the moving part's heights fall in the moving
+     part's horizontal convex hull and >= 30 % of the moving points lie below the fixed top
+     (nut on a bolt, cap on a bottle's neck).
+   - ``beside`` with ``side`` in {left, right, front, back}: the z ranges overlap, the moving
+     centroid's height lies within the fixed part's, the parts touch, none of the above
+     holds; the side is the dominant horizontal centroid offset.
+   - ``in_front_of`` / ``behind``: y-dominant offset, z and x ranges overlap (the centroid
+     height as for ``beside``), the moving part
      lies beyond the fixed one along y (contact not required).
    - ``attached_to``: min point distance < ``tau`` (0.06, the contact distance of DESIGN 3.3).
 
@@ -83,6 +87,7 @@ if TYPE_CHECKING:  # pragma: no cover
 TAU = 0.06  # contact distance, canonical units (DESIGN 3.3)
 EPS_Z = 0.015  # "strictly below the top" slack
 THRESHOLD = 0.5  # judge scores under this are rejected
+ABOVE_SHARE = 0.7  # share of the moving points above the fixed top for "on top of"
 
 SIDES = ("left", "right", "front", "back")
 MODIFIERS = frozenset(
@@ -193,21 +198,28 @@ def pair_relations(moving: np.ndarray, fixed: np.ndarray, target: str, tau: floa
     xy_overlap = max(ox, 0) * max(oy, 0) / min(area_m, area_f)
     specific = False
     # on top of / under
-    gap_top = abs(mlo[2] - fhi[2])
+    # Most (ABOVE_SHARE), not all, of the moving part above the fixed top, its lowest point at
+    # most tau above it: a plug's prongs or a lid's rim reach below the top it rests on.
+    gap_top = mlo[2] - fhi[2]
     above = float(np.mean(moving[:, 2] >= fhi[2] - EPS_Z))
-    if touching and gap_top <= tau and xy_overlap >= 0.5 and above >= 0.9:
+    if touching and gap_top <= tau and xy_overlap >= 0.5 and above >= ABOVE_SHARE:
         out.append(Relation("on_top_of", None, target,
-                            _clip01(min(xy_overlap, 1 - gap_top / tau, above))))
+                            _clip01(min(xy_overlap, 1 - abs(gap_top) / tau, above))))
         specific = True
-    gap_bot = abs(mhi[2] - flo[2])
+    gap_bot = flo[2] - mhi[2]
     below = float(np.mean(moving[:, 2] <= flo[2] + EPS_Z))
-    if touching and gap_bot <= tau and xy_overlap >= 0.5 and below >= 0.9:
+    if touching and gap_bot <= tau and xy_overlap >= 0.5 and below >= ABOVE_SHARE:
         out.append(Relation("under", None, target,
-                            _clip01(min(xy_overlap, 1 - gap_bot / tau, below))))
+                            _clip01(min(xy_overlap, 1 - abs(gap_bot) / tau, below))))
         specific = True
     # into / around
     top = fhi[2] - EPS_Z
     if not specific and touching:
+        # Footprints compared at the moving part's heights: a cap is around a bottle's neck,
+        # not in the bottle, though it lies within the bottle's (wider) footprint.
+        in_band = (fixed[:, 2] >= mlo[2] - EPS_Z) & (fixed[:, 2] <= mhi[2] + EPS_Z)
+        if np.count_nonzero(in_band) >= 3:
+            fixed = fixed[in_band]
         hull_m_in_f = float(np.mean(_in_hull_xy(fixed, moving)))
         inside_z = float(np.mean((moving[:, 2] >= flo[2] - EPS_Z) & (moving[:, 2] < top)))
         if (hull_m_in_f >= 0.8 and inside_z >= 0.3
@@ -226,7 +238,8 @@ def pair_relations(moving: np.ndarray, fixed: np.ndarray, target: str, tau: floa
     # horizontal relations
     oz = _interval_overlap(mlo[2], mhi[2], flo[2], fhi[2])
     hmin = max(min(mhi[2] - mlo[2], fhi[2] - flo[2]), 1e-9)
-    if not specific and oz > 0 and oz >= 0.2 * hmin:
+    centre_z = float(moving[:, 2].mean())
+    if not specific and oz > 0 and oz >= 0.2 * hmin and flo[2] <= centre_z <= fhi[2]:
         d = moving.mean(0) - fixed.mean(0)
         ax, ay = abs(d[0]), abs(d[1])
         dom = (max(ax, ay) - min(ax, ay)) / max(ax + ay, 1e-12)
