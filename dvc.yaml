@@ -17,12 +17,19 @@ stages:
     - metrics/ingest.json:
         cache: false
   generate:
-    desc: 'AssemBench steps: order, clouds, perturbation, labels -> Parquet shards.'
+    desc: 'AssemBench steps: order, clouds, labels, manuals, instructions -> Parquet shards.'
     cmd: assemlm generate
     params:
     - seed
     - assets.contact_tau
-    - bench
+    - bench.points
+    - bench.surface_samples
+    - bench.perturbation
+    - bench.local
+    - bench.test_fraction
+    - bench.num_shards
+    - bench.manual_size
+    - bench.instructions
     - pose
     deps:
     - data/assets

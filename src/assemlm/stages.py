@@ -55,8 +55,13 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         name="generate",
         function="assemlm.bench.generate:run_stage",
-        description="AssemBench steps: order, clouds, perturbation, labels -> Parquet shards.",
-        params=("seed", "assets.contact_tau", "bench", "pose"),
+        description="AssemBench steps: order, clouds, labels, manuals, instructions -> Parquet shards.",
+        # Not bench.workers / bench.dask_address: where it runs changes no byte of the output.
+        params=(
+            "seed", "assets.contact_tau", "bench.points", "bench.surface_samples",
+            "bench.perturbation", "bench.local", "bench.test_fraction", "bench.num_shards",
+            "bench.manual_size", "bench.instructions", "pose",
+        ),
         deps=(
             "data/assets",
             "src/assemlm/bench",

@@ -244,3 +244,18 @@ def test_cap_goes_around_a_bottle_neck_not_into_the_bottle():
     cap = np.concatenate([tube(0.075, 0.6, 0.8), disk_ring(0.0, 0.075, 0.8)])
     kinds = {r.kind for r in compute_relations(StepGeometry("cap", cap, [("bottle", bottle)], "bottle_cap", "daily"))}
     assert "around" in kinds and "into" not in kinds
+
+
+@pytest.mark.parametrize("moving, fixed", [("top", "leg_front_left"), ("back", "side_left")])
+def test_part_names_that_are_relation_words(moving, fixed):
+    """A desk's "top" on a leg, a shelf's "back" on a "side_left": names made of modifier or
+    relation words are still parts ("the top", "the left side"), so true candidates pass and
+    the step gets a precise instruction naming both."""
+    lower = box([-0.3, -0.3, 0.0], [0.3, 0.3, 0.3])
+    upper = box([-0.2, -0.2, 0.3], [0.2, 0.2, 0.4])
+    geometry = StepGeometry(moving, upper, [(fixed, lower)], "desk", "furniture")
+    assert spoken_name("side_left") == "left side"
+    text, score, _ = rejection_sample(geometry, np.random.default_rng(0), kind="precise")
+    assert text is not None and score >= 0.5
+    assert spoken_name(moving) in text.lower() and spoken_name(fixed) in text.lower()
+    assert judge(Candidate(f"Place the {spoken_name(moving)} under the {spoken_name(fixed)}."), geometry) == 0.0

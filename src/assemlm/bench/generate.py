@@ -50,15 +50,13 @@ from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.sampling import fps_points, sample_surface
 from assemlm.geometry.tokenizer import PoseTokenizer
 from assemlm.seeding import stable_seed
+from assemlm.stages import STAGE_BY_NAME
 
 ASSETS_DIR = "data/assets"
 BENCH_DIR = "data/bench"
-#: The settings that decide the shards' bytes (recorded as the manifest's params hash);
-#: not ``bench.workers`` nor ``bench.dask_address``, which change nothing in the output.
-GENERATE_KEYS = (
-    "seed", "assets.contact_tau", "bench.points", "bench.surface_samples", "bench.perturbation",
-    "bench.local", "bench.test_fraction", "bench.num_shards", "bench.manual_size", "bench.instructions", "pose",
-)
+#: The settings that decide the shards' bytes (the stage's DVC params; recorded as the
+#: manifest's params hash): not ``bench.workers`` nor ``bench.dask_address``.
+GENERATE_KEYS = STAGE_BY_NAME["generate"].params
 
 
 @dataclass

@@ -270,15 +270,20 @@ def _tokens(name: str) -> list[str]:
 
 
 def part_heads(name: str) -> list[str]:
-    return [t for t in _tokens(name) if t not in MODIFIERS and not t.isdigit()]
+    """The noun tokens of a part name: those that are not modifiers or digits; a name made of
+    modifiers only (``top``, ``back``, ``side_left``) has its first token as the noun."""
+    toks = _tokens(name)
+    heads = [t for t in toks if t not in MODIFIERS and not t.isdigit()]
+    return heads or [t for t in toks if not t.isdigit()][:1]
 
 
 def spoken_name(name: str) -> str:
-    """``leg_front_left`` -> ``front left leg``; ``piece_3`` -> ``piece 3``."""
+    """``leg_front_left`` -> ``front left leg``; ``piece_3`` -> ``piece 3``; ``side_left`` ->
+    ``left side``."""
     toks = _tokens(name)
-    mods = [t for t in toks if t in MODIFIERS]
+    heads = part_heads(name)
+    mods = [t for t in toks if t in MODIFIERS and t not in heads]
     digits = [t for t in toks if t.isdigit()]
-    heads = [t for t in toks if t not in MODIFIERS and not t.isdigit()]
     return " ".join(mods + heads + digits) or name
 
 
@@ -348,15 +353,31 @@ def _mention(words: list[str], vocab: set[str], plurals: dict[str, str]) -> Ment
     return Mention(frozenset(toks), plural, count, pronoun, tuple(words))
 
 
+def _name_positions(words: list[str], names: list[str]) -> set[int]:
+    """Indices of ``words`` inside a part's spoken name right after "the" ("the top", "the
+    left side"): never part of a relation phrase, though "top" is one in "on top of"."""
+    spans = sorted({tuple(spoken_name(n).split()) for n in names}, key=len, reverse=True)
+    taken: set[int] = set()
+    for i, word in enumerate(words):
+        if word != "the":
+            continue
+        for span in spans:
+            if tuple(words[i + 1 : i + 1 + len(span)]) == span:
+                taken.update(range(i + 1, i + 1 + len(span)))
+                break
+    return taken
+
+
 def parse(text: str, geometry: StepGeometry) -> Claim:
     """Rule-based parse: the first spatial relation phrase (else the first ``to``), the
     moving-part mention before it and the target mention after it."""
     words = re.findall(r"[a-z0-9]+", text.lower())
+    names = _name_positions(words, [geometry.moving_name] + geometry.fixed_names)
     found: list[tuple[int, int, str, str | None]] = []
     i = 0
     while i < len(words):
         for ph, kind, side in _PHRASES:
-            if tuple(words[i:i + len(ph)]) == ph:
+            if tuple(words[i:i + len(ph)]) == ph and not names & set(range(i, i + len(ph))):
                 found.append((i, i + len(ph), kind, side))
                 i += len(ph)
                 break
