@@ -152,7 +152,7 @@ def decode_png(data: bytes) -> torch.Tensor:
 
 
 # ----------------------------------------------------------------------------- shard reading
-def bench_shards(bench_dir: Path, split: str) -> list[Path]:
+def required_split_shards(bench_dir: Path, split: str) -> list[Path]:
     """:func:`split_shards`, or a clear error for a missing dir or a split without shards."""
     bench_dir = Path(bench_dir)
     if not bench_dir.is_dir():
@@ -227,7 +227,7 @@ class BenchDataset(Dataset):
                  with_images: bool = True, decoder: Callable[[bytes], Any] = decode_png) -> None:
         self.bench_dir, self.split, self.variant = Path(bench_dir), split, variant
         self.with_images, self.decoder = with_images, decoder
-        self.files = bench_shards(self.bench_dir, split)
+        self.files = required_split_shards(self.bench_dir, split)
         self.columns = sample_columns(variant, with_images)
         self._shards = [self._read(f) for f in self.files]
         self._starts = np.cumsum([0] + [s.num_rows for s in self._shards])
@@ -315,7 +315,7 @@ class BenchIterableDataset(IterableDataset):
         self.shuffle, self.seed, self.epoch = shuffle, seed, epoch
         self.buffer_size, self.read_batch = buffer_size, read_batch
         self.rank, self.world_size = rank, world_size
-        self.files = bench_shards(self.bench_dir, split)
+        self.files = required_split_shards(self.bench_dir, split)
         self.columns = sample_columns(variant, with_images)
         self.num_rows = sum(shard_rows(f, self.columns) for f in self.files)
 
@@ -389,7 +389,7 @@ def hf_dataset(bench_dir: Path, split: str, variant: Variant = Variant(), *, str
     keep their Arrow types (lists until a format is set)."""
     import datasets  # slow import: only here
 
-    files = bench_shards(Path(bench_dir), split)
+    files = required_split_shards(Path(bench_dir), split)
     columns = sample_columns(variant, with_images)
     for f in files:
         shard_rows(f, columns)
