@@ -1,0 +1,65 @@
+"""Training losses on the 9D pose (DESIGN 5), shared by every model that regresses a pose.
+
+The warm-up head's loss: L1 on the translation (canonical units) plus the geodesic distance
+(radians) between the Gram-Schmidt rotation of the prediction and the label's rotation.
+Torch only (they are trained through); shapes ``(B, 9)`` -> scalars, or per sample with
+``reduction="none"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from assemlm.geometry.pose import rt_from_pose9
+from assemlm.geometry.rotations import geodesic_angle
+
+REDUCTIONS = ("mean", "none")
+
+
+@dataclass(frozen=True)
+class PoseLoss:
+    """``total = translation_weight * translation + rotation_weight * rotation``; each is a
+    scalar (``reduction="mean"``) or ``(B,)`` (``"none"``)."""
+
+    total: torch.Tensor
+    translation: torch.Tensor
+    rotation: torch.Tensor
+
+
+def _reduce(values: torch.Tensor, reduction: str) -> torch.Tensor:
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
+    return values.mean() if reduction == "mean" else values
+
+
+def translation_l1(t_pred: torch.Tensor, t_true: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
+    """Mean absolute error over x, y, z (canonical units): ``(..., 3)`` -> ``(...)`` or its
+    mean."""
+    return _reduce((t_pred - t_true).abs().mean(dim=-1), reduction)
+
+
+def rotation_geodesic(R_pred: torch.Tensor, R_true: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
+    """Geodesic distance (radians, in ``[0, pi]``) between rotations ``(..., 3, 3)``; its
+    gradient is finite at zero distance."""
+    return _reduce(geodesic_angle(R_pred, R_true), reduction)
+
+
+def pose_loss(
+    pred9: torch.Tensor,
+    true9: torch.Tensor,
+    translation_weight: float = 1.0,
+    rotation_weight: float = 1.0,
+    reduction: str = "mean",
+) -> PoseLoss:
+    """The warm-up loss of predicted 9D poses ``(B, 9)`` against labels ``(B, 9)``: the
+    prediction's rotation is Gram-Schmidt of its two column vectors (any non-degenerate
+    9-vector is valid)."""
+    if pred9.shape != true9.shape or pred9.shape[-1:] != (9,):
+        raise ValueError(f"pose shapes must match and end in 9, got {tuple(pred9.shape)} and {tuple(true9.shape)}")
+    R_pred, t_pred = rt_from_pose9(pred9)
+    R_true, t_true = rt_from_pose9(true9)
+    translation = translation_l1(t_pred, t_true, reduction)
+    rotation = rotation_geodesic(R_pred, R_true, reduction)
+    return PoseLoss(translation_weight * translation + rotation_weight * rotation, translation, rotation)

@@ -1,0 +1,78 @@
+"""Warm-up losses: zero at the label, positive elsewhere, the geodesic closed form, gradients."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from assemlm.geometry.losses import pose_loss, rotation_geodesic, translation_l1
+from assemlm.geometry.pose import pose9_from_rt
+from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
+
+
+def _labels(n: int, seed: int = 0) -> torch.Tensor:
+    rng = np.random.default_rng(seed)
+    R = torch.from_numpy(random_rotations(rng, n))
+    t = torch.from_numpy(rng.uniform(-0.5, 0.5, (n, 3)))
+    return pose9_from_rt(R, t)
+
+
+def test_zero_at_the_label_with_finite_gradients():
+    true9 = _labels(5)
+    pred9 = true9.clone().requires_grad_(True)
+    loss = pose_loss(pred9, true9)
+    assert loss.total.item() == pytest.approx(0.0, abs=1e-7)
+    loss.total.backward()
+    assert torch.isfinite(pred9.grad).all()
+
+
+def test_positive_away_from_the_label():
+    true9 = _labels(6)
+    other = _labels(6, seed=1)
+    per_sample = pose_loss(other, true9, reduction="none")
+    assert (per_sample.translation > 0).all() and (per_sample.rotation > 0).all()
+    assert per_sample.total.shape == (6,)
+
+
+@settings(max_examples=40, deadline=None)
+@given(angle=st.floats(0.01, math.pi - 0.01), seed=st.integers(0, 10_000))
+def test_geodesic_equals_the_rotation_angle(angle: float, seed: int):
+    """Rotating the label by ``angle`` about any axis costs exactly ``angle`` radians."""
+    rng = np.random.default_rng(seed)
+    R = random_rotations(rng)
+    axis = rng.standard_normal(3)
+    R_pred = R @ axis_angle_to_matrix(axis / np.linalg.norm(axis), angle)
+    value = rotation_geodesic(torch.from_numpy(R_pred)[None], torch.from_numpy(R)[None])
+    assert value.item() == pytest.approx(angle, abs=1e-9)
+
+
+def test_translation_l1_by_hand_and_weights():
+    t_true = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
+    t_pred = torch.tensor([[0.3, -0.3, 0.0], [1.0, 2.0, 4.5]])
+    assert translation_l1(t_pred, t_true, "none").tolist() == pytest.approx([0.2, 0.5])
+    R = torch.eye(3).expand(2, 3, 3)
+    loss = pose_loss(pose9_from_rt(R, t_pred), pose9_from_rt(R, t_true), translation_weight=2.0, rotation_weight=5.0)
+    assert loss.translation.item() == pytest.approx(0.35)
+    assert loss.rotation.item() == pytest.approx(0.0, abs=1e-7)
+    assert loss.total.item() == pytest.approx(0.7)
+
+
+def test_unnormalized_prediction_columns_are_gram_schmidt():
+    """The head's raw 9-vector need not hold orthonormal columns: scaling and skewing the
+    columns within their plane leaves the rotation, so the rotation loss, unchanged."""
+    true9 = _labels(4)
+    c1, c2 = true9[:, 3:6], true9[:, 6:9]
+    skewed = torch.cat([true9[:, :3], 3.0 * c1, 0.5 * c2 + 0.7 * c1], dim=1)
+    assert pose_loss(skewed, true9).rotation.item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_bad_shapes_and_reduction():
+    with pytest.raises(ValueError, match="end in 9"):
+        pose_loss(torch.zeros(2, 6), torch.zeros(2, 6))
+    with pytest.raises(ValueError, match="reduction"):
+        translation_l1(torch.zeros(2, 3), torch.zeros(2, 3), "sum")
