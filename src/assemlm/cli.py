@@ -7,6 +7,8 @@
                                     validate settings and print them (or as dvc -S args)
     assemlm assets list|preview|fetch   look into the asset store (see assemlm.assets.cli)
     assemlm bench preview|stats         look into the AssemBench shards (see assemlm.bench.cli)
+    assemlm compare [--stage S] [--last N] [--metrics REGEX] [--json]
+                                    MLflow runs side by side: the params and metrics that differ
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from rich.table import Table
 
 from assemlm.assets.cli import add_assets_commands
 from assemlm.bench.cli import add_bench_commands
+from assemlm.compare import add_compare_command
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
 
@@ -120,6 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_params)
     add_assets_commands(sub.add_parser("assets", help="look into the asset store: list, preview, fetch"))
     add_bench_commands(sub.add_parser("bench", help="look into the AssemBench shards: preview, stats"))
+    add_compare_command(sub.add_parser("compare", help="MLflow runs side by side: what differs"))
     return parser
 
 
