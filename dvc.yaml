@@ -59,3 +59,17 @@ stages:
     metrics:
     - metrics/eval.json:
         cache: false
+    plots:
+    - reports/plots:
+        cache: false
+plots:
+- reports/plots/rmse_t:
+    x: rmse_t
+    y: category
+    template: bar_horizontal
+    title: RMSE(T) per category
+- reports/plots/scd:
+    x: scd
+    y: category
+    template: bar_horizontal
+    title: SCD per category

@@ -101,3 +101,18 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     assert {r.data.tags["stage"] for r in children} == {"evaluate"}  # only evaluate was out of date
     shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
     assert "flow-exp" in shown
+
+
+def test_dvc_plots_show_draws_the_per_category_bars(reproduced: Path, tmp_path: Path):
+    """``dvc plots show`` renders the per-category RMSE(T) and SCD CSVs (a series per method)
+    and the bar and prediction PNGs of the evaluate stage."""
+    plots = reproduced / "reports/plots"
+    for metric in ("rmse_t", "scd"):
+        csvs = sorted(p.name for p in (plots / metric).glob("*.csv"))
+        assert csvs == ["test-identity.csv", "test-oracle-quantized.csv"]
+        assert (plots / metric / "test-identity.csv").read_text().splitlines()[0] == f"category,{metric}"
+    assert {p.name for p in plots.glob("*.png")} == {"test-rmse_t.png", "test-scd.png", "test-predictions.png"}
+    run([*DVC, "plots", "show", "-o", str(tmp_path / "html")], reproduced)
+    html = (tmp_path / "html" / "index.html").read_text()
+    assert "RMSE(T) per category" in html and "SCD per category" in html
+    assert "test-oracle-quantized.csv" in html and "test-predictions.png" in html

@@ -81,6 +81,7 @@ STAGES: tuple[Stage, ...] = (
         deps=("data/bench", "src/assemlm/eval", "src/assemlm/geometry", "src/assemlm/bench/shards.py"),
         outs=("reports/eval",),
         metrics="metrics/eval.json",
+        plots=("reports/plots",),
     ),
 )
 
@@ -110,6 +111,15 @@ def upstream_of(name: str) -> list[str]:
     return sorted({produced[d] for d in STAGE_BY_NAME[name].deps if d in produced})
 
 
+#: ``dvc plots show`` views (top-level ``plots`` of dvc.yaml): each folder's CSVs (one per
+#: split and method, see :mod:`assemlm.eval.plots`) as one bar chart with a series per file.
+PLOT_DEFINITIONS = [
+    {f"reports/plots/{metric}": {"x": metric, "y": "category", "template": "bar_horizontal",
+                                 "title": f"{title} per category"}}
+    for metric, title in (("rmse_t", "RMSE(T)"), ("scd", "SCD"))
+]
+
+
 def dvc_yaml_text() -> str:
     """The ``dvc.yaml`` this registry defines."""
     stages: dict[str, Any] = {}
@@ -127,7 +137,7 @@ def dvc_yaml_text() -> str:
             entry["plots"] = [{p: {"cache": False}} for p in s.plots]
         stages[name] = entry
     header = "# Generated from src/assemlm/stages.py by `assemlm dvc-yaml`; do not edit by hand.\n"
-    return header + yaml.safe_dump({"stages": stages}, sort_keys=False, width=100)
+    return header + yaml.safe_dump({"stages": stages, "plots": PLOT_DEFINITIONS}, sort_keys=False, width=100)
 
 
 def run_stage(name: str, params: Params, workdir: Path, tracking_root: Path) -> dict[str, Any]:

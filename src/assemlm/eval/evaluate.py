@@ -3,7 +3,7 @@ split when present), as tables in the paper's layout.
 
 Outputs: ``reports/eval/tables.json`` (every row), ``reports/eval/tables.md`` (methods side by
 side), ``reports/eval/per_sample.csv``; the stage's metrics JSON holds the "All" and macro
-rows, for ``dvc metrics show``.
+rows, for ``dvc metrics show``; ``reports/plots/`` the plots (:mod:`assemlm.eval.plots`).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.shards import clouds, fixed_arrays, read_split
 from assemlm.config import Params
+from assemlm.eval import plots
 from assemlm.eval.methods import METHODS, StepBatch
 from assemlm.eval.tables import METRICS, SampleMetrics, markdown_table, table_rows
 from assemlm.fileio import write_json_atomic, write_text_atomic
@@ -56,8 +57,9 @@ def sample_metrics(batch: StepBatch, R_hat: np.ndarray, t_hat: np.ndarray, thres
     }
 
 
-def evaluate(params: Params, bench_dir: Path, report_dir: Path) -> dict[str, Any]:
-    """Evaluate every configured method; writes the reports; returns ``tables[split][method]``."""
+def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path | None = None) -> dict[str, Any]:
+    """Evaluate every configured method; writes the reports (and the plots into
+    ``plots_dir`` when given); returns ``tables[split][method]``."""
     if not (bench_dir / "manifest.json").exists():
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
     tables: dict[str, dict[str, Any]] = {}
@@ -67,8 +69,11 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path) -> dict[str, Any
         if len(batch.label_t) == 0:
             continue
         tables[split] = {}
+        picked = plots.prediction_sample(ids["sample_id"])
+        predictions: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for name in params.eval.methods:
             R_hat, t_hat = METHODS[name].predict(batch, params)
+            predictions[name] = (R_hat[picked], t_hat[picked])
             values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold)
             tables[split][name] = table_rows(
                 SampleMetrics(ids["category"], ids["macro_category"], values), weighting
@@ -76,9 +81,17 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path) -> dict[str, Any
             for i, sample_id in enumerate(ids["sample_id"]):
                 per_sample.append({"split": split, "method": name, "sample_id": sample_id,
                                    "category": ids["category"][i]} | {k: float(v[i]) for k, v in values.items()})
+        if plots_dir is not None:
+            plots.write_prediction_png(
+                plots_dir / f"{split}-predictions.png", batch.fixed_cloud[picked], batch.moving_cloud[picked],
+                (batch.label_R[picked], batch.label_t[picked]), predictions, list(ids["sample_id"][picked]),
+            )
     if not tables:
         raise ValueError(f"{bench_dir}: the test split has no steps to evaluate")
     write_reports(tables, per_sample, report_dir)
+    if plots_dir is not None:
+        plots.write_plot_csvs(tables, plots_dir)
+        plots.write_bar_pngs(tables, plots_dir)
     return tables
 
 
@@ -105,7 +118,7 @@ def tables_markdown(tables: dict[str, Any]) -> str:
 
 def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage entry: evaluate, print the table, return the "All" and macro rows."""
-    tables = evaluate(params, workdir / BENCH_DIR, workdir / REPORT_DIR)
+    tables = evaluate(params, workdir / BENCH_DIR, workdir / REPORT_DIR, workdir / plots.PLOTS_DIR)
     print((workdir / REPORT_DIR / "tables.md").read_text())
     return {
         method: {split: {k: r for k, r in rows.items() if not k.startswith("category/")}
