@@ -1,0 +1,27 @@
+"""Model: point encoders (VN-DGCNN and the DGCNN ablation) and their Vector Neuron layers.
+
+See :mod:`assemlm.model.encoders` for the encoder outputs (``F (B, f, 3)``, ``G (B, f, f)``,
+the correlation ``C = G_fixed @ F_moving``) and :mod:`assemlm.model.vn` for the layers.
+"""
+
+from assemlm.model.encoders import (
+    ENCODERS,
+    DGCNNEncoder,
+    EncoderConfig,
+    EncoderOutput,
+    VNDGCNNEncoder,
+    build_encoder,
+    centre,
+    correlation,
+)
+
+__all__ = [
+    "ENCODERS",
+    "DGCNNEncoder",
+    "EncoderConfig",
+    "EncoderOutput",
+    "VNDGCNNEncoder",
+    "build_encoder",
+    "centre",
+    "correlation",
+]
