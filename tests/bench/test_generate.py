@@ -15,6 +15,7 @@ from assemlm.bench.render import ACCENT_RGB
 from assemlm.bench.shards import (
     STYLES,
     clouds,
+    decode_png,
     fixed_arrays,
     instruction_column,
     manual_column,
@@ -196,14 +197,6 @@ def _steps_by_object(bench: Path) -> dict[str, list[dict]]:
     return {k: sorted(v, key=lambda r: r["step"]) for k, v in by_object.items()}
 
 
-def _png(data: bytes) -> np.ndarray:
-    import io
-
-    from PIL import Image
-
-    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
-
-
 def test_after_of_a_step_is_the_before_of_the_next(bench: Path):
     """One render per assembly state: after(k) and before(k + 1) are the same PNG bytes, in
     every style; in the shaded styles the new part shows in the accent colour (Lineart has
@@ -217,7 +210,7 @@ def test_after_of_a_step_is_the_before_of_the_next(bench: Path):
                     assert row[manual_column("after", style)] == nxt[manual_column("before", style)]
                     pairs += 1
         for row in steps:
-            after = _png(row[manual_column("after", "non_freestyle")]).astype(float)
+            after = decode_png(row[manual_column("after", "non_freestyle")]).astype(float)
             hue = after / np.maximum(after.max(axis=-1, keepdims=True), 1)  # shading-free colour
             accent_share = np.mean(np.abs(hue - accent / accent.max()).max(axis=-1) < 0.12)
             assert accent_share > 0, row["sample_id"]
@@ -231,7 +224,7 @@ def test_manual_images_have_the_three_styles(bench: Path):
     size = small_params().bench.manual_size
     for row in all_rows(bench).to_pylist():
         for state in ("before", "after"):
-            free, plain, line = (_png(row[manual_column(state, s)]) for s in STYLES)
+            free, plain, line = (decode_png(row[manual_column(state, s)]) for s in STYLES)
             assert free.shape == plain.shape == line.shape == (size, size, 3)
             assert set(np.unique(line)) <= {0, 255} and (line == 0).any()
             assert not (plain == 0).all(axis=-1).any() and len(np.unique(plain)) > 2  # white + shades

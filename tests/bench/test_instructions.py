@@ -18,72 +18,11 @@ from assemlm.bench.instructions import (
     vague_candidates,
 )
 
-from .scenes import box
-
-
-def tube(r, z0, z1, n=48, m=12):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    z = np.linspace(z0, z1, m)
-    tt, zz = np.meshgrid(t, z, indexing="ij")
-    return np.stack([r * np.cos(tt.ravel()), r * np.sin(tt.ravel()), zz.ravel()], axis=1)
-
-
-def disk_ring(r0, r1, z, n=48, m=4):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    rr = np.linspace(r0, r1, m)
-    tt, r = np.meshgrid(t, rr, indexing="ij")
-    return np.stack([r.ravel() * np.cos(tt.ravel()), r.ravel() * np.sin(tt.ravel()),
-                     np.full(tt.size, z)], axis=1)
+from .scenes import box, disk_ring, tube
 
 
 def kinds(rels, target=None):
     return {(r.kind, r.side) for r in rels if target is None or r.target_part == target}
-
-
-# ------------------------------------------------------------------ scenes
-
-@pytest.fixture
-def stacked():
-    """A lid box resting on a base box, plus a far-away post."""
-    base = box([-0.3, -0.3, 0.0], [0.3, 0.3, 0.3])
-    lid = box([-0.2, -0.2, 0.3], [0.2, 0.2, 0.45])
-    post = box([0.8, 0.8, 0.0], [0.9, 0.9, 0.2])
-    return StepGeometry("lid", lid, [("post", post), ("base", base)], "storage_box", "daily")
-
-
-@pytest.fixture
-def chair():
-    legs = []
-    for fb, y in (("front", -0.27), ("back", 0.27)):
-        for lr, x in (("left", -0.27), ("right", 0.27)):
-            legs.append((f"leg_{fb}_{lr}", box([x - 0.03, y - 0.03, 0.0], [x + 0.03, y + 0.03, 0.4], 8)))
-    seat = box([-0.3, -0.3, 0.4], [0.3, 0.3, 0.46])
-    return StepGeometry("seat", seat, legs, "chair", "furniture")
-
-
-@pytest.fixture
-def peg_socket():
-    """A plug (peg) pushed into the hole of a socket block."""
-    frame = np.concatenate([
-        box([-0.3, -0.3, 0.0], [-0.1, 0.3, 0.3]), box([0.1, -0.3, 0.0], [0.3, 0.3, 0.3]),
-        box([-0.1, -0.3, 0.0], [0.1, -0.1, 0.3]), box([-0.1, 0.1, 0.0], [0.1, 0.3, 0.3])])
-    peg = box([-0.08, -0.08, 0.05], [0.08, 0.08, 0.5])
-    return StepGeometry("plug", peg, [("socket", frame)], "plug_socket", "daily")
-
-
-@pytest.fixture
-def ring_post():
-    post = np.concatenate([tube(0.1, 0.0, 0.8), disk_ring(0.0, 0.1, 0.8)])
-    ring = np.concatenate([tube(0.13, 0.3, 0.4), tube(0.2, 0.3, 0.4),
-                           disk_ring(0.13, 0.2, 0.3), disk_ring(0.13, 0.2, 0.4)])
-    return StepGeometry("nut", ring, [("bolt", post)], "nut_bolt", "daily")
-
-
-@pytest.fixture
-def side_by_side():
-    tower = box([0.0, -0.2, 0.0], [0.4, 0.2, 0.5])
-    cube = box([-0.3, -0.15, 0.0], [-0.02, 0.15, 0.3])
-    return StepGeometry("cube", cube, [("tower", tower)], "toy_blocks", "daily")
 
 
 # ------------------------------------------------------------------ relations

@@ -17,7 +17,6 @@ import pytest
 from assemlm.bench.instructions import (
     THRESHOLD,
     Candidate,
-    StepGeometry,
     generate_candidates,
     judge,
     rejection_sample,
@@ -32,36 +31,6 @@ from assemlm.bench.llm import (
     relation_facts,
 )
 from assemlm.config import LLMConfig
-
-from .scenes import box
-
-# ------------------------------------------------------------------ geometry
-
-
-@pytest.fixture
-def stacked():
-    """A lid box resting on a base box, plus a far-away post."""
-    base = box([-0.3, -0.3, 0.0], [0.3, 0.3, 0.3])
-    lid = box([-0.2, -0.2, 0.3], [0.2, 0.2, 0.45])
-    post = box([0.8, 0.8, 0.0], [0.9, 0.9, 0.2])
-    return StepGeometry("lid", lid, [("post", post), ("base", base)], "storage_box", "daily")
-
-
-@pytest.fixture
-def chair():
-    legs = []
-    for fb, y in (("front", -0.27), ("back", 0.27)):
-        for lr, x in (("left", -0.27), ("right", 0.27)):
-            legs.append((f"leg_{fb}_{lr}", box([x - 0.03, y - 0.03, 0.0], [x + 0.03, y + 0.03, 0.4], 8)))
-    seat = box([-0.3, -0.3, 0.4], [0.3, 0.3, 0.46])
-    return StepGeometry("seat", seat, legs, "chair", "furniture")
-
-
-@pytest.fixture
-def side_by_side():
-    tower = box([0.0, -0.2, 0.0], [0.4, 0.2, 0.5])
-    cube = box([-0.3, -0.15, 0.0], [-0.02, 0.15, 0.3])
-    return StepGeometry("cube", cube, [("tower", tower)], "toy_blocks", "daily")
 
 
 # ------------------------------------------------------------------ a fake OpenAI-compatible server

@@ -36,6 +36,7 @@ SERVER_STARTUP_TIMEOUT_S = 120
 
 
 def describe_runner(params: Params) -> str:
+    """Where the fan-out runs, in words (for the progress bar)."""
     address = params.bench.dask_address
     if address is None:
         return f"process pool ({params.bench.workers} workers)"

@@ -24,7 +24,6 @@ One item (:class:`BenchSample`) is a dict; units are canonical (the frame the sh
 
 from __future__ import annotations
 
-import io
 import operator
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -38,6 +37,7 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
+from assemlm.bench import shards
 from assemlm.bench.shards import (
     INSTRUCTION_KINDS,
     STYLES,
@@ -144,11 +144,8 @@ def sample_columns(variant: Variant, with_images: bool = True) -> list[str]:
 
 
 def decode_png(data: bytes) -> torch.Tensor:
-    """PNG bytes -> uint8 tensor (H, W, 3), RGB."""
-    from PIL import Image
-
-    with Image.open(io.BytesIO(data)) as image:
-        return torch.from_numpy(np.array(image.convert("RGB"), dtype=np.uint8))
+    """PNG bytes -> uint8 tensor (H, W, 3), RGB (:func:`~assemlm.bench.shards.decode_png`)."""
+    return torch.from_numpy(shards.decode_png(data).copy())
 
 
 # ----------------------------------------------------------------------------- shard reading

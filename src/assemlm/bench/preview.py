@@ -21,7 +21,6 @@ columns still renders (the panels say what is missing).
 
 from __future__ import annotations
 
-import io
 import re
 import textwrap
 from collections.abc import Mapping, Sequence
@@ -32,8 +31,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from PIL import Image
 
+from assemlm.bench import shards
 from assemlm.bench.shards import INSTRUCTION_KINDS, MANUAL_STATES, STYLES, instruction_column, manual_column
 from assemlm.fileio import temporary_sibling
 from assemlm.geometry.perturb import to_canonical
@@ -58,11 +57,9 @@ LEGEND_NAME = 40
 
 
 def decode_png(data: bytes | None) -> np.ndarray | None:
-    """(H, W, 3) uint8 RGB of PNG bytes; ``None`` for no image."""
-    if not data:
-        return None
-    with Image.open(io.BytesIO(data)) as image:
-        return np.asarray(image.convert("RGB"))
+    """(H, W, 3) uint8 RGB of PNG bytes (:func:`~assemlm.bench.shards.decode_png`); ``None``
+    for no image."""
+    return shards.decode_png(data) if data else None
 
 
 def preview_filename(sample_id: str) -> str:

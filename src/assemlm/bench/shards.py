@@ -11,12 +11,14 @@ judge's score and the number of candidates rejected.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from PIL import Image
 
 from assemlm.fileio import file_sha256, temporary_sibling
 
@@ -133,6 +135,12 @@ def write_table_atomic(table: pa.Table, path: Path) -> str:
     digest = file_sha256(tmp)
     tmp.replace(path)
     return digest
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """A manual PNG column's bytes -> (H, W, 3) uint8 RGB (Lineart's grey PNGs too)."""
+    with Image.open(io.BytesIO(data)) as image:
+        return np.asarray(image.convert("RGB"), dtype=np.uint8)
 
 
 def split_shards(bench_dir: Path, split: str) -> list[Path]:
