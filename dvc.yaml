@@ -43,15 +43,62 @@ stages:
     metrics:
     - metrics/generate.json:
         cache: false
+  warmup:
+    desc: 'Geometry warm-up: point encoder + pose head on the train clouds (resumes after a kill).'
+    cmd: assemlm warmup
+    params:
+    - seed
+    - model.encoder
+    - model.encoder_width
+    - model.knn
+    - warmup
+    deps:
+    - data/bench
+    - src/assemlm/training
+    - src/assemlm/model
+    - src/assemlm/geometry
+    - src/assemlm/bench/shards.py
+    - src/assemlm/eval/methods.py
+    outs:
+    - models/warmup:
+        persist: true
+    metrics:
+    - metrics/warmup.json:
+        cache: false
+  warmup_dgcnn:
+    desc: The same warm-up with the plain DGCNN encoder (the w/o-equivariance ablation).
+    cmd: assemlm warmup_dgcnn
+    params:
+    - seed
+    - model.encoder_width
+    - model.knn
+    - warmup
+    deps:
+    - data/bench
+    - src/assemlm/training
+    - src/assemlm/model
+    - src/assemlm/geometry
+    - src/assemlm/bench/shards.py
+    - src/assemlm/eval/methods.py
+    outs:
+    - models/warmup_dgcnn:
+        persist: true
+    metrics:
+    - metrics/warmup_dgcnn.json:
+        cache: false
   evaluate:
     desc: Metric tables (DESIGN 6) of every method in eval.methods on the test split.
     cmd: assemlm evaluate
     params:
+    - seed
     - pose
     - eval
     deps:
     - data/bench
+    - models/warmup
+    - models/warmup_dgcnn
     - src/assemlm/eval
+    - src/assemlm/model
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
     outs:

@@ -48,7 +48,7 @@ bench:                      # `assemlm generate`
 pose:
   translation_range: 1.0    # translation / range before the 201-bin tokenizer
 
-model:                      # AssemLM (consumed by the SFT stage, not built yet)
+model:                      # AssemLM; encoder settings also used by the warm-up stages
   backbone: tiny            # tiny | a local Qwen3-VL directory | a hub id
   encoder: vn_dgcnn         # vn_dgcnn | dgcnn (w/o equivariance ablation)
   encoder_width: 64         # f (paper: 1024)
@@ -61,12 +61,26 @@ model:                      # AssemLM (consumed by the SFT stage, not built yet)
   use_deepstack: true
   use_warmup: true
 
-warmup:                     # geometry warm-up (not built yet)
+warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pose head
+  head: mlp                 # mlp (the paper's) | kabsch (equivariant SVD read-out)
+  hidden: 256               # MLP head width
+  vectors: 16               # matched vectors of the kabsch head
+  relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   epochs: 2
-  batch_size: 8
-  lr: 0.001
+  batch_size: 8             # per process
+  lr: 0.001                 # AdamW peak, cosine decay
+  weight_decay: 0.0
+  warmup_steps: 0
+  grad_clip: 1.0
   translation_loss_weight: 1.0
   rotation_loss_weight: 1.0
+  augment: so3              # so3 | yaw | none: random rotation of the input clouds per sample
+  val_fraction: 0.1         # train objects held out for validation
+  val_every: 100            # optimizer steps
+  checkpoint_every: 100
+  keep_checkpoints: 2
+  log_every: 10
+  num_workers: 0
 
 sft:                        # supervised fine-tuning (not built yet)
   epochs: 1
@@ -79,8 +93,9 @@ sft:                        # supervised fine-tuning (not built yet)
   gradient_checkpointing: false
 
 eval:                       # `assemlm evaluate`
-  methods: [identity, oracle-quantized]
+  methods: [identity, oracle-quantized, geometry-only, geometry-only-dgcnn]
   success_threshold: 0.02   # SR counts SCD below this
+  rotated_test: true        # also `test_so3`: test inputs rotated uniformly (equivariance check)
 
 sim:                        # pybullet verification and real-task twin (not built yet)
   trials: 30

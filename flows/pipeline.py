@@ -52,6 +52,12 @@ def _dvc(args: list[str], workdir: Path, env: dict[str, str]) -> str:
     return output
 
 
+def metrics_artifact_key(stage: str) -> str:
+    """The Prefect artifact key of a stage's metrics table (keys allow lowercase letters,
+    digits and dashes only)."""
+    return f"{stage.replace('_', '-')}-metrics"
+
+
 @task(task_run_name="{stage}")
 def run_stage(stage: str, workdir: str, parent_run_id: str) -> dict[str, Any]:
     """``dvc repro --single-item <stage>``, then a table artifact of the stage's metrics."""
@@ -60,7 +66,7 @@ def run_stage(stage: str, workdir: str, parent_run_id: str) -> dict[str, Any]:
     logger.info(_dvc(["repro", "--single-item", stage], root, _env(parent_run_id)))
     metrics = json.loads((root / STAGE_BY_NAME[stage].metrics).read_text())
     create_table_artifact(
-        key=f"{stage}-metrics",
+        key=metrics_artifact_key(stage),
         table=[{"metric": k, "value": v} for k, v in flatten(metrics).items()],
         description=f"`{STAGE_BY_NAME[stage].metrics}` after stage `{stage}`",
     )

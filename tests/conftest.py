@@ -22,6 +22,10 @@ FAST_SETTINGS = {
     "bench.surface_samples": 2048,
     "bench.test_fraction": 0.5,
     "bench.workers": 1,
+    "model.encoder_width": 16,
+    "model.knn": 4,
+    "warmup.batch_size": 2,
+    "warmup.epochs": 1,
 }
 
 
@@ -75,3 +79,28 @@ def prefect_harness():
 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
+
+
+@pytest.fixture(scope="session")
+def assets(tmp_path_factory) -> Path:
+    """One small asset store (:mod:`tests.bench.small`), shared read-only by the session."""
+    from assemlm.assets.ingest import ingest
+    from tests.bench.small import small_params
+
+    out = tmp_path_factory.mktemp("assets")
+    ingest(small_params(), out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def bench(assets: Path, prefect_harness, tmp_path_factory) -> Path:
+    """One small AssemBench generated from ``assets`` (shared read-only; tests that change
+    things copy it). ``generate`` fans out through Prefect: the shared harness server keeps
+    it from starting a temporary server per call."""
+    from assemlm.bench.generate import generate
+    from tests.bench.small import small_params
+
+    out = tmp_path_factory.mktemp("bench") / "bench"
+    generate(small_params(), assets, out, progress=False)
+    return out
+

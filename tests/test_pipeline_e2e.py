@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from assemlm.config import load_params
 from assemlm.stages import STAGE_BY_NAME, stage_order
 
 from .conftest import run
@@ -83,7 +84,7 @@ def test_experiment_shows_changed_params_and_metrics(reproduced: Path):
 def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_harness):
     sys.path.insert(0, str(reproduced / "flows"))
     try:
-        from pipeline import pipeline
+        from pipeline import metrics_artifact_key, pipeline
     finally:
         sys.path.pop(0)
     from prefect.client.orchestration import get_client
@@ -93,7 +94,7 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     assert results["evaluate"]["oracle-quantized"]["test"]["All"]["sr"] == 1.0
     with get_client(sync_client=True) as client:
         keys = {a.key for a in client.read_artifacts()}
-    assert {f"{name}-metrics" for name in stage_order()} <= keys
+    assert {metrics_artifact_key(name) for name in stage_order()} <= keys
     client_ml, runs = mlflow_runs(reproduced)
     parents = [r for r in runs if r.data.tags["stage"] == "pipeline"]
     assert parents and parents[-1].data.params["eval.success_threshold"] == "0.05"
@@ -107,11 +108,14 @@ def test_dvc_plots_show_draws_the_per_category_bars(reproduced: Path, tmp_path: 
     """``dvc plots show`` renders the per-category RMSE(T) and SCD CSVs (a series per method)
     and the bar and prediction PNGs of the evaluate stage."""
     plots = reproduced / "reports/plots"
+    methods = load_params(reproduced / "params.yaml").eval.methods
+    splits = ("test", "test_so3")
     for metric in ("rmse_t", "scd"):
         csvs = sorted(p.name for p in (plots / metric).glob("*.csv"))
-        assert csvs == ["test-identity.csv", "test-oracle-quantized.csv"]
+        assert csvs == sorted(f"{split}-{m}.csv" for split in splits for m in methods)
         assert (plots / metric / "test-identity.csv").read_text().splitlines()[0] == f"category,{metric}"
-    assert {p.name for p in plots.glob("*.png")} == {"test-rmse_t.png", "test-scd.png", "test-predictions.png"}
+    assert {p.name for p in plots.glob("*.png")} == {
+        f"{split}-{kind}.png" for split in splits for kind in ("rmse_t", "scd", "predictions")}
     run([*DVC, "plots", "show", "-o", str(tmp_path / "html")], reproduced)
     html = (tmp_path / "html" / "index.html").read_text()
     assert "RMSE(T) per category" in html and "SCD per category" in html

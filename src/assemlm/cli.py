@@ -59,7 +59,8 @@ def hydra_value(value: object) -> str:
 
 def cmd_stages(args: argparse.Namespace) -> int:
     table = Table(title="AssemLM stages (dvc.yaml order)")
-    for col in ("stage", "params", "deps", "outs", "metrics", "what it does"):
+    table.add_column("stage", no_wrap=True)
+    for col in ("params", "deps", "outs", "metrics", "what it does"):
         table.add_column(col)
     for name in stage_order():
         s = STAGE_BY_NAME[name]

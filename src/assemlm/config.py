@@ -195,11 +195,39 @@ class ModelConfig(_Section):
 
 
 class WarmupConfig(_Section):
+    """The geometry warm-up stage (DESIGN 5, stage 1): encoder + pose head, pose loss."""
+
+    head: Literal["mlp", "kabsch", "frames"] = Field(
+        default="mlp", description="mlp (the paper's) | kabsch (equivariant SVD read-out) | frames (equivariant, two-vector frames)."
+    )
+    hidden: int = Field(default=256, ge=8, le=16_384, description="MLP head hidden width.")
+    vectors: int = Field(default=16, ge=3, le=1024, description="Matched vectors (kabsch head).")
+    relative_position: bool = Field(
+        default=False,
+        description="The head also sees the input clouds' centroid offset and corrects it (for the "
+        "`local` policy, where both clouds share a frame; not exactly equivariant).",
+    )
     epochs: int = Field(default=2, ge=1, le=10_000)
-    batch_size: int = Field(default=8, ge=1, le=4096)
-    lr: float = Field(default=1e-3, gt=0, le=1)
+    batch_size: int = Field(default=8, ge=1, le=4096, description="Per process.")
+    lr: float = Field(default=1e-3, gt=0, le=1, description="Peak AdamW learning rate (cosine decay).")
+    weight_decay: float = Field(default=0.0, ge=0, le=1)
+    warmup_steps: int = Field(default=0, ge=0, description="Linear learning-rate ramp (optimizer steps).")
+    grad_clip: float | None = Field(default=1.0, gt=0, description="Max gradient norm (null: off).")
     translation_loss_weight: float = Field(default=1.0, ge=0)
     rotation_loss_weight: float = Field(default=1.0, ge=0)
+    augment: Literal["so3", "yaw", "none"] = Field(
+        default="so3",
+        description="Per-sample rotation of the input clouds (label updated exactly): so3: each "
+        "cloud its own uniform rotation; yaw: one rotation about z for both (keeps up; `local`).",
+    )
+    val_fraction: float = Field(
+        default=0.1, ge=0, lt=1, description="Share of train objects (stable id hash) held out for validation."
+    )
+    val_every: int = Field(default=100, ge=1, description="Validate every this many optimizer steps (and at the end).")
+    checkpoint_every: int = Field(default=100, ge=1, description="Checkpoint every this many optimizer steps.")
+    keep_checkpoints: int = Field(default=2, ge=1, le=1000, description="Newest checkpoints kept.")
+    log_every: int = Field(default=10, ge=1, description="Log the training loss every this many steps.")
+    num_workers: int = Field(default=0, ge=0, le=64, description="DataLoader worker processes.")
 
 
 class SFTConfig(_Section):
@@ -215,8 +243,15 @@ class SFTConfig(_Section):
 
 # ----------------------------------------------------------------------------- eval / sim / logs
 class EvalConfig(_Section):
-    methods: list[str] = Field(default=["identity", "oracle-quantized"], min_length=1)
+    methods: list[str] = Field(
+        default=["identity", "oracle-quantized", "geometry-only", "geometry-only-dgcnn"], min_length=1
+    )
     success_threshold: float = Field(default=0.02, gt=0, description="SR counts SCD below this.")
+    rotated_test: bool = Field(
+        default=True,
+        description="Also evaluate split `test_so3`: the test steps with both input clouds rotated "
+        "uniformly and independently (labels carried exactly), for the equivariance comparison.",
+    )
 
     @field_validator("methods")
     @classmethod

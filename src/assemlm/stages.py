@@ -8,6 +8,7 @@ is not built is not registered.
 from __future__ import annotations
 
 import importlib
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,10 +37,38 @@ class Stage:
     #: DVC keeps these outs before rerunning the stage (``persist``): the stage resumes or
     #: clears them itself.
     persist: bool = False
+    #: Log CPU/GPU/memory use to the MLflow run (MLflow system metrics; training stages).
+    system_metrics: bool = False
 
     def load(self) -> StageFunction:
         module, _, attr = self.function.partition(":")
         return getattr(importlib.import_module(module), attr)
+
+
+_WARMUP_DEPS = (
+    "data/bench",
+    "src/assemlm/training",
+    "src/assemlm/model",
+    "src/assemlm/geometry",
+    "src/assemlm/bench/shards.py",
+    "src/assemlm/eval/methods.py",
+)
+
+
+
+def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], description: str) -> Stage:
+    """A warm-up training stage writing ``models/<name>``."""
+    return Stage(
+        name=name,
+        function=f"assemlm.training.warmup:{function}",
+        description=description,
+        params=("seed", *encoder_keys, "model.encoder_width", "model.knn", "warmup"),
+        deps=_WARMUP_DEPS,
+        outs=(f"models/{name}",),
+        metrics=f"metrics/{name}.json",
+        persist=True,
+        system_metrics=True,
+    )
 
 
 STAGES: tuple[Stage, ...] = (
@@ -73,12 +102,21 @@ STAGES: tuple[Stage, ...] = (
         metrics="metrics/generate.json",
         persist=True,
     ),
+    _warmup_stage(
+        "warmup", "run_stage", ("model.encoder",),
+        "Geometry warm-up: point encoder + pose head on the train clouds (resumes after a kill).",
+    ),
+    _warmup_stage(
+        "warmup_dgcnn", "run_dgcnn_stage", (),
+        "The same warm-up with the plain DGCNN encoder (the w/o-equivariance ablation).",
+    ),
     Stage(
         name="evaluate",
         function="assemlm.eval.evaluate:run_stage",
         description="Metric tables (DESIGN 6) of every method in eval.methods on the test split.",
-        params=("pose", "eval"),
-        deps=("data/bench", "src/assemlm/eval", "src/assemlm/geometry", "src/assemlm/bench/shards.py"),
+        params=("seed", "pose", "eval"),
+        deps=("data/bench", "models/warmup", "models/warmup_dgcnn", "src/assemlm/eval", "src/assemlm/model",
+              "src/assemlm/geometry", "src/assemlm/bench/shards.py"),
         outs=("reports/eval",),
         metrics="metrics/eval.json",
         plots=("reports/plots",),
@@ -140,6 +178,11 @@ def dvc_yaml_text() -> str:
     return header + yaml.safe_dump({"stages": stages, "plots": PLOT_DEFINITIONS}, sort_keys=False, width=100)
 
 
+def is_main_process() -> bool:
+    """False in the non-zero ranks of a multi-process launch (``torchrun`` sets ``RANK``)."""
+    return os.environ.get("RANK", "0") == "0"
+
+
 def run_stage(name: str, params: Params, workdir: Path, tracking_root: Path) -> dict[str, Any]:
     """Run one stage as an MLflow run: call it in ``workdir`` (where params.yaml and the outs
     live), write its metrics JSON, log the metrics to the store of ``tracking_root``."""
@@ -149,7 +192,9 @@ def run_stage(name: str, params: Params, workdir: Path, tracking_root: Path) -> 
 
     stage = STAGE_BY_NAME[name]
     function = stage.load()
-    with tracking.tracked_run(name, params, tracking_root):
+    if not is_main_process():
+        return function(params, workdir)  # under `accelerate launch`: rank 0 tracks and writes
+    with tracking.tracked_run(name, params, tracking_root, system_metrics=stage.system_metrics):
         metrics = function(params, workdir)
         write_json_atomic(workdir / stage.metrics, metrics)
         tracking.log_metrics(metrics)

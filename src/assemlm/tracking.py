@@ -20,6 +20,7 @@ from assemlm.workspace import git_revision
 
 PARENT_RUN_ENV = "ASSEMLM_PARENT_RUN_ID"
 MLFLOW_DIR = ".mlflow"
+SYSTEM_METRICS_INTERVAL_S = 2.0
 
 
 def tracking_uri(params: Params, root: Path) -> str:
@@ -78,11 +79,16 @@ def numeric_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, f
 
 @contextmanager
 def tracked_run(
-    stage: str, params: Params, root: Path, parent_run_id: str | None = None
+    stage: str, params: Params, root: Path, parent_run_id: str | None = None, system_metrics: bool = False
 ) -> Iterator[Any]:
     """An MLflow run for one stage (or a pipeline), child of ``parent_run_id`` or of
-    ``$ASSEMLM_PARENT_RUN_ID`` when set; logs every setting and the standard tags."""
+    ``$ASSEMLM_PARENT_RUN_ID`` when set; logs every setting and the standard tags, and with
+    ``system_metrics`` CPU, memory (and GPU where present) every few seconds."""
     import mlflow
+
+    if system_metrics:
+        mlflow.set_system_metrics_sampling_interval(SYSTEM_METRICS_INTERVAL_S)
+        mlflow.set_system_metrics_samples_before_logging(1)
 
     experiment_id = _experiment_id(params, root)
     parent = parent_run_id or os.environ.get(PARENT_RUN_ENV) or None
@@ -92,6 +98,7 @@ def tracked_run(
         tags=run_tags(stage, params, root),
         parent_run_id=parent,
         nested=parent is not None,
+        log_system_metrics=system_metrics,
     ) as run:
         mlflow.log_params(loggable_params(params))
         yield run

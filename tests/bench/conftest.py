@@ -1,10 +1,5 @@
-"""One small asset store and one bench, generated once per session and shared by the bench
-tests (read-only: tests that change things copy or generate into their own folders), and the
-hand-built instruction scenes (canonical frame, assembled).
-
-``generate`` fans out through Prefect task runners; the shared ``prefect_harness`` server
-keeps it from starting a temporary server per call.
-"""
+"""The hand-built instruction scenes (canonical frame, assembled). The small asset store
+and bench the bench tests share (``assets``, ``bench``) live in ``tests/conftest.py``."""
 
 from __future__ import annotations
 
@@ -13,26 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assemlm.assets.ingest import ingest
-from assemlm.bench.generate import generate
 from assemlm.bench.instructions import StepGeometry
 
 from .scenes import box, disk_ring, tube
-from .small import small_params
-
-
-@pytest.fixture(scope="session")
-def assets(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("assets")
-    ingest(small_params(), out, progress=False)
-    return out
-
-
-@pytest.fixture(scope="session")
-def bench(assets: Path, prefect_harness, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("bench") / "bench"
-    generate(small_params(), assets, out, progress=False)
-    return out
 
 
 # ------------------------------------------------------------------ instruction scenes

@@ -54,19 +54,19 @@ def random_batch(b: int = 16, n: int = 64, seed: int = 0) -> StepBatch:
     )
 
 
-def test_identity_metrics_match_hand_computation():
+def test_identity_metrics_match_hand_computation(tmp_path):
     params = load_params(PROJECT_ROOT / "params.yaml")
     batch = random_batch()
-    R_hat, t_hat = METHODS["identity"].predict(batch, params)
+    R_hat, t_hat = METHODS["identity"].predict(batch, params, tmp_path)
     values = sample_metrics(batch, R_hat, t_hat, threshold=0.02)
     np.testing.assert_allclose(values["rmse_t"], np.linalg.norm(batch.label_t, axis=1) / np.sqrt(3))
     assert values["sr"].mean() < 0.2
 
 
-def test_oracle_quantized_is_the_quantization_floor():
+def test_oracle_quantized_is_the_quantization_floor(tmp_path):
     params = load_params(PROJECT_ROOT / "params.yaml")
     batch = random_batch(b=64)
-    R_hat, t_hat = METHODS["oracle-quantized"].predict(batch, params)
+    R_hat, t_hat = METHODS["oracle-quantized"].predict(batch, params, tmp_path)
     values = sample_metrics(batch, R_hat, t_hat, threshold=0.02)
     assert values["sr"].mean() == 1.0
     assert values["rmse_t"].max() <= 0.005 + 1e-12

@@ -14,11 +14,12 @@ from assemlm.geometry.perturb import (
     apply_rigid,
     perturbation_for,
     pose_label,
+    rotate_inputs,
     sample_local_perturbation,
     sample_so3_perturbation,
     to_canonical,
 )
-from assemlm.geometry.rotations import geodesic_angle
+from assemlm.geometry.rotations import geodesic_angle, random_rotations
 
 SEEDS = st.integers(min_value=0, max_value=2**32 - 1)
 FAST = settings(max_examples=50, deadline=None)
@@ -165,3 +166,28 @@ def test_rigid_perturbation_dict_round_trip_and_immutability() -> None:
 def test_rejects_bad_clouds() -> None:
     with pytest.raises(ValueError, match="P_m"):
         sample_so3_perturbation(np.zeros((4, 3)), np.zeros((0, 3)), np.random.default_rng(0))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_rotate_inputs_carries_the_label_exactly(seed: int) -> None:
+    """After rotating both input clouds, the new label still assembles the moving part: its
+    placed cloud is the old assembly rotated by A (the fixed cloud's rotation)."""
+    rng = np.random.default_rng(seed)
+    P_f, P_m = rng.normal(size=(20, 3)), rng.normal(size=(15, 3)) + 1.0
+    p = sample_so3_perturbation(P_f, P_m, rng)
+    R, t = pose_label(p)
+    X_f, X_m = apply_rigid(P_f, p.A_f, p.b_f), apply_rigid(P_m, p.A_m, p.b_m)
+    A, B = random_rotations(rng), random_rotations(rng)
+    X_f2, X_m2, R2, t2 = rotate_inputs(X_f, X_m, R, t, A, B)
+    np.testing.assert_allclose(X_f2, X_f @ A.T, atol=1e-12)
+    np.testing.assert_allclose(X_m2 @ R2.T + t2, (X_m @ R.T + t) @ A.T, atol=1e-10)
+    np.testing.assert_allclose(R2 @ R2.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R2) == pytest.approx(1.0)
+
+
+def test_rotate_inputs_by_identity_changes_nothing() -> None:
+    rng = np.random.default_rng(3)
+    X_f, X_m, R, t = rng.normal(size=(5, 3)), rng.normal(size=(6, 3)), random_rotations(rng), rng.normal(size=3)
+    for got, want in zip(rotate_inputs(X_f, X_m, R, t, np.eye(3), np.eye(3)), (X_f, X_m, R, t)):
+        np.testing.assert_array_equal(got, want)

@@ -1,4 +1,4 @@
-"""The warm-up pose model: Kabsch, exact equivariance of the kabsch head, save/load, learning."""
+"""The warm-up pose model: Kabsch, exact equivariance of the kabsch and frames heads, save/load, learning."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from assemlm.geometry.losses import pose_loss
 from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import random_rotations
 from assemlm.model.encoders import EncoderConfig
-from assemlm.model.warmup import WarmupConfig, WarmupPoseModel, kabsch
+from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel, kabsch
 
 TINY = EncoderConfig(width=16, knn=6, channels=6)
 
@@ -28,11 +28,15 @@ def test_kabsch_recovers_a_rotation():
     torch.testing.assert_close(kabsch(a, a @ R.transpose(1, 2)), R, atol=1e-10, rtol=0)
 
 
-def test_kabsch_head_is_equivariant_to_both_clouds():
+@pytest.mark.parametrize("head", ["kabsch", "frames"])
+def test_equivariant_heads_are_equivariant_to_both_clouds(head):
     """Rotating and moving the fixed cloud (Q_f, s) and the moving one (Q_m, u) moves the
     predicted placement of the moving part exactly with the fixed cloud."""
     torch.manual_seed(0)
-    model = WarmupPoseModel(WarmupConfig(encoder=TINY, vectors=8)).double().eval()
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head=head, vectors=8)).double()
+    for p in model.parameters():  # the gates start at zero: give them weight to test them too
+        p.data.add_(0.1 * torch.randn_like(p))
+    model.eval()
     fixed, moving = _clouds()
     rng = np.random.default_rng(1)
     Q_f, Q_m = (torch.from_numpy(random_rotations(rng, 2)) for _ in range(2))
@@ -45,10 +49,10 @@ def test_kabsch_head_is_equivariant_to_both_clouds():
     torch.testing.assert_close(placed2, placed @ Q_f.transpose(1, 2) + s, atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("head", ["kabsch", "mlp"])
+@pytest.mark.parametrize("head", ["kabsch", "frames", "mlp"])
 def test_save_and_load_give_identical_outputs(head, tmp_path):
     torch.manual_seed(0)
-    model = WarmupPoseModel(WarmupConfig(encoder=TINY, head=head, hidden=32)).eval()
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head=head, hidden=32)).eval()
     fixed, moving = (c.float() for c in _clouds())
     model.save_pretrained(tmp_path / "ckpt")
     loaded = WarmupPoseModel.from_pretrained(tmp_path / "ckpt").eval()
@@ -60,29 +64,46 @@ def test_save_and_load_give_identical_outputs(head, tmp_path):
 def test_bad_checkpoints_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="config.json: missing"):
         WarmupPoseModel.from_pretrained(tmp_path)
-    WarmupPoseModel(WarmupConfig(encoder=TINY)).save_pretrained(tmp_path)
+    WarmupPoseModel(WarmupPoseConfig(encoder=TINY)).save_pretrained(tmp_path)
     (tmp_path / "model.safetensors").write_bytes(b"not safetensors")
     with pytest.raises(ValueError, match="model.safetensors: cannot load"):
         WarmupPoseModel.from_pretrained(tmp_path)
     (tmp_path / "config.json").write_text('{"head": "nope"}')
-    with pytest.raises(ValueError, match="config.json: not a warm-up model config"):
+    with pytest.raises(ValueError, match="config.json: not a warm-up checkpoint config"):
         WarmupPoseModel.from_pretrained(tmp_path)
 
 
-@pytest.mark.parametrize("head", ["mlp"])  # the kabsch head does not fit this in 60 steps yet
+@pytest.mark.parametrize("head", ["mlp", "kabsch", "frames"])
 def test_a_few_steps_fit_a_tiny_batch(head):
-    """Behaviour, not speed: 40 Adam steps on 4 fixed pairs lower the pose loss a lot."""
+    """Behaviour, not speed: 120 Adam steps on 4 fixed pairs lower the pose loss a lot."""
     torch.manual_seed(0)
-    model = WarmupPoseModel(WarmupConfig(encoder=TINY, head=head, vectors=8, hidden=64))
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head=head, vectors=8, hidden=64))
     fixed, moving = (c.float() for c in _clouds(batch=4))
     R = torch.from_numpy(random_rotations(np.random.default_rng(2), 4)).float()
     target = torch.cat([torch.randn(4, 3) * 0.2, R[:, :, 0], R[:, :, 1]], dim=1)
-    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     losses = []
-    for _ in range(40):
+    for _ in range(120):
         loss = pose_loss(model(fixed, moving), target).total
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
         losses.append(loss.item())
     assert np.isfinite(losses).all() and losses[-1] < 0.6 * losses[0], losses[::10]
+
+
+def test_evaluation_matches_training_once_the_running_statistics_settle():
+    """The encoder sees fixed and moving clouds as one batch, so the batch norms' running
+    averages settle on the statistics used in training: after enough training-mode passes
+    over one batch, eval-mode outputs equal training-mode ones up to the running average's
+    unbiased variance (a factor 384 / 383 here). Encoding the two kinds of cloud in separate
+    calls normalizes each by its own statistics in training only (differences of ~0.1)."""
+    torch.manual_seed(0)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head="mlp", hidden=32)).double()
+    fixed, moving = _clouds(batch=4)
+    moving = moving * 0.3 + 0.5  # a different scale and offset than the fixed clouds
+    with torch.no_grad():
+        for _ in range(300):
+            train_out = model(fixed, moving)
+        model.eval()
+        torch.testing.assert_close(model(fixed, moving), train_out, atol=2e-3, rtol=0)

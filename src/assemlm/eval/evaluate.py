@@ -1,5 +1,8 @@
 """The ``evaluate`` stage: every method in ``eval.methods`` on the test split (and the zero-shot
-split when present), as tables in the paper's layout.
+split when present), as tables in the paper's layout. With ``eval.rotated_test`` also on
+``test_so3``: the test steps with both input clouds rotated uniformly and independently
+(seeded per sample, labels carried exactly), where an equivariant encoder should lose
+nothing and a non-equivariant one trained on ``local`` inputs breaks down.
 
 Outputs: ``reports/eval/tables.json`` (every row), ``reports/eval/tables.md`` (methods side by
 side), ``reports/eval/per_sample.csv``; the stage's metrics JSON holds the "All" and macro
@@ -23,10 +26,14 @@ from assemlm.eval.methods import METHODS, StepBatch
 from assemlm.eval.tables import METRICS, SampleMetrics, markdown_table, table_rows
 from assemlm.fileio import write_json_atomic, write_text_atomic
 from assemlm.geometry import metrics as gm
+from assemlm.geometry.perturb import rotate_inputs
+from assemlm.geometry.rotations import random_rotations
+from assemlm.seeding import stable_seed
 
 REPORT_DIR = "reports/eval"
 #: Splits evaluated, with the "All" weighting of their tables (DESIGN 6).
-EVAL_SPLITS = {"test": "weighted", "zeroshot": "unweighted"}
+EVAL_SPLITS = {"test": "weighted", "test_so3": "weighted", "zeroshot": "unweighted"}
+ROTATED_SPLIT = "test_so3"
 _COLUMNS = ["sample_id", "category", "macro_category", "fixed_cloud", "moving_cloud", "label_R", "label_t"]
 
 
@@ -43,36 +50,52 @@ def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.nda
     return batch, ids
 
 
+def rotated_batch(batch: StepBatch, sample_ids: np.ndarray, seed: int) -> StepBatch:
+    """``batch`` with each step's fixed and moving clouds rotated by their own uniform
+    rotations (drawn from ``(seed, sample_id)``), labels carried by
+    :func:`~assemlm.geometry.perturb.rotate_inputs`."""
+    rotations = np.stack([random_rotations(np.random.default_rng(stable_seed(seed, ROTATED_SPLIT, s)), 2)
+                          for s in sample_ids]) if len(sample_ids) else np.zeros((0, 2, 3, 3))
+    X_f, X_m, R, t = rotate_inputs(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t,
+                                   rotations[:, 0], rotations[:, 1])
+    return StepBatch(X_f, X_m, R, t)
+
+
+def split_batches(params: Params, bench_dir: Path):
+    """``(split, weighting, batch, ids)`` of every split to evaluate that has steps."""
+    for split, weighting in EVAL_SPLITS.items():
+        if split == ROTATED_SPLIT:
+            if not params.eval.rotated_test:
+                continue
+            batch, ids = load_batch(bench_dir, "test")
+            batch = rotated_batch(batch, ids["sample_id"], params.seed)
+        else:
+            batch, ids = load_batch(bench_dir, split)
+        if len(batch.label_t):
+            yield split, weighting, batch, ids
+
+
 def sample_metrics(batch: StepBatch, R_hat: np.ndarray, t_hat: np.ndarray, threshold: float) -> dict[str, np.ndarray]:
-    """Per-sample values of every table metric (SR as 0/1 success)."""
-    R, t, X_m = batch.label_R, batch.label_t, batch.moving_cloud
-    scd = gm.scd(X_m, R, t, R_hat, t_hat)
-    return {
-        "rmse_t": gm.rmse_translation(t, t_hat),
-        "scd": scd,
-        "sr": (scd < threshold).astype(np.float64),
-        "scd_r": gm.scd_rotation(X_m, R, t, R_hat),
-        "geodesic_deg": gm.geodesic_error_deg(R, R_hat),
-        "scd_shape": gm.scd_shape(batch.fixed_cloud, X_m, R, t, R_hat, t_hat),
-    }
+    """Per-sample values of every table metric (:func:`assemlm.geometry.metrics.pose_metrics`)."""
+    return gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold)
 
 
-def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path | None = None) -> dict[str, Any]:
+def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path | None = None,
+             workdir: Path | None = None) -> dict[str, Any]:
     """Evaluate every configured method; writes the reports (and the plots into
-    ``plots_dir`` when given); returns ``tables[split][method]``."""
+    ``plots_dir`` when given); trained methods read their models under ``workdir``
+    (default: the current directory); returns ``tables[split][method]``."""
+    workdir = Path(workdir) if workdir is not None else Path.cwd()
     if not (bench_dir / "manifest.json").exists():
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
     tables: dict[str, dict[str, Any]] = {}
     per_sample: list[dict[str, Any]] = []
-    for split, weighting in EVAL_SPLITS.items():
-        batch, ids = load_batch(bench_dir, split)
-        if len(batch.label_t) == 0:
-            continue
+    for split, weighting, batch, ids in split_batches(params, bench_dir):
         tables[split] = {}
         picked = plots.prediction_sample(ids["sample_id"])
         predictions: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for name in params.eval.methods:
-            R_hat, t_hat = METHODS[name].predict(batch, params)
+            R_hat, t_hat = METHODS[name].predict(batch, params, workdir)
             predictions[name] = (R_hat[picked], t_hat[picked])
             values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold)
             tables[split][name] = table_rows(
@@ -118,7 +141,7 @@ def tables_markdown(tables: dict[str, Any]) -> str:
 
 def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage entry: evaluate, print the table, return the "All" and macro rows."""
-    tables = evaluate(params, workdir / BENCH_DIR, workdir / REPORT_DIR, workdir / plots.PLOTS_DIR)
+    tables = evaluate(params, workdir / BENCH_DIR, workdir / REPORT_DIR, workdir / plots.PLOTS_DIR, workdir)
     print((workdir / REPORT_DIR / "tables.md").read_text())
     return {
         method: {split: {k: r for k, r in rows.items() if not k.startswith("category/")}

@@ -1,13 +1,18 @@
 """The registry of evaluated methods: each maps a batch of steps to predicted poses.
 
-Methods that need no training live here now; trained models and baselines register in
-later stages through :func:`register`.
+``predict(batch, params, workdir)``: ``workdir`` is the workspace whose stage outputs
+(trained models under ``models/``) a method reads. Registered: ``identity``,
+``oracle-quantized``, ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
+family, point clouds only) and ``geometry-only-dgcnn`` (the same with the non-equivariant
+DGCNN encoder, the "w/o equivariant" ablation). A method whose model is missing fails with
+the stage to run.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -26,8 +31,8 @@ class StepBatch:
     label_t: np.ndarray  # (B, 3)
 
 
-#: ``predict(batch, params) -> (R_hat (B, 3, 3), t_hat (B, 3))``
-PredictFunction = Callable[[StepBatch, Params], tuple[np.ndarray, np.ndarray]]
+#: ``predict(batch, params, workdir) -> (R_hat (B, 3, 3), t_hat (B, 3))``
+PredictFunction = Callable[[StepBatch, Params, Path], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -51,12 +56,30 @@ def register(name: str, description: str) -> Callable[[PredictFunction], Predict
 
 
 @register("identity", "No motion: R = I, t = 0 (the floor any method must beat).")
-def predict_identity(batch: StepBatch, params: Params) -> tuple[np.ndarray, np.ndarray]:
+def predict_identity(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     b = len(batch.label_t)
     return np.broadcast_to(np.eye(3), (b, 3, 3)).copy(), np.zeros((b, 3))
 
 
 @register("oracle-quantized", "The label through the 201-bin pose tokenizer (quantization floor).")
-def predict_oracle_quantized(batch: StepBatch, params: Params) -> tuple[np.ndarray, np.ndarray]:
+def predict_oracle_quantized(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     tokenizer = PoseTokenizer(params.pose.translation_range)
     return rt_from_pose9(tokenizer.quantize(pose9_from_rt(batch.label_R, batch.label_t)))
+
+
+def _warmup_model_predict(batch: StepBatch, model_dir: Path, stage: str) -> tuple[np.ndarray, np.ndarray]:
+    from assemlm.model.warmup import WarmupPoseModel
+
+    if not model_dir.is_dir():
+        raise FileNotFoundError(f"{model_dir}: no trained model (run `assemlm {stage}`)")
+    return WarmupPoseModel.from_pretrained(model_dir).predict(batch.fixed_cloud, batch.moving_cloud)
+
+
+@register("geometry-only", "The warm-up model (encoder + pose head), point clouds only.")
+def predict_geometry_only(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    return _warmup_model_predict(batch, workdir / "models/warmup/model", "warmup")
+
+
+@register("geometry-only-dgcnn", "The same with the plain DGCNN encoder (w/o equivariance).")
+def predict_geometry_only_dgcnn(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    return _warmup_model_predict(batch, workdir / "models/warmup_dgcnn/model", "warmup_dgcnn")

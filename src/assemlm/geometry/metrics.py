@@ -127,3 +127,21 @@ def success_rate(scd_values: Any, threshold: float = SUCCESS_THRESHOLD) -> float
     if values.size == 0:
         raise ValueError("success_rate of no samples")
     return float(np.mean(values < threshold))
+
+
+def pose_metrics(
+    X_f: np.ndarray, X_m: np.ndarray, R: np.ndarray, t: np.ndarray, R_hat: np.ndarray, t_hat: np.ndarray,
+    threshold: float = SUCCESS_THRESHOLD,
+) -> dict[str, np.ndarray]:
+    """Every table metric per sample (numpy, ``(B,)`` each): ``rmse_t``, ``scd``, ``sr`` (0/1
+    success: SCD < ``threshold``), ``scd_r``, ``geodesic_deg``, ``scd_shape``. Inputs as in
+    the functions above, with a batch dim ``B``."""
+    scd_values = scd(X_m, R, t, R_hat, t_hat)
+    return {
+        "rmse_t": rmse_translation(t, t_hat),
+        "scd": scd_values,
+        "sr": (scd_values < threshold).astype(np.float64),
+        "scd_r": scd_rotation(X_m, R, t, R_hat),
+        "geodesic_deg": geodesic_error_deg(R, R_hat),
+        "scd_shape": scd_shape(X_f, X_m, R, t, R_hat, t_hat),
+    }

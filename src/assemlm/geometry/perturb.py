@@ -78,6 +78,21 @@ def pose_label(p: RigidPerturbation) -> tuple[np.ndarray, np.ndarray]:
     return R, p.b_f - R @ p.b_m
 
 
+def rotate_inputs(
+    X_f: np.ndarray, X_m: np.ndarray, R: np.ndarray, t: np.ndarray, A: np.ndarray, B: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rotate the fixed input cloud by ``A`` and the moving one by ``B`` (both ``(3, 3)``, about
+    the origin) and carry the label along exactly: returns ``(X_f @ A.T, X_m @ B.T, A R B^T,
+    A t)``, so the new label places the new moving cloud where ``A`` puts the old assembly.
+    Clouds ``(..., N, 3)``, label ``R (..., 3, 3)``, ``t (..., 3)``; float64."""
+    A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
+    X_f = np.asarray(X_f, dtype=np.float64) @ np.swapaxes(A, -1, -2)
+    X_m = np.asarray(X_m, dtype=np.float64) @ np.swapaxes(B, -1, -2)
+    R_new = A @ np.asarray(R, dtype=np.float64) @ np.swapaxes(B, -1, -2)
+    t_new = (A @ np.asarray(t, dtype=np.float64)[..., None])[..., 0]
+    return X_f, X_m, R_new, t_new
+
+
 def _centroid(points: np.ndarray, name: str) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:

@@ -54,12 +54,14 @@ which rotates with the moving cloud and ignores the fixed cloud's rotation.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import torch
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import nn
 
+from assemlm.model.pretrained import load_config, load_weights, save_pretrained
 from assemlm.model.vn import (
     VNLinearLeakyReLU,
     VNStdFeature,
@@ -353,3 +355,14 @@ def build_encoder(config: EncoderConfig | Any) -> nn.Module:
     if not isinstance(config, EncoderConfig):
         config = EncoderConfig.from_params(config)
     return ENCODERS[config.kind](config)
+
+
+def save_encoder(encoder: nn.Module, directory: str | Path) -> Path:
+    """The encoder alone as a ``save_pretrained`` directory (what SFT loads)."""
+    return save_pretrained(encoder, encoder.config, directory)
+
+
+def encoder_from_pretrained(directory: str | Path, map_location: str | torch.device = "cpu") -> nn.Module:
+    """An encoder saved by :func:`save_encoder` (or a warm-up run's ``encoder/``)."""
+    config = load_config(EncoderConfig, directory, "point-encoder")
+    return load_weights(build_encoder(config), directory, map_location)

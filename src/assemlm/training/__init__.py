@@ -1,0 +1,1 @@
+"""Training stages: the geometry warm-up (:mod:`.warmup`) and their shared checkpointing."""

@@ -1,0 +1,349 @@
+"""The geometry warm-up stages (DESIGN 5, stage 1): ``assemlm warmup`` trains the point
+encoder of ``params.model.encoder`` with the pose head of ``params.warmup.head`` on the
+train split's clouds and labels; ``assemlm warmup_dgcnn`` trains the plain DGCNN encoder
+behind the same head (the "w/o equivariant" ablation).
+
+Outputs (``models/warmup/`` and ``models/warmup_dgcnn/``):
+
+- ``model/``: the whole pose model, ``save_pretrained`` (the geometry-only baseline);
+- ``encoder/``: the encoder alone, ``save_pretrained`` (what SFT loads);
+- ``history.json``: the loss per optimizer step and every validation;
+- ``checkpoints/step-NNNNNNNN/``: the newest checkpoints (:mod:`.checkpoints`), from which a
+  killed run resumes: the same settings and data continue where they stopped and give the
+  same loss curve; other settings start over.
+
+Runs through ``accelerate``: one process here, ``accelerate launch --multi_gpu
+--num_processes K -m assemlm.cli warmup`` for K processes (GPUs, or CPU processes over gloo
+on a machine without GPUs). The batch size is per process. Validation (DESIGN 6 metrics on
+train objects held out by a stable hash, ``warmup.val_fraction``) runs on the main process.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from assemlm.bench.generate import BENCH_DIR
+from assemlm.bench.loaders import required_split_shards
+from assemlm.bench.shards import clouds, fixed_arrays, read_split
+from assemlm.config import Params, params_hash
+from assemlm.eval.methods import StepBatch
+from assemlm.fileio import write_json_atomic
+from assemlm.geometry import metrics as gm
+from assemlm.geometry.losses import pose_loss
+from assemlm.geometry.perturb import rotate_inputs
+from assemlm.geometry.pose import pose9_from_rt
+from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
+from assemlm.model.encoders import save_encoder
+from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
+from assemlm.seeding import stable_fraction, stable_seed
+from assemlm.stages import STAGE_BY_NAME
+from assemlm.training.checkpoints import (
+    CHECKPOINTS,
+    TrainerState,
+    list_checkpoints,
+    load_checkpoint,
+    read_trainer_state,
+    save_checkpoint,
+)
+
+OUT_DIR = "models/warmup"
+DGCNN_OUT_DIR = "models/warmup_dgcnn"
+MODEL_DIR, ENCODER_DIR, HISTORY_FILE = "model", "encoder", "history.json"
+_COLUMNS = ["object_id", "fixed_cloud", "moving_cloud", "label_R", "label_t"]
+
+
+# ----------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class PosePairs:
+    """One split's steps as arrays: clouds ``(B, N, 3)`` float32, labels float64."""
+
+    object_ids: np.ndarray  # (B,) str
+    fixed: np.ndarray
+    moving: np.ndarray
+    R: np.ndarray  # (B, 3, 3)
+    t: np.ndarray  # (B, 3)
+
+    @classmethod
+    def read(cls, bench_dir: Path, split: str) -> PosePairs:
+        required_split_shards(bench_dir, split)
+        table = read_split(bench_dir, split, columns=_COLUMNS)
+        return cls(
+            object_ids=np.asarray(table.column("object_id").to_pylist()),
+            fixed=clouds(table, "fixed_cloud"),
+            moving=clouds(table, "moving_cloud"),
+            R=fixed_arrays(table, "label_R", (3, 3)),
+            t=fixed_arrays(table, "label_t", (3,)),
+        )
+
+    def subset(self, index: np.ndarray) -> PosePairs:
+        return PosePairs(self.object_ids[index], self.fixed[index], self.moving[index], self.R[index], self.t[index])
+
+    def step_batch(self) -> StepBatch:
+        return StepBatch(self.fixed.astype(np.float64), self.moving.astype(np.float64), self.R, self.t)
+
+
+def split_train_val(object_ids: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the training and validation steps: whole objects go to validation when
+    their stable hash falls below ``val_fraction``."""
+    held_out = np.array([stable_fraction(seed, "warmup-val", o) < val_fraction for o in object_ids], dtype=bool)
+    return np.flatnonzero(~held_out), np.flatnonzero(held_out)
+
+
+def augmentation_rotations(augment: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations ``(A, B)`` for the fixed and moving clouds: ``so3``: independent uniform;
+    ``yaw``: one rotation about z for both (keeps "up", for the ``local`` policy); ``none``."""
+    if augment == "so3":
+        A, B = random_rotations(rng, 2)
+        return A, B
+    if augment == "yaw":
+        A = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), rng.uniform(0, 2 * np.pi))
+        return A, A
+    return np.eye(3), np.eye(3)
+
+
+class PoseDataset(Dataset):
+    """Training items ``{"fixed", "moving", "pose9"}`` (float32) with the augmentation of
+    ``(seed, epoch, index)``: the same item in the same epoch is the same tensor on every
+    run, resumed or not."""
+
+    def __init__(self, pairs: PosePairs, augment: str, seed: int) -> None:
+        self.pairs, self.augment, self.seed, self.epoch = pairs, augment, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.pairs.t)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        p = self.pairs
+        A, B = augmentation_rotations(self.augment, np.random.default_rng([self.seed, self.epoch, i]))
+        X_f, X_m, R, t = rotate_inputs(p.fixed[i], p.moving[i], p.R[i], p.t[i], A, B)
+        return {
+            "fixed": torch.from_numpy(X_f.astype(np.float32)),
+            "moving": torch.from_numpy(X_m.astype(np.float32)),
+            "pose9": torch.from_numpy(pose9_from_rt(R, t).astype(np.float32)),
+        }
+
+
+class EpochShuffle(Sampler[int]):
+    """A permutation of ``range(n)`` drawn from ``(seed, epoch)`` (set with :meth:`set_epoch`)."""
+
+    def __init__(self, n: int, seed: int) -> None:
+        self.n, self.seed, self.epoch = n, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        return iter(np.random.default_rng([self.seed, self.epoch]).permutation(self.n).tolist())
+
+
+# ----------------------------------------------------------------------------- loop helpers
+def lr_factor(step: int, total: int, warmup_steps: int) -> float:
+    """Linear ramp over ``warmup_steps``, then cosine decay to 0 at ``total``."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    progress = (step - warmup_steps) / max(1, total - warmup_steps)
+    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def validate(model: WarmupPoseModel, val: PosePairs, threshold: float) -> dict[str, float]:
+    """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share)."""
+    batch = val.step_batch()
+    R_hat, t_hat = model.predict(batch.fixed_cloud, batch.moving_cloud)
+    values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold)
+    return {k: float(np.mean(v)) for k, v in values.items()}
+
+
+def run_fingerprint(params: Params, bench_dir: Path, encoder_kind: str, num_processes: int) -> str:
+    """What makes two runs the same run: the stage's settings, the data and the layout."""
+    manifest = json.loads((bench_dir / "manifest.json").read_text())
+    # The DGCNN stage's params are the warm-up's but model.encoder, which encoder_kind gives.
+    settings = params_hash(params, STAGE_BY_NAME["warmup_dgcnn"].params)
+    return str(stable_seed(settings, manifest.get("content_hash"), encoder_kind, num_processes))
+
+
+def _log(metrics: dict[str, float], step: int) -> None:
+    import mlflow
+
+    if mlflow.active_run() is not None:
+        mlflow.log_metrics(metrics, step=step)
+
+
+def _replace_dir(tmp: Path, final: Path) -> None:
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.replace(final)
+
+
+# ----------------------------------------------------------------------------- training
+def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: str | None = None,
+                 progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) one warm-up model; writes ``out_dir`` (see the module docstring) and
+    returns the stage metrics (training time, steps, final losses, last validation)."""
+    from accelerate import Accelerator
+    from accelerate.utils import set_seed
+    from tqdm.auto import tqdm
+
+    cfg = params.warmup
+    if not (bench_dir / "manifest.json").is_file():
+        raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
+    # Without cpu=True accelerate runs K launched CPU processes as K separate runs.
+    accelerator = Accelerator(cpu=not torch.cuda.is_available())
+    set_seed(params.seed)
+    model_config = WarmupPoseConfig.from_params(params, encoder_kind)
+    pairs = PosePairs.read(bench_dir, "train")
+    train_index, val_index = split_train_val(pairs.object_ids, cfg.val_fraction, params.seed)
+    train_set = PoseDataset(pairs.subset(train_index), cfg.augment, params.seed)
+    val = pairs.subset(val_index)
+    per_step = cfg.batch_size * accelerator.num_processes
+    if len(train_set) < per_step:
+        raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
+                         f"(warmup.batch_size {cfg.batch_size} x {accelerator.num_processes} processes)")
+
+    model = WarmupPoseModel(model_config)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sampler = EpochShuffle(len(train_set), params.seed)
+    loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True, num_workers=cfg.num_workers)
+    model, optimizer, loader = accelerator.prepare(model, optimizer, loader)
+    total_steps = cfg.epochs * len(loader)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup_steps))
+    accelerator.register_for_checkpointing(scheduler)
+
+    fingerprint = run_fingerprint(params, bench_dir, model_config.encoder.kind, accelerator.num_processes)
+    state = _resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
+    unwrapped = accelerator.unwrap_model(model)
+    bar = tqdm(total=total_steps, initial=state.step, desc=f"warmup {model_config.encoder.kind}",
+               disable=not (progress and accelerator.is_main_process), unit="step", mininterval=2.0)
+    started = time.perf_counter() - state.elapsed_s
+
+    def checkpoint() -> None:
+        state.elapsed_s = time.perf_counter() - started
+        save_checkpoint(accelerator, unwrapped, state, out_dir / CHECKPOINTS, cfg.keep_checkpoints)
+
+    validated_at = [state.step if state.step else -1]  # the same on every process
+
+    def maybe_validate(force: bool = False) -> None:
+        if not (force or state.step % cfg.val_every == 0) or len(val.t) == 0 or validated_at[0] == state.step:
+            return
+        validated_at[0] = state.step
+        if accelerator.is_main_process:
+            row = {"step": state.step} | validate(unwrapped, val, params.eval.success_threshold)
+            state.validation.append(row)
+            _log({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
+            bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
+                      f"SR {100 * row['sr']:.1f}%, rotation error {row['geodesic_deg']:.1f} deg")
+        accelerator.wait_for_everyone()
+
+    model.train()
+    for epoch in range(state.epoch, cfg.epochs):
+        loader.set_epoch(epoch)
+        train_set.set_epoch(epoch)
+        batches = accelerator.skip_first_batches(loader, state.batch_in_epoch) if state.batch_in_epoch else loader
+        for batch in batches:
+            loss = pose_loss(model(batch["fixed"], batch["moving"]), batch["pose9"],
+                             cfg.translation_loss_weight, cfg.rotation_loss_weight)
+            accelerator.backward(loss.total)
+            if cfg.grad_clip is not None:
+                accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            optimizer.step()
+            scheduler.step()
+            optimizer.zero_grad(set_to_none=True)
+            state.step += 1
+            state.batch_in_epoch += 1
+            parts = accelerator.reduce(torch.stack([loss.total, loss.translation, loss.rotation]).detach(), "mean")
+            row = {"step": state.step, "loss": float(parts[0]), "loss_t": float(parts[1]),
+                   "loss_r": float(parts[2]), "lr": float(scheduler.get_last_lr()[0])}
+            state.history.append(row)
+            if accelerator.is_main_process and state.step % cfg.log_every == 0:
+                _log({f"train/{k}": v for k, v in row.items() if k != "step"}, state.step)
+            bar.update(1)
+            bar.set_postfix(loss=f"{row['loss']:.4f}", refresh=False)
+            maybe_validate()
+            if state.step % cfg.checkpoint_every == 0:
+                checkpoint()
+        state.epoch, state.batch_in_epoch = epoch + 1, 0
+    bar.close()
+    maybe_validate(force=True)
+    if not list_checkpoints(out_dir / CHECKPOINTS) or read_trainer_state(list_checkpoints(out_dir / CHECKPOINTS)[-1]).step != state.step:
+        checkpoint()
+    state.elapsed_s = time.perf_counter() - started
+    metrics = _summary(state, unwrapped, len(train_set), len(val.t), accelerator.num_processes)
+    if accelerator.is_main_process:
+        _write_outputs(unwrapped, state, metrics, out_dir)
+    accelerator.wait_for_everyone()
+    return metrics
+
+
+def _resume_or_start(accelerator: Any, root: Path, fingerprint: str) -> TrainerState:
+    """The state of the newest checkpoint of this run, or a fresh one (removing checkpoints
+    of other settings, which DVC's cache still holds)."""
+    found = list_checkpoints(root)
+    if found:
+        latest = found[-1]
+        if read_trainer_state(latest).fingerprint == fingerprint:
+            state = load_checkpoint(accelerator, latest)
+            if accelerator.is_main_process:
+                print(f"resuming from {latest} (step {state.step})")
+            return state
+        if accelerator.is_main_process:
+            print(f"{root}: checkpoints of other settings or data; starting over")
+            shutil.rmtree(root)
+        accelerator.wait_for_everyone()
+    return TrainerState(fingerprint=fingerprint)
+
+
+def _summary(state: TrainerState, model: WarmupPoseModel, n_train: int, n_val: int, processes: int) -> dict[str, Any]:
+    last = state.history[-1]
+    tail = state.history[-max(1, len(state.history) // 10):]
+    return {
+        "train_time_s": round(state.elapsed_s, 2),
+        "steps": state.step,
+        "train_samples": n_train,
+        "val_samples": n_val,
+        "processes": processes,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "final_loss": last["loss"],
+        "final_loss_tail_mean": float(np.mean([r["loss"] for r in tail])),
+        "val": {k: v for k, v in (state.validation[-1] if state.validation else {}).items() if k != "step"},
+    }
+
+
+def _write_outputs(model: WarmupPoseModel, state: TrainerState, metrics: dict[str, Any], out_dir: Path) -> None:
+    """The model, the encoder and the history, each replaced whole."""
+    import mlflow
+
+    for name, save in ((MODEL_DIR, model.save_pretrained), (ENCODER_DIR, lambda d: save_encoder(model.encoder, d))):
+        tmp = out_dir / f".{name}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        save(tmp)
+        _replace_dir(tmp, out_dir / name)
+    write_json_atomic(out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation,
+                                               "metrics": metrics})
+    if mlflow.active_run() is not None:
+        mlflow.log_artifacts(str(out_dir / MODEL_DIR), artifact_path="warmup_model")
+        mlflow.log_artifact(str(out_dir / HISTORY_FILE))
+
+
+# ----------------------------------------------------------------------------- stage entries
+def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
+    """DVC stage ``warmup``: the encoder of ``params.model.encoder``."""
+    return train_warmup(params, workdir / BENCH_DIR, workdir / OUT_DIR)
+
+
+def run_dgcnn_stage(params: Params, workdir: Path) -> dict[str, Any]:
+    """DVC stage ``warmup_dgcnn``: the non-equivariant DGCNN encoder (the ablation)."""
+    return train_warmup(params, workdir / BENCH_DIR, workdir / DGCNN_OUT_DIR, encoder_kind="dgcnn")
