@@ -127,7 +127,7 @@ def test_kill_and_resume_continue_the_same_loss_curve(bench: Path, tmp_path: Pat
     train_warmup(params(**long), bench, whole, progress=False)
     ws = stage_workspace(tmp_path / "ws", bench, **long)
     cmd = [sys.executable, "-m", "assemlm.cli", "warmup"]
-    proc = subprocess.Popen(cmd, cwd=ws, env=stage_env(ws), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    proc = subprocess.Popen(cmd, cwd=ws, env=stage_env(ws), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     checkpoints = ws / OUT_DIR / "checkpoints"
     deadline = time.monotonic() + 300

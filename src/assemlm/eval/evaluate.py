@@ -1,8 +1,8 @@
 """The ``evaluate`` stage: every method in ``eval.methods`` on the test split (and the zero-shot
 split when present), as tables in the paper's layout. With ``eval.rotated_test`` also on
 ``test_so3``: the test steps with both input clouds rotated uniformly and independently
-(seeded per sample, labels carried exactly), where an equivariant encoder should lose
-nothing and a non-equivariant one trained on ``local`` inputs breaks down.
+(seeded per sample, labels carried exactly), for comparing the equivariant encoder with the
+non-equivariant one on inputs in arbitrary orientations.
 
 Outputs: ``reports/eval/tables.json`` (every row), ``reports/eval/tables.md`` (methods side by
 side), ``reports/eval/per_sample.csv``; the stage's metrics JSON holds the "All" and macro

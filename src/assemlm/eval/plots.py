@@ -79,7 +79,7 @@ def bar_figure(by_method: dict[str, dict[str, dict[str, float]]], metric: str, t
     methods = list(by_method)
     labels = [label for label, _ in category_values(by_method[methods[0]], metric)]
     height = 0.8 / len(methods)
-    fig = Figure(figsize=(8, 0.3 * len(labels) * max(1, len(methods) / 2) + 1.5))
+    fig = Figure(figsize=(8, 0.3 * len(labels) * max(1, len(methods) / 2) + 1.5), layout="constrained")
     ax = fig.add_subplot()
     y = np.arange(len(labels))
     for i, method in enumerate(methods):
@@ -89,9 +89,8 @@ def bar_figure(by_method: dict[str, dict[str, dict[str, float]]], metric: str, t
     ax.invert_yaxis()
     ax.set_xlabel(METRICS[metric])
     ax.set_title(title)
-    ax.legend(loc="lower right")
+    fig.legend(loc="outside lower center", ncol=min(4, len(methods)), frameon=False)
     ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
     return fig
 
 
