@@ -120,7 +120,7 @@ class WarmupPoseModel(nn.Module):
         self.config = config
         self.encoder = build_encoder(config.encoder)
         f, h = config.encoder.width, config.hidden
-        # The MLP's output is a correction of "no motion": v = d, R = I.
+        # The MLP's output is a correction of v = d, R = I.
         self.register_buffer("identity_pose", torch.tensor([0.0, 0, 0, 1, 0, 0, 0, 1, 0]), persistent=False)
         if config.head == "mlp":
             self.mlp = nn.Sequential(
@@ -128,7 +128,9 @@ class WarmupPoseModel(nn.Module):
                 nn.Linear(h, h), nn.LeakyReLU(0.2),
                 nn.Linear(h, 9),
             )
-            nn.init.zeros_(self.mlp[-1].weight)  # start at v = d, R = I: the identity prediction
+            # Start at v = d, R = I: the identity prediction with relative_position (or centred
+            # clouds, as under so3).
+            nn.init.zeros_(self.mlp[-1].weight)
             nn.init.zeros_(self.mlp[-1].bias)
         else:
             k = config.vectors if config.head == "kabsch" else 2
