@@ -58,7 +58,9 @@ stages:
     - src/assemlm/model
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
+    - src/assemlm/bench/loaders.py
     - src/assemlm/eval/methods.py
+    - src/assemlm/seeding.py
     outs:
     - models/warmup:
         persist: true
@@ -79,7 +81,9 @@ stages:
     - src/assemlm/model
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
+    - src/assemlm/bench/loaders.py
     - src/assemlm/eval/methods.py
+    - src/assemlm/seeding.py
     outs:
     - models/warmup_dgcnn:
         persist: true

@@ -51,9 +51,10 @@ _WARMUP_DEPS = (
     "src/assemlm/model",
     "src/assemlm/geometry",
     "src/assemlm/bench/shards.py",
+    "src/assemlm/bench/loaders.py",
     "src/assemlm/eval/methods.py",
+    "src/assemlm/seeding.py",
 )
-
 
 
 def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], description: str) -> Stage:

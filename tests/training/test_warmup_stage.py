@@ -73,6 +73,8 @@ def test_a_finished_run_is_not_trained_again(trained: Path, bench: Path, tmp_pat
     before = history(out)
     train_warmup(params(), bench, out, progress=False)
     assert history(out)["history"] == before["history"]
+    # a retrain would give the same losses but not the same recorded wall time
+    assert history(out)["metrics"]["train_time_s"] == before["metrics"]["train_time_s"]
 
 
 def test_other_settings_start_over(trained: Path, bench: Path, tmp_path: Path, capsys):

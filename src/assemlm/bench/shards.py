@@ -175,3 +175,13 @@ def fixed_arrays(table: pa.Table, column: str, shape: tuple[int, ...]) -> np.nda
     """(B, *shape) from a fixed-size list column, e.g. ``label_R`` -> (B, 3, 3)."""
     col = table.column(column).combine_chunks()
     return col.flatten().to_numpy().reshape(len(col), *shape)
+
+
+def read_pose_arrays(bench_dir: Path, split: str, id_columns: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """What pose models and metrics need of one split, as arrays: ``fixed_cloud``,
+    ``moving_cloud`` (B, N, 3) float32 as the model sees them, ``label_R`` (B, 3, 3),
+    ``label_t`` (B, 3) float64, and each of ``id_columns`` (B,) (e.g. ``sample_id``)."""
+    table = read_split(bench_dir, split, columns=[*id_columns, "fixed_cloud", "moving_cloud", "label_R", "label_t"])
+    arrays = {c: np.asarray(table.column(c).to_pylist()) for c in id_columns}
+    arrays |= {c: clouds(table, c) for c in ("fixed_cloud", "moving_cloud")}
+    return arrays | {"label_R": fixed_arrays(table, "label_R", (3, 3)), "label_t": fixed_arrays(table, "label_t", (3,))}

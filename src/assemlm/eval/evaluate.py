@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from assemlm.bench.generate import BENCH_DIR
-from assemlm.bench.shards import clouds, fixed_arrays, read_split
+from assemlm.bench.shards import read_pose_arrays
 from assemlm.config import Params
 from assemlm.eval import plots
 from assemlm.eval.methods import METHODS, StepBatch
@@ -34,20 +34,19 @@ REPORT_DIR = "reports/eval"
 #: Splits evaluated, with the "All" weighting of their tables (DESIGN 6).
 EVAL_SPLITS = {"test": "weighted", "test_so3": "weighted", "zeroshot": "unweighted"}
 ROTATED_SPLIT = "test_so3"
-_COLUMNS = ["sample_id", "category", "macro_category", "fixed_cloud", "moving_cloud", "label_R", "label_t"]
+_ID_COLUMNS = ("sample_id", "category", "macro_category")
 
 
 def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.ndarray]]:
     """The split's steps as a :class:`StepBatch`, plus their ids and categories."""
-    table = read_split(bench_dir, split, columns=_COLUMNS)
+    arrays = read_pose_arrays(bench_dir, split, _ID_COLUMNS)
     batch = StepBatch(
-        fixed_cloud=clouds(table, "fixed_cloud").astype(np.float64),
-        moving_cloud=clouds(table, "moving_cloud").astype(np.float64),
-        label_R=fixed_arrays(table, "label_R", (3, 3)),
-        label_t=fixed_arrays(table, "label_t", (3,)),
+        fixed_cloud=arrays["fixed_cloud"].astype(np.float64),
+        moving_cloud=arrays["moving_cloud"].astype(np.float64),
+        label_R=arrays["label_R"],
+        label_t=arrays["label_t"],
     )
-    ids = {c: np.asarray(table.column(c).to_pylist()) for c in ("sample_id", "category", "macro_category")}
-    return batch, ids
+    return batch, {c: arrays[c] for c in _ID_COLUMNS}
 
 
 def rotated_batch(batch: StepBatch, sample_ids: np.ndarray, seed: int) -> StepBatch:

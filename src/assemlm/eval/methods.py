@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -67,12 +68,22 @@ def predict_oracle_quantized(batch: StepBatch, params: Params, workdir: Path) ->
     return rt_from_pose9(tokenizer.quantize(pose9_from_rt(batch.label_R, batch.label_t)))
 
 
-def _warmup_model_predict(batch: StepBatch, model_dir: Path, stage: str) -> tuple[np.ndarray, np.ndarray]:
+@lru_cache(maxsize=8)
+def _load_warmup_model(model_dir: Path, weights_mtime_ns: int):
+    """One load per model and weights file version (the splits of one evaluation share it)."""
     from assemlm.model.warmup import WarmupPoseModel
 
-    if not model_dir.is_dir():
+    return WarmupPoseModel.from_pretrained(model_dir)
+
+
+def _warmup_model_predict(batch: StepBatch, model_dir: Path, stage: str) -> tuple[np.ndarray, np.ndarray]:
+    from assemlm.model.pretrained import WEIGHTS_FILE
+
+    weights = model_dir / WEIGHTS_FILE
+    if not weights.is_file():
         raise FileNotFoundError(f"{model_dir}: no trained model (run `assemlm {stage}`)")
-    return WarmupPoseModel.from_pretrained(model_dir).predict(batch.fixed_cloud, batch.moving_cloud)
+    model = _load_warmup_model(model_dir.resolve(), weights.stat().st_mtime_ns)
+    return model.predict(batch.fixed_cloud, batch.moving_cloud)
 
 
 @register("geometry-only", "The warm-up model (encoder + pose head), point clouds only.")

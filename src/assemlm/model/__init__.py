@@ -4,24 +4,7 @@ See :mod:`assemlm.model.encoders` for the encoder outputs (``F (B, f, 3)``, ``G 
 the correlation ``C = G_fixed @ F_moving``) and :mod:`assemlm.model.vn` for the layers.
 """
 
-from assemlm.model.encoders import (
-    ENCODERS,
-    DGCNNEncoder,
-    EncoderConfig,
-    EncoderOutput,
-    VNDGCNNEncoder,
-    build_encoder,
-    centre,
-    correlation,
-)
+from assemlm.model import encoders
+from assemlm.model.encoders import *  # noqa: F403  (the names of encoders.__all__)
 
-__all__ = [
-    "ENCODERS",
-    "DGCNNEncoder",
-    "EncoderConfig",
-    "EncoderOutput",
-    "VNDGCNNEncoder",
-    "build_encoder",
-    "centre",
-    "correlation",
-]
+__all__ = list(encoders.__all__)

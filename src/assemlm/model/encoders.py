@@ -80,6 +80,8 @@ __all__ = [
     "build_encoder",
     "centre",
     "correlation",
+    "encoder_from_pretrained",
+    "save_encoder",
 ]
 
 
@@ -177,6 +179,19 @@ class _Head(nn.Module):
 
 
 # ----------------------------------------------------------------------------- VN-DGCNN
+def _graph_blocks(config: EncoderConfig, first_channels: int, layer: Callable[[int, int, float], nn.Module]) -> nn.ModuleList:
+    """The edge-convolution blocks: per block, a layer on the ``2 c_in`` edge features
+    ``[x_j - x_i, x_i]`` (``c_in = first_channels`` in the first block) and
+    ``block_layers[b] - 1`` more of width ``config.channels``."""
+    c, slope = config.channels, config.negative_slope
+    blocks = nn.ModuleList()
+    for b, n_layers in enumerate(config.block_layers):
+        c_in = first_channels if b == 0 else c
+        layers = [layer(2 * c_in, c, slope)] + [layer(c, c, slope) for _ in range(n_layers - 1)]
+        blocks.append(nn.ModuleList(layers))
+    return blocks
+
+
 class VNDGCNNEncoder(nn.Module):
     """Vector Neuron DGCNN: ``points (B, N, 3) -> EncoderOutput(F (B, f, 3), G (B, f, f))``.
 
@@ -189,12 +204,7 @@ class VNDGCNNEncoder(nn.Module):
         config = config or EncoderConfig()
         self.config = config
         c, slope = config.channels, config.negative_slope
-        self.blocks = nn.ModuleList()
-        for b, n_layers in enumerate(config.block_layers):
-            c_in = 1 if b == 0 else c
-            layers = [VNLinearLeakyReLU(2 * c_in, c, slope)]
-            layers += [VNLinearLeakyReLU(c, c, slope) for _ in range(n_layers - 1)]
-            self.blocks.append(nn.ModuleList(layers))
+        self.blocks = _graph_blocks(config, 1, VNLinearLeakyReLU)
         point_out = config.width // 2 if config.concat_global_mean else config.width
         self.point_layer = VNLinearLeakyReLU(
             c * len(config.block_layers), point_out, slope, share_nonlinearity=True
@@ -298,12 +308,7 @@ class DGCNNEncoder(nn.Module):
         config = config or EncoderConfig(kind="dgcnn")
         self.config = config
         c, slope = config.channels, config.negative_slope
-        self.blocks = nn.ModuleList()
-        for b, n_layers in enumerate(config.block_layers):
-            c_in = 3 if b == 0 else c
-            layers = [_EdgeLinearBNLeaky(2 * c_in, c, slope)]
-            layers += [_EdgeLinearBNLeaky(c, c, slope) for _ in range(n_layers - 1)]
-            self.blocks.append(nn.ModuleList(layers))
+        self.blocks = _graph_blocks(config, 3, _EdgeLinearBNLeaky)
         point_out = config.width // 2 if config.concat_global_mean else config.width
         self.point_layer = _EdgeLinearBNLeaky(c * len(config.block_layers), 3 * point_out, slope)
         self.head = _Head(config)

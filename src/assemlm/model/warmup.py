@@ -120,9 +120,9 @@ class WarmupPoseModel(nn.Module):
         self.config = config
         self.encoder = build_encoder(config.encoder)
         f, h = config.encoder.width, config.hidden
-        # The MLP's output is a correction of v = d, R = I.
-        self.register_buffer("identity_pose", torch.tensor([0.0, 0, 0, 1, 0, 0, 0, 1, 0]), persistent=False)
         if config.head == "mlp":
+            # The MLP's output is a correction of v = d, R = I.
+            self.register_buffer("identity_pose", torch.tensor([0.0, 0, 0, 1, 0, 0, 0, 1, 0]), persistent=False)
             self.mlp = nn.Sequential(
                 nn.Linear(2 * f * 3 + 3, h), nn.LeakyReLU(0.2),
                 nn.Linear(h, h), nn.LeakyReLU(0.2),

@@ -34,7 +34,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import required_split_shards
-from assemlm.bench.shards import clouds, fixed_arrays, read_split
+from assemlm.bench.shards import read_pose_arrays
 from assemlm.config import Params, params_hash
 from assemlm.eval.methods import StepBatch
 from assemlm.fileio import write_json_atomic
@@ -59,7 +59,6 @@ from assemlm.training.checkpoints import (
 OUT_DIR = "models/warmup"
 DGCNN_OUT_DIR = "models/warmup_dgcnn"
 MODEL_DIR, ENCODER_DIR, HISTORY_FILE = "model", "encoder", "history.json"
-_COLUMNS = ["object_id", "fixed_cloud", "moving_cloud", "label_R", "label_t"]
 
 
 # ----------------------------------------------------------------------------- data
@@ -76,14 +75,8 @@ class PosePairs:
     @classmethod
     def read(cls, bench_dir: Path, split: str) -> PosePairs:
         required_split_shards(bench_dir, split)
-        table = read_split(bench_dir, split, columns=_COLUMNS)
-        return cls(
-            object_ids=np.asarray(table.column("object_id").to_pylist()),
-            fixed=clouds(table, "fixed_cloud"),
-            moving=clouds(table, "moving_cloud"),
-            R=fixed_arrays(table, "label_R", (3, 3)),
-            t=fixed_arrays(table, "label_t", (3,)),
-        )
+        a = read_pose_arrays(bench_dir, split, ("object_id",))
+        return cls(a["object_id"], a["fixed_cloud"], a["moving_cloud"], a["label_R"], a["label_t"])
 
     def subset(self, index: np.ndarray) -> PosePairs:
         return PosePairs(self.object_ids[index], self.fixed[index], self.moving[index], self.R[index], self.t[index])
@@ -161,9 +154,8 @@ def lr_factor(step: int, total: int, warmup_steps: int) -> float:
     return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
-def validate(model: WarmupPoseModel, val: PosePairs, threshold: float) -> dict[str, float]:
+def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float) -> dict[str, float]:
     """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share)."""
-    batch = val.step_batch()
     R_hat, t_hat = model.predict(batch.fixed_cloud, batch.moving_cloud)
     values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold)
     return {k: float(np.mean(v)) for k, v in values.items()}
@@ -208,7 +200,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     pairs = PosePairs.read(bench_dir, "train")
     train_index, val_index = split_train_val(pairs.object_ids, cfg.val_fraction, params.seed)
     train_set = PoseDataset(pairs.subset(train_index), cfg.augment, params.seed)
-    val = pairs.subset(val_index)
+    val = pairs.subset(val_index).step_batch()
     per_step = cfg.batch_size * accelerator.num_processes
     if len(train_set) < per_step:
         raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
@@ -237,7 +229,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     validated_at = [state.step if state.step else -1]  # the same on every process
 
     def maybe_validate(force: bool = False) -> None:
-        if not (force or state.step % cfg.val_every == 0) or len(val.t) == 0 or validated_at[0] == state.step:
+        if not (force or state.step % cfg.val_every == 0) or len(val.label_t) == 0 or validated_at[0] == state.step:
             return
         validated_at[0] = state.step
         if accelerator.is_main_process:
@@ -280,8 +272,9 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     maybe_validate(force=True)
     if not list_checkpoints(out_dir / CHECKPOINTS) or read_trainer_state(list_checkpoints(out_dir / CHECKPOINTS)[-1]).step != state.step:
         checkpoint()
-    state.elapsed_s = time.perf_counter() - started
-    metrics = _summary(state, unwrapped, len(train_set), len(val.t), accelerator.num_processes)
+    # train_time_s is the time recorded with the last checkpoint: a finished run that is
+    # started again reports the same figure.
+    metrics = _summary(state, unwrapped, len(train_set), len(val.label_t), accelerator.num_processes)
     if accelerator.is_main_process:
         _write_outputs(unwrapped, state, metrics, out_dir)
     accelerator.wait_for_everyone()
