@@ -80,6 +80,7 @@ __all__ = [
     "build_encoder",
     "centre",
     "correlation",
+    "encode_pair",
     "encoder_from_pretrained",
     "save_encoder",
 ]
@@ -153,6 +154,18 @@ def correlation(G_fixed: torch.Tensor, F_moving: torch.Tensor) -> torch.Tensor:
     DESIGN 5). Rotating the moving cloud by ``R`` gives ``C @ R.T``; rotating the fixed cloud
     leaves ``C`` unchanged (VN-DGCNN)."""
     return torch.matmul(G_fixed, F_moving)
+
+
+def encode_pair(encoder: nn.Module, fixed: torch.Tensor, moving: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """``F_f, G_f, F_m, G_m`` of a batch of (fixed, moving) clouds. Clouds of the same size go
+    through the encoder as one batch: in training mode its batch norms then see one set of
+    statistics, the blend their running averages hold at evaluation (two calls would
+    normalize fixed and moving clouds by different statistics in training only)."""
+    if fixed.shape[1:] == moving.shape[1:]:
+        F, G = encoder(torch.cat([fixed, moving]))
+        b = len(fixed)
+        return F[:b], G[:b], F[b:], G[b:]
+    return (*encoder(fixed), *encoder(moving))
 
 
 def _check_points(points: torch.Tensor, config: EncoderConfig) -> None:

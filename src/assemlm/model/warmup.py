@@ -38,7 +38,7 @@ from torch import nn
 
 from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
 from assemlm.geometry.rotations import gram_schmidt
-from assemlm.model.encoders import EncoderConfig, build_encoder, correlation
+from assemlm.model.encoders import EncoderConfig, build_encoder, correlation, encode_pair
 from assemlm.model.pretrained import load_config, load_weights, save_pretrained
 
 
@@ -139,20 +139,9 @@ class WarmupPoseModel(nn.Module):
             self.fixed_vectors = _GatedVectors(4 * f, f, k, h)
             self.offset = _GatedVectors(4 * f, 2 * f, 1, h)
 
-    def encode_pair(self, fixed: torch.Tensor, moving: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """``F_f, G_f, F_m, G_m``. Clouds of the same size go through the encoder as one
-        batch: in training mode its batch norms then see one set of statistics, the blend
-        their running averages hold at evaluation (two calls would normalize fixed and
-        moving clouds by different statistics in training only)."""
-        if fixed.shape[1:] == moving.shape[1:]:
-            F, G = self.encoder(torch.cat([fixed, moving]))
-            b = len(fixed)
-            return F[:b], G[:b], F[b:], G[b:]
-        return (*self.encoder(fixed), *self.encoder(moving))
-
     def forward(self, fixed: torch.Tensor, moving: torch.Tensor) -> torch.Tensor:
         c_f, c_m = fixed.mean(dim=1), moving.mean(dim=1)
-        F_f, G_f, F_m, G_m = self.encode_pair(fixed, moving)
+        F_f, G_f, F_m, G_m = encode_pair(self.encoder, fixed, moving)
         C = correlation(G_f, F_m)
         d = c_m - c_f if self.config.relative_position else torch.zeros_like(c_f)
         if self.config.head == "mlp":
