@@ -90,6 +90,58 @@ stages:
     metrics:
     - metrics/warmup_dgcnn.json:
         cache: false
+  sft:
+    desc: SFT of AssemLM on the pose tokens (resumes after a kill); registers the MLflow candidate.
+    cmd: assemlm sft
+    params:
+    - seed
+    - model
+    - sft
+    - pose
+    - bench.manual_size
+    deps:
+    - models/warmup
+    - models/warmup_dgcnn
+    - data/bench
+    - src/assemlm/training
+    - src/assemlm/model
+    - src/assemlm/geometry
+    - src/assemlm/bench/shards.py
+    - src/assemlm/bench/loaders.py
+    - src/assemlm/eval/methods.py
+    - src/assemlm/seeding.py
+    outs:
+    - models/sft:
+        persist: true
+    metrics:
+    - metrics/sft.json:
+        cache: false
+  sft_ablations:
+    desc: The SFT ablation models listed in sft.ablations (none in the tiny profile).
+    cmd: assemlm sft_ablations
+    params:
+    - seed
+    - model
+    - sft
+    - pose
+    - bench.manual_size
+    deps:
+    - models/warmup
+    - models/warmup_dgcnn
+    - data/bench
+    - src/assemlm/training
+    - src/assemlm/model
+    - src/assemlm/geometry
+    - src/assemlm/bench/shards.py
+    - src/assemlm/bench/loaders.py
+    - src/assemlm/eval/methods.py
+    - src/assemlm/seeding.py
+    outs:
+    - models/sft_ablations:
+        persist: true
+    metrics:
+    - metrics/sft_ablations.json:
+        cache: false
   evaluate:
     desc: Metric tables (DESIGN 6) of every method in eval.methods on the test split.
     cmd: assemlm evaluate
@@ -97,10 +149,17 @@ stages:
     - seed
     - pose
     - eval
+    - model.decoding
+    - model.expected_value_decoding
+    - sft.manual_style
+    - sft.instruction
+    - sft.registered_model
     deps:
     - data/bench
     - models/warmup
     - models/warmup_dgcnn
+    - models/sft
+    - models/sft_ablations
     - src/assemlm/eval
     - src/assemlm/model
     - src/assemlm/geometry

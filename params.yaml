@@ -82,18 +82,30 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   log_every: 10
   num_workers: 0
 
-sft:                        # supervised fine-tuning (not built yet)
-  epochs: 1
-  batch_size: 2
-  grad_accum: 1
-  lr: 2.0e-05
-  manual_style: freestyle   # freestyle | non_freestyle | lineart
+sft:                        # `assemlm sft`: the whole model, cross-entropy on the 9 pose tokens
+  epochs: 3
+  batch_size: 2             # per device (paper: 4)
+  grad_accum: 1             # batches per optimizer step
+  lr: 0.001                 # AdamW peak, cosine decay (tiny: random backbone; paper profile: 2e-5)
+  weight_decay: 0.0
+  warmup_steps: 10
+  grad_clip: 1.0
+  manual_style: freestyle   # freestyle | non_freestyle | lineart (the paper's standard variant)
   instruction: vague        # vague | precise
-  bf16: false
+  bf16: false               # bf16 mixed precision where the device supports it
   gradient_checkpointing: false
+  val_fraction: 0.1         # train objects held out for validation
+  val_samples: 32           # validation steps decoded
+  val_every: 100            # optimizer steps
+  checkpoint_every: 100
+  keep_checkpoints: 2
+  log_every: 10
+  num_workers: 0
+  ablations: []             # sft_ablations trains these: no_manual, no_instruction, no_deepstack, dgcnn, no_warmup
+  registered_model: assemlm # MLflow model registry name (aliases: candidate, champion)
 
 eval:                       # `assemlm evaluate`
-  methods: [identity, oracle-quantized, geometry-only, geometry-only-dgcnn]
+  methods: [identity, oracle-quantized, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free]
   success_threshold: 0.02   # SR counts SCD below this
   rotated_test: true        # also `test_so3`: test inputs rotated uniformly (equivariance check)
 

@@ -31,14 +31,11 @@ import argparse
 import json
 import os
 import resource
-import subprocess
-import sys
-from pathlib import Path
 
 import torch
 
 from assemlm.model import EncoderConfig, build_encoder
-from timing import median_seconds
+from timing import median_seconds, run_worker
 
 REFERENCE = {"forward": 2.6, "train": 1.0}  # clouds/s, public VN-DGCNN, paper sizes
 REFERENCE_PEAK_GB = 2.9  # forward+backward, batch 8
@@ -85,17 +82,11 @@ def worker(args: argparse.Namespace) -> None:
 
 
 def measure(args: argparse.Namespace, variant: str, mode: str, repeats: int) -> dict:
-    cmd = [
-        sys.executable, __file__, "--worker", "--variant", variant, "--mode", mode,
+    return run_worker(__file__, [
+        "--variant", variant, "--mode", mode,
         "--width", str(args.width), "--points", str(args.points), "--knn", str(args.knn),
         "--batch", str(args.batch), "--repeats", str(repeats), "--threads", str(args.threads),
-    ]  # fmt: skip
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parent), env.get("PYTHONPATH", "")])
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{variant} {mode} failed:\n{proc.stderr}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    ], f"{variant} {mode}")  # fmt: skip
 
 
 def main() -> None:

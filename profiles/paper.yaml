@@ -34,5 +34,7 @@ warmup:
 sft:
   epochs: 12
   batch_size: 4
+  lr: 2.0e-05
+  ablations: [no_manual, no_instruction, no_deepstack, dgcnn, no_warmup]
   bf16: true
   gradient_checkpointing: true

@@ -13,3 +13,7 @@ warmup:
   val_every: 500
   checkpoint_every: 500
   log_every: 20
+sft:
+  val_every: 200
+  checkpoint_every: 200
+  log_every: 20

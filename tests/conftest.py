@@ -26,6 +26,9 @@ FAST_SETTINGS = {
     "model.knn": 4,
     "warmup.batch_size": 2,
     "warmup.epochs": 1,
+    "model.tokens_per_cloud": 2,
+    "sft.epochs": 1,
+    "sft.val_samples": 4,
 }
 
 

@@ -26,6 +26,7 @@ from rich.table import Table
 from assemlm.assets.cli import add_assets_commands
 from assemlm.bench.cli import add_bench_commands
 from assemlm.compare import add_compare_command
+from assemlm.predict import add_predict_command
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
 
@@ -125,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_assets_commands(sub.add_parser("assets", help="look into the asset store: list, preview, fetch"))
     add_bench_commands(sub.add_parser("bench", help="look into the AssemBench shards: preview, stats"))
     add_compare_command(sub.add_parser("compare", help="MLflow runs side by side: what differs"))
+    add_predict_command(sub.add_parser("predict", help="predict assembly poses with a trained AssemLM"))
     return parser
 
 

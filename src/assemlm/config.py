@@ -230,21 +230,42 @@ class WarmupConfig(_Section):
     num_workers: int = Field(default=0, ge=0, le=64, description="DataLoader worker processes.")
 
 
+#: SFT ablations (the paper's): each trains its own model under models/sft_<name>/.
+SFT_ABLATIONS = ("no_manual", "no_instruction", "no_deepstack", "dgcnn", "no_warmup")
+
+
 class SFTConfig(_Section):
+    """Stage 2 (DESIGN 5): the whole model, cross-entropy on the 9 pose tokens only."""
+
     epochs: int = Field(default=1, ge=1, le=10_000)
     batch_size: int = Field(default=2, ge=1, le=4096, description="Per device (paper: 4).")
-    grad_accum: int = Field(default=1, ge=1, le=1024)
-    lr: float = Field(default=2e-5, gt=0, le=1)
+    grad_accum: int = Field(default=1, ge=1, le=1024, description="Batches per optimizer step.")
+    lr: float = Field(default=2e-5, gt=0, le=1, description="Peak AdamW learning rate (cosine decay).")
+    weight_decay: float = Field(default=0.0, ge=0, le=1)
+    warmup_steps: int = Field(default=0, ge=0, description="Linear learning-rate ramp (optimizer steps).")
+    grad_clip: float | None = Field(default=1.0, gt=0, description="Max gradient norm (null: off).")
     manual_style: Literal["freestyle", "non_freestyle", "lineart"] = "freestyle"
     instruction: Literal["vague", "precise"] = "vague"
-    bf16: bool = False
+    bf16: bool = Field(default=False, description="bf16 mixed precision (where the device supports it).")
     gradient_checkpointing: bool = False
+    val_fraction: float = Field(default=0.1, ge=0, lt=1, description="Share of train objects held out for validation.")
+    val_samples: int = Field(default=64, ge=1, description="Validation steps decoded (the first ones, fixed).")
+    val_every: int = Field(default=100, ge=1, description="Validate every this many optimizer steps (and at the end).")
+    checkpoint_every: int = Field(default=100, ge=1)
+    keep_checkpoints: int = Field(default=2, ge=1, le=1000)
+    log_every: int = Field(default=10, ge=1)
+    num_workers: int = Field(default=0, ge=0, le=64)
+    ablations: list[Literal["no_manual", "no_instruction", "no_deepstack", "dgcnn", "no_warmup"]] = Field(
+        default=[], description=f"Ablation models the sft_ablations stage trains (of {list(SFT_ABLATIONS)})."
+    )
+    registered_model: str = Field(default="assemlm", min_length=1, description="MLflow registry name.")
 
 
 # ----------------------------------------------------------------------------- eval / sim / logs
 class EvalConfig(_Section):
     methods: list[str] = Field(
-        default=["identity", "oracle-quantized", "geometry-only", "geometry-only-dgcnn"], min_length=1
+        default=["identity", "oracle-quantized", "geometry-only", "geometry-only-dgcnn", "assemlm",
+                 "assemlm-expected", "assemlm-free"], min_length=1
     )
     success_threshold: float = Field(default=0.02, gt=0, description="SR counts SCD below this.")
     rotated_test: bool = Field(

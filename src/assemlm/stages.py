@@ -72,6 +72,26 @@ def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], descr
     )
 
 
+_SFT_DEPS = ("models/warmup", "models/warmup_dgcnn", *_WARMUP_DEPS)
+#: What every SFT run reads (also its resume fingerprint). Not eval.success_threshold: it only
+#: sets how validation counts SR, and changing it must not retrain.
+_SFT_PARAMS = ("seed", "model", "sft", "pose", "bench.manual_size")
+
+
+def _sft_stage(name: str, function: str, out: str, description: str) -> Stage:
+    return Stage(
+        name=name,
+        function=f"assemlm.training.sft:{function}",
+        description=description,
+        params=_SFT_PARAMS,
+        deps=_SFT_DEPS,
+        outs=(out,),
+        metrics=f"metrics/{name}.json",
+        persist=True,
+        system_metrics=True,
+    )
+
+
 STAGES: tuple[Stage, ...] = (
     Stage(
         name="ingest",
@@ -111,12 +131,22 @@ STAGES: tuple[Stage, ...] = (
         "warmup_dgcnn", "run_dgcnn_stage", (),
         "The same warm-up with the plain DGCNN encoder (the w/o-equivariance ablation).",
     ),
+    _sft_stage(
+        "sft", "run_stage", "models/sft",
+        "SFT of AssemLM on the pose tokens (resumes after a kill); registers the MLflow candidate.",
+    ),
+    _sft_stage(
+        "sft_ablations", "run_ablations_stage", "models/sft_ablations",
+        "The SFT ablation models listed in sft.ablations (none in the tiny profile).",
+    ),
     Stage(
         name="evaluate",
         function="assemlm.eval.evaluate:run_stage",
         description="Metric tables (DESIGN 6) of every method in eval.methods on the test split.",
-        params=("seed", "pose", "eval"),
-        deps=("data/bench", "models/warmup", "models/warmup_dgcnn", "src/assemlm/eval", "src/assemlm/model",
+        params=("seed", "pose", "eval", "model.decoding", "model.expected_value_decoding", "sft.manual_style",
+                "sft.instruction", "sft.registered_model"),
+        deps=("data/bench", "models/warmup", "models/warmup_dgcnn", "models/sft", "models/sft_ablations",
+              "src/assemlm/eval", "src/assemlm/model",
               "src/assemlm/geometry", "src/assemlm/bench/shards.py"),
         outs=("reports/eval",),
         metrics="metrics/eval.json",

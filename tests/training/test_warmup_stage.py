@@ -185,7 +185,7 @@ def test_geometry_only_methods_join_the_tables(trained: Path, bench: Path, tmp_p
     for name in ("warmup", "warmup_dgcnn"):
         (workdir / "models").mkdir(parents=True, exist_ok=True)
         shutil.copytree(trained, workdir / "models" / name)
-    p = params()
+    p = params(**{"eval.methods": ["identity", "oracle-quantized", "geometry-only", "geometry-only-dgcnn"]})
     tables = evaluate(p, bench, tmp_path / "report", workdir=workdir)
     assert set(tables) >= {"test", "test_so3"}
     for split in ("test", "test_so3"):

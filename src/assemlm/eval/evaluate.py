@@ -22,7 +22,7 @@ from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.shards import read_pose_arrays
 from assemlm.config import Params
 from assemlm.eval import plots
-from assemlm.eval.methods import METHODS, StepBatch
+from assemlm.eval.methods import METHODS, StepBatch, StepSource
 from assemlm.eval.tables import METRICS, SampleMetrics, markdown_table, table_rows
 from assemlm.fileio import write_json_atomic, write_text_atomic
 from assemlm.geometry import metrics as gm
@@ -45,6 +45,7 @@ def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.nda
         moving_cloud=arrays["moving_cloud"].astype(np.float64),
         label_R=arrays["label_R"],
         label_t=arrays["label_t"],
+        source=StepSource(bench_dir, split, arrays["sample_id"]),
     )
     return batch, {c: arrays[c] for c in _ID_COLUMNS}
 
@@ -57,7 +58,7 @@ def rotated_batch(batch: StepBatch, sample_ids: np.ndarray, seed: int) -> StepBa
                           for s in sample_ids]) if len(sample_ids) else np.zeros((0, 2, 3, 3))
     X_f, X_m, R, t = rotate_inputs(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t,
                                    rotations[:, 0], rotations[:, 1])
-    return StepBatch(X_f, X_m, R, t)
+    return StepBatch(X_f, X_m, R, t, batch.source)
 
 
 def split_batches(params: Params, bench_dir: Path):
@@ -94,9 +95,10 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
         picked = plots.prediction_sample(ids["sample_id"])
         predictions: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for name in params.eval.methods:
-            R_hat, t_hat = METHODS[name].predict(batch, params, workdir)
+            R_hat, t_hat, *parsed = METHODS[name].predict(batch, params, workdir)
             predictions[name] = (R_hat[picked], t_hat[picked])
             values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold)
+            values["parse_failure"] = 1.0 - (parsed[0] if parsed else np.ones(len(t_hat), dtype=bool))
             tables[split][name] = table_rows(
                 SampleMetrics(ids["category"], ids["macro_category"], values), weighting
             )
@@ -133,15 +135,30 @@ def tables_markdown(tables: dict[str, Any]) -> str:
     parts = []
     for split, by_method in tables.items():
         parts.append(f"## {split} split\n\n" + markdown_table(by_method))
-        parts.append(f"### {split}: secondary columns\n\n" + markdown_table(by_method, ("scd_r", "geodesic_deg", "scd_shape")))
+        parts.append(f"### {split}: secondary columns\n\n"
+                     + markdown_table(by_method, ("scd_r", "geodesic_deg", "scd_shape", "parse_failure")))
     legend = ", ".join(f"{v} = {k}" for k, v in METRICS.items())
     return "# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent.\n"
+
+
+def champion_update(params: Params, workdir: Path, test_sr: float) -> str:
+    """Move the registry's ``champion`` to the SFT ``candidate`` if its test SR is better
+    (only under an MLflow run, i.e. as a stage)."""
+    import mlflow
+
+    from assemlm.training.registry import promote_if_better
+
+    if mlflow.active_run() is None:
+        return "not under an MLflow run: the model registry is left as it is"
+    return promote_if_better(params.sft.registered_model, workdir / "models/sft/model", test_sr)
 
 
 def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage entry: evaluate, print the table, return the "All" and macro rows."""
     tables = evaluate(params, workdir / BENCH_DIR, workdir / REPORT_DIR, workdir / plots.PLOTS_DIR, workdir)
     print((workdir / REPORT_DIR / "tables.md").read_text())
+    if "assemlm" in params.eval.methods and "test" in tables:
+        print(champion_update(params, workdir, tables["test"]["assemlm"]["All"]["sr"]))
     return {
         method: {split: {k: r for k, r in rows.items() if not k.startswith("category/")}
                  for split, by_method in tables.items() for m, rows in by_method.items() if m == method}

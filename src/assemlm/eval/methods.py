@@ -3,9 +3,12 @@
 ``predict(batch, params, workdir)``: ``workdir`` is the workspace whose stage outputs
 (trained models under ``models/``) a method reads. Registered: ``identity``,
 ``oracle-quantized``, ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
-family, point clouds only) and ``geometry-only-dgcnn`` (the same with the non-equivariant
-DGCNN encoder, the "w/o equivariant" ablation). A method whose model is missing fails with
-the stage to run.
+family, point clouds only), ``geometry-only-dgcnn`` (the same with the non-equivariant
+DGCNN encoder, the "w/o equivariant" ablation), ``assemlm`` (the SFT model, decoding as
+``model.decoding`` / ``model.expected_value_decoding``), ``assemlm-expected`` and
+``assemlm-free`` (the same model with expected-value and free decoding), and one
+``assemlm-<ablation>`` per SFT ablation (``models/sft_ablations/<ablation>``). A method
+whose model is missing fails with the stage to run.
 """
 
 from __future__ import annotations
@@ -17,9 +20,19 @@ from pathlib import Path
 
 import numpy as np
 
-from assemlm.config import Params
+from assemlm.config import SFT_ABLATIONS, Params
 from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
 from assemlm.geometry.tokenizer import PoseTokenizer
+
+
+@dataclass(frozen=True)
+class StepSource:
+    """Where a batch's steps are stored: methods that also read manuals and instructions
+    (AssemLM) look their rows up by ``sample_ids`` in ``split`` of ``bench_dir``."""
+
+    bench_dir: Path
+    split: str
+    sample_ids: np.ndarray  # (B,) str
 
 
 @dataclass(frozen=True)
@@ -30,10 +43,12 @@ class StepBatch:
     moving_cloud: np.ndarray  # (B, N, 3)
     label_R: np.ndarray  # (B, 3, 3)
     label_t: np.ndarray  # (B, 3)
+    source: StepSource | None = None
 
 
-#: ``predict(batch, params, workdir) -> (R_hat (B, 3, 3), t_hat (B, 3))``
-PredictFunction = Callable[[StepBatch, Params, Path], tuple[np.ndarray, np.ndarray]]
+#: ``predict(batch, params, workdir) -> (R_hat (B, 3, 3), t_hat (B, 3))``, or with a third
+#: ``parsed (B,)`` bool array for methods whose answers can fail to parse (free decoding).
+PredictFunction = Callable[[StepBatch, Params, Path], tuple[np.ndarray, ...]]
 
 
 @dataclass(frozen=True)
@@ -94,3 +109,69 @@ def predict_geometry_only(batch: StepBatch, params: Params, workdir: Path) -> tu
 @register("geometry-only-dgcnn", "The same with the plain DGCNN encoder (w/o equivariance).")
 def predict_geometry_only_dgcnn(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     return _warmup_model_predict(batch, workdir / "models/warmup_dgcnn/model", "warmup_dgcnn")
+
+
+# ----------------------------------------------------------------------------- AssemLM
+@lru_cache(maxsize=8)
+def _load_assemlm(model_dir: Path, weights_mtime_ns: int):
+    from assemlm.model.factory import load_assemlm
+
+    return load_assemlm(model_dir)
+
+
+def _variant_inputs(source: StepSource, params: Params, with_images: bool) -> list[tuple[bytes | None, bytes | None, str]]:
+    """``(before PNG, after PNG, instruction)`` of each step of ``source``, in its order, for
+    the variant ``sft.manual_style`` x ``sft.instruction``."""
+    from assemlm.bench.loaders import variant_from_params
+    from assemlm.bench.shards import read_split
+
+    variant = variant_from_params(params)
+    columns = ["sample_id", variant.text_column, *(variant.image_columns if with_images else ())]
+    table = read_split(source.bench_dir, source.split, columns).to_pydict()
+    rows = {sid: i for i, sid in enumerate(table["sample_id"])}
+    missing = [s for s in source.sample_ids if s not in rows]
+    if missing:
+        raise ValueError(f"{source.bench_dir} ({source.split}): {len(missing)} steps not found, e.g. {missing[0]!r}")
+    before, after = (table[c] if with_images else [None] * len(rows) for c in variant.image_columns)
+    return [(before[rows[s]], after[rows[s]], table[variant.text_column][rows[s]]) for s in source.sample_ids]
+
+
+def _assemlm_predict(batch: StepBatch, params: Params, model_dir: Path, stage: str, mode: str,
+                     expected_value: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from assemlm.bench.shards import decode_png
+    from assemlm.model.decoding import predict_samples
+    from assemlm.model.processor import PoseSample
+
+    weights = model_dir / "model.safetensors"
+    if not weights.is_file():
+        raise FileNotFoundError(f"{model_dir}: no trained AssemLM (run `assemlm {stage}`)")
+    if batch.source is None:
+        raise ValueError("AssemLM needs the steps' manuals and instructions: the batch has no StepSource")
+    model, processor = _load_assemlm(model_dir.resolve(), weights.stat().st_mtime_ns)
+    inputs = _variant_inputs(batch.source, params, processor.use_manual)
+    samples = [PoseSample(f, m, decode_png(b) if b is not None else None, decode_png(a) if a is not None else None, text)
+               for f, m, (b, a, text) in zip(batch.fixed_cloud, batch.moving_cloud, inputs)]
+    pose9, parsed = predict_samples(model, processor, samples, mode, expected_value, params.pose.translation_range)
+    R, t = rt_from_pose9(pose9)
+    return R, t, parsed
+
+
+def _register_assemlm(name: str, description: str, model_dir: str, stage: str, mode: str | None,
+                      expected_value: bool | None) -> None:
+    def predict(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, ...]:
+        return _assemlm_predict(
+            batch, params, workdir / model_dir, stage, mode or params.model.decoding,
+            params.model.expected_value_decoding if expected_value is None else expected_value,
+        )
+
+    register(name, description)(predict)
+
+
+_register_assemlm("assemlm", "AssemLM (models/sft), decoding as model.decoding.", "models/sft/model", "sft", None, None)
+_register_assemlm("assemlm-expected", "AssemLM, constrained, expected-value decoding.", "models/sft/model", "sft",
+                  "constrained", True)
+_register_assemlm("assemlm-free", "AssemLM, free (unconstrained) greedy decoding.", "models/sft/model", "sft",
+                  "free", False)
+for _ablation in SFT_ABLATIONS:
+    _register_assemlm(f"assemlm-{_ablation.replace('_', '-')}", f"AssemLM ablation {_ablation} (sft_ablations).",
+                      f"models/sft_ablations/{_ablation}/model", "sft_ablations", None, None)

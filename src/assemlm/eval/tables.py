@@ -18,7 +18,10 @@ METRICS = {
     "scd_r": "SCD(R)",
     "geodesic_deg": "Rot. err (deg)",
     "scd_shape": "SCD-shape",
+    "parse_failure": "Parse fail.",
 }
+#: Metrics shown in percent.
+PERCENT_METRICS = ("sr", "parse_failure")
 Weighting = Literal["weighted", "unweighted"]
 
 
@@ -70,7 +73,7 @@ def _label(key: str) -> str:
 
 
 def _cell(metric: str, value: float) -> str:
-    return f"{100 * value:.1f}%" if metric == "sr" else f"{value:.4f}"
+    return f"{100 * value:.1f}%" if metric in PERCENT_METRICS else f"{value:.4f}"
 
 
 def markdown_table(

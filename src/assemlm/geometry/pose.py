@@ -6,6 +6,7 @@ take any leading batch dims. Translations are in canonical units.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from assemlm.geometry.rotations import gram_schmidt, torch_or_numpy
@@ -50,3 +51,19 @@ def to_homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     bottom = torch.zeros_like(top[..., :1, :])
     bottom[..., 0, 3] = 1
     return torch.cat([top, bottom], dim=-2)
+
+
+def transform_from_pose9(pose9: np.ndarray) -> np.ndarray:
+    """One ``(9,)`` pose -> its ``(4, 4)`` transform ``[[R, t], [0, 0, 0, 1]]`` (numpy), R by
+    Gram-Schmidt. A degenerate pose (first column zero, or the two columns parallel, e.g. an
+    answer repeating one bin) would give a matrix that is no rotation: there the first
+    column falls back to x (when zero) and the second to the unit axis least aligned with
+    the first, so R is always a rotation, with R[:, 0] along the pose's first column
+    whenever that is non-zero."""
+    pose9 = np.asarray(pose9, dtype=np.float64)
+    R, t = rt_from_pose9(pose9)
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+        c1 = pose9[3:6] if np.linalg.norm(pose9[3:6]) > 1e-9 else np.eye(3)[0]
+        c2 = np.eye(3)[np.argmin(np.abs(c1))]
+        R, t = rt_from_pose9(np.concatenate([t, c1, c2]))
+    return to_homogeneous(R, t)

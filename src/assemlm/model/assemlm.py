@@ -132,13 +132,18 @@ class AssemLMForPosePrediction(AssemLMPreTrainedModel):
         self.point_encoder = build_encoder(encoder)
         self.moving_projector = PointProjector(encoder.width, config.tokens_per_cloud, hidden)
         self.fixed_projector = PointProjector(encoder.width, config.tokens_per_cloud, hidden)
-        self.register_buffer("pose_ids", torch.tensor(config.pose_token_ids, dtype=torch.long), persistent=False)
         self.post_init()
         # The wrapped model's config may come without the attention implementation chosen for
         # this one (it is resolved per model at construction): use the same everywhere.
         self.vlm.set_attn_implementation(self.config._attn_implementation)
 
     # ------------------------------------------------------------------ pieces
+    @property
+    def pose_ids(self) -> torch.Tensor:
+        """``(201,)`` token ids of the pose bins, on the model's device (from the config: a
+        non-persistent buffer would be left uninitialized by a meta-device ``from_pretrained``)."""
+        return torch.tensor(self.config.pose_token_ids, dtype=torch.long, device=self.device)
+
     @property
     def language_model(self) -> nn.Module:
         return self.vlm.model.language_model

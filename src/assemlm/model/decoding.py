@@ -94,3 +94,22 @@ def decode_poses(model: Any, batch: dict[str, torch.Tensor], mode: str = "constr
         expected_bins=torch.stack(expected[:POSE_LENGTH], dim=1).cpu().numpy().astype(np.float64),
         parsed=parsed,
     )
+
+
+def predict_samples(model: Any, processor: Any, samples: list[Any], mode: str = "constrained",
+                    expected_value: bool = False, translation_range: float = 1.0, batch_size: int = 16,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Poses of :class:`~assemlm.model.processor.PoseSample` s: ``pose9 (B, 9)`` (canonical
+    units; the identity pose where nothing parsed) and ``parsed (B,)``, decoded in batches of
+    ``batch_size`` (the samples of one call must have equal cloud sizes per batch)."""
+    tokenizer = PoseTokenizer(translation_range)
+    device = next(model.parameters()).device
+    poses, parsed = [], []
+    for start in range(0, len(samples), batch_size):
+        batch = processor(samples[start: start + batch_size], train=False)
+        decoded = decode_poses(model, {k: v.to(device) for k, v in batch.items()}, mode)
+        poses.append(decoded.pose9(tokenizer, expected_value))
+        parsed.append(decoded.parsed)
+    if not poses:
+        return np.zeros((0, POSE_LENGTH)), np.zeros(0, dtype=bool)
+    return np.concatenate(poses), np.concatenate(parsed)

@@ -21,7 +21,6 @@ train objects held out by a stable hash, ``warmup.val_fraction``) runs on the ma
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import required_split_shards
@@ -45,15 +44,17 @@ from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 from assemlm.model.encoders import save_encoder
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
-from assemlm.seeding import stable_fraction, stable_seed
+from assemlm.seeding import stable_seed
 from assemlm.stages import STAGE_BY_NAME
-from assemlm.training.checkpoints import (
-    CHECKPOINTS,
-    TrainerState,
-    list_checkpoints,
-    load_checkpoint,
-    read_trainer_state,
-    save_checkpoint,
+from assemlm.training.checkpoints import CHECKPOINTS, TrainerState, list_checkpoints, read_trainer_state, save_checkpoint
+from assemlm.training.loop import (
+    EpochShuffle,
+    log_metrics,
+    lr_factor,
+    replace_dir,
+    resume_or_start,
+    run_summary,
+    split_train_val,
 )
 
 OUT_DIR = "models/warmup"
@@ -83,13 +84,6 @@ class PosePairs:
 
     def step_batch(self) -> StepBatch:
         return StepBatch(self.fixed.astype(np.float64), self.moving.astype(np.float64), self.R, self.t)
-
-
-def split_train_val(object_ids: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the training and validation steps: whole objects go to validation when
-    their stable hash falls below ``val_fraction``."""
-    held_out = np.array([stable_fraction(seed, "warmup-val", o) < val_fraction for o in object_ids], dtype=bool)
-    return np.flatnonzero(~held_out), np.flatnonzero(held_out)
 
 
 def augmentation_rotations(augment: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -129,31 +123,7 @@ class PoseDataset(Dataset):
         }
 
 
-class EpochShuffle(Sampler[int]):
-    """A permutation of ``range(n)`` drawn from ``(seed, epoch)`` (set with :meth:`set_epoch`)."""
-
-    def __init__(self, n: int, seed: int) -> None:
-        self.n, self.seed, self.epoch = n, seed, 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.n
-
-    def __iter__(self):
-        return iter(np.random.default_rng([self.seed, self.epoch]).permutation(self.n).tolist())
-
-
 # ----------------------------------------------------------------------------- loop helpers
-def lr_factor(step: int, total: int, warmup_steps: int) -> float:
-    """Linear ramp over ``warmup_steps``, then cosine decay to 0 at ``total``."""
-    if step < warmup_steps:
-        return (step + 1) / warmup_steps
-    progress = (step - warmup_steps) / max(1, total - warmup_steps)
-    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
-
-
 def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float) -> dict[str, float]:
     """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share)."""
     R_hat, t_hat = model.predict(batch.fixed_cloud, batch.moving_cloud)
@@ -167,18 +137,6 @@ def run_fingerprint(params: Params, bench_dir: Path, encoder_kind: str, num_proc
     # The DGCNN stage's params are the warm-up's but model.encoder, which encoder_kind gives.
     settings = params_hash(params, STAGE_BY_NAME["warmup_dgcnn"].params)
     return str(stable_seed(settings, manifest.get("content_hash"), encoder_kind, num_processes))
-
-
-def _log(metrics: dict[str, float], step: int) -> None:
-    import mlflow
-
-    if mlflow.active_run() is not None:
-        mlflow.log_metrics(metrics, step=step)
-
-
-def _replace_dir(tmp: Path, final: Path) -> None:
-    shutil.rmtree(final, ignore_errors=True)
-    tmp.replace(final)
 
 
 # ----------------------------------------------------------------------------- training
@@ -216,7 +174,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     accelerator.register_for_checkpointing(scheduler)
 
     fingerprint = run_fingerprint(params, bench_dir, model_config.encoder.kind, accelerator.num_processes)
-    state = _resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
+    state = resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
     unwrapped = accelerator.unwrap_model(model)
     bar = tqdm(total=total_steps, initial=state.step, desc=f"warmup {model_config.encoder.kind}",
                disable=not (progress and accelerator.is_main_process), unit="step", mininterval=2.0)
@@ -235,7 +193,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
         if accelerator.is_main_process:
             row = {"step": state.step} | validate(unwrapped, val, params.eval.success_threshold)
             state.validation.append(row)
-            _log({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
+            log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
             bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
                       f"SR {100 * row['sr']:.1f}%, rotation error {row['geodesic_deg']:.1f} deg")
         accelerator.wait_for_everyone()
@@ -261,7 +219,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
                    "loss_r": float(parts[2]), "lr": float(scheduler.get_last_lr()[0])}
             state.history.append(row)
             if accelerator.is_main_process and state.step % cfg.log_every == 0:
-                _log({f"train/{k}": v for k, v in row.items() if k != "step"}, state.step)
+                log_metrics({f"train/{k}": v for k, v in row.items() if k != "step"}, state.step)
             bar.update(1)
             bar.set_postfix(loss=f"{row['loss']:.4f}", refresh=False)
             maybe_validate()
@@ -274,45 +232,11 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
         checkpoint()
     # train_time_s is the time recorded with the last checkpoint: a finished run that is
     # started again reports the same figure.
-    metrics = _summary(state, unwrapped, len(train_set), len(val.label_t), accelerator.num_processes)
+    metrics = run_summary(state, unwrapped, len(train_set), len(val.label_t), accelerator.num_processes)
     if accelerator.is_main_process:
         _write_outputs(unwrapped, state, metrics, out_dir)
     accelerator.wait_for_everyone()
     return metrics
-
-
-def _resume_or_start(accelerator: Any, root: Path, fingerprint: str) -> TrainerState:
-    """The state of the newest checkpoint of this run, or a fresh one (removing checkpoints
-    of other settings, which DVC's cache still holds)."""
-    found = list_checkpoints(root)
-    if found:
-        latest = found[-1]
-        if read_trainer_state(latest).fingerprint == fingerprint:
-            state = load_checkpoint(accelerator, latest)
-            if accelerator.is_main_process:
-                print(f"resuming from {latest} (step {state.step})")
-            return state
-        if accelerator.is_main_process:
-            print(f"{root}: checkpoints of other settings or data; starting over")
-            shutil.rmtree(root)
-        accelerator.wait_for_everyone()
-    return TrainerState(fingerprint=fingerprint)
-
-
-def _summary(state: TrainerState, model: WarmupPoseModel, n_train: int, n_val: int, processes: int) -> dict[str, Any]:
-    last = state.history[-1]
-    tail = state.history[-max(1, len(state.history) // 10):]
-    return {
-        "train_time_s": round(state.elapsed_s, 2),
-        "steps": state.step,
-        "train_samples": n_train,
-        "val_samples": n_val,
-        "processes": processes,
-        "parameters": sum(p.numel() for p in model.parameters()),
-        "final_loss": last["loss"],
-        "final_loss_tail_mean": float(np.mean([r["loss"] for r in tail])),
-        "val": {k: v for k, v in (state.validation[-1] if state.validation else {}).items() if k != "step"},
-    }
 
 
 def _write_outputs(model: WarmupPoseModel, state: TrainerState, metrics: dict[str, Any], out_dir: Path) -> None:
@@ -323,7 +247,7 @@ def _write_outputs(model: WarmupPoseModel, state: TrainerState, metrics: dict[st
         tmp = out_dir / f".{name}.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
         save(tmp)
-        _replace_dir(tmp, out_dir / name)
+        replace_dir(tmp, out_dir / name)
     write_json_atomic(out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation,
                                                "metrics": metrics})
     if mlflow.active_run() is not None:

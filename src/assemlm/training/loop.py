@@ -1,0 +1,95 @@
+"""Pieces every training loop shares (warm-up and SFT): the train/validation split by
+object, the seeded epoch shuffle, the learning-rate schedule, resuming from the newest
+checkpoint of the same run, MLflow metric logging and whole-directory replacement."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from torch.utils.data import Sampler
+
+from assemlm.seeding import stable_fraction
+from assemlm.training.checkpoints import TrainerState, list_checkpoints, load_checkpoint, read_trainer_state
+
+
+def split_train_val(object_ids: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the training and validation steps: whole objects go to validation when
+    their stable hash falls below ``val_fraction``."""
+    held_out = np.array([stable_fraction(seed, "warmup-val", o) < val_fraction for o in object_ids], dtype=bool)
+    return np.flatnonzero(~held_out), np.flatnonzero(held_out)
+
+
+class EpochShuffle(Sampler[int]):
+    """A permutation of ``range(n)`` drawn from ``(seed, epoch)`` (set with :meth:`set_epoch`)."""
+
+    def __init__(self, n: int, seed: int) -> None:
+        self.n, self.seed, self.epoch = n, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        return iter(np.random.default_rng([self.seed, self.epoch]).permutation(self.n).tolist())
+
+
+def lr_factor(step: int, total: int, warmup_steps: int) -> float:
+    """Linear ramp over ``warmup_steps``, then cosine decay to 0 at ``total``."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    progress = (step - warmup_steps) / max(1, total - warmup_steps)
+    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def log_metrics(metrics: dict[str, float], step: int) -> None:
+    import mlflow
+
+    if mlflow.active_run() is not None:
+        mlflow.log_metrics(metrics, step=step)
+
+
+def replace_dir(tmp: Path, final: Path) -> None:
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.replace(final)
+
+
+def resume_or_start(accelerator: Any, root: Path, fingerprint: str) -> TrainerState:
+    """The state of the newest checkpoint of this run, or a fresh one (removing checkpoints
+    of other settings, which DVC's cache still holds)."""
+    found = list_checkpoints(root)
+    if found:
+        latest = found[-1]
+        if read_trainer_state(latest).fingerprint == fingerprint:
+            state = load_checkpoint(accelerator, latest)
+            if accelerator.is_main_process:
+                print(f"resuming from {latest} (step {state.step})")
+            return state
+        if accelerator.is_main_process:
+            print(f"{root}: checkpoints of other settings or data; starting over")
+            shutil.rmtree(root)
+        accelerator.wait_for_everyone()
+    return TrainerState(fingerprint=fingerprint)
+
+
+def run_summary(state: TrainerState, model: Any, n_train: int, n_val: int, processes: int) -> dict[str, Any]:
+    """The stage metrics of a finished run: training time (the one recorded with the last
+    checkpoint, so a restarted finished run reports the same), steps, sizes, final losses
+    and the last validation."""
+    tail = state.history[-max(1, len(state.history) // 10):]
+    return {
+        "train_time_s": round(state.elapsed_s, 2),
+        "steps": state.step,
+        "train_samples": n_train,
+        "val_samples": n_val,
+        "processes": processes,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "final_loss": state.history[-1]["loss"],
+        "final_loss_tail_mean": float(np.mean([r["loss"] for r in tail])),
+        "val": {k: v for k, v in (state.validation[-1] if state.validation else {}).items() if k != "step"},
+    }

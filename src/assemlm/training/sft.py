@@ -1,0 +1,292 @@
+"""Stage 2, supervised fine-tuning (DESIGN 5): ``assemlm sft`` trains the whole AssemLM
+(backbone, point encoder from the warm-up stage, projectors) with cross-entropy on the 9
+pose tokens only, on the variant ``sft.manual_style`` x ``sft.instruction`` (the paper's
+standard one: Freestyle manuals, vague instructions). ``assemlm sft_ablations`` trains each
+model of ``sft.ablations`` (the paper's: no manual, no instruction, no DeepStack, the
+non-equivariant encoder, no warm-up) the same way.
+
+Outputs (``models/sft/``, ``models/sft_ablations/<ablation>/``):
+
+- ``model/``: the final model with its tokenizer and image-processor settings
+  (:func:`assemlm.model.factory.save_assemlm`; ``assemlm predict`` and the evaluation load it);
+- ``history.json``: the loss per optimizer step and every validation;
+- ``checkpoints/step-NNNNNNNN/``: resume points (:mod:`.checkpoints`).
+
+Runs through ``accelerate`` (``sft.bf16``: bf16 mixed precision; ``sft.grad_accum``:
+gradient accumulation; multi-GPU with ``accelerate launch``); ``sft.gradient_checkpointing``
+turns on activation checkpointing in the backbone. Validation decodes ``sft.val_samples``
+held-out train steps (``model.decoding``) and reports the DESIGN 6 metrics. The main
+model is registered in the MLflow model registry with the alias ``candidate``
+(:mod:`assemlm.training.registry`).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from assemlm.bench.generate import BENCH_DIR
+from assemlm.bench.loaders import BenchDataset, BenchSample, required_split_shards, variant_from_params
+from assemlm.bench.shards import read_split
+from assemlm.config import Params, params_hash
+from assemlm.geometry import metrics as gm
+from assemlm.geometry.pose import rt_from_pose9
+from assemlm.model.decoding import predict_samples
+from assemlm.model.factory import build_assemlm, save_assemlm
+from assemlm.model.processor import AssemLMProcessor, PoseSample
+from assemlm.fileio import file_sha256
+from assemlm.seeding import stable_seed
+from assemlm.stages import STAGE_BY_NAME
+from assemlm.training.checkpoints import CHECKPOINTS, TrainerState, list_checkpoints, read_trainer_state, save_checkpoint
+from assemlm.training.loop import (
+    EpochShuffle,
+    log_metrics,
+    lr_factor,
+    replace_dir,
+    resume_or_start,
+    run_summary,
+    split_train_val,
+)
+
+OUT_DIR = "models/sft"
+MODEL_DIR, HISTORY_FILE = "model", "history.json"
+#: The warm-up output each encoder kind starts from.
+WARMUP_ENCODERS = {"vn_dgcnn": "models/warmup/encoder", "dgcnn": "models/warmup_dgcnn/encoder"}
+#: ``params.model`` changes of each ablation (DESIGN 5; ``config.SFT_ABLATIONS``).
+ABLATION_SWITCHES: dict[str, dict[str, Any]] = {
+    "no_manual": {"use_manual": False},
+    "no_instruction": {"use_instruction": False},
+    "no_deepstack": {"use_deepstack": False},
+    "dgcnn": {"encoder": "dgcnn"},
+    "no_warmup": {"use_warmup": False},
+}
+#: The params every SFT run reads (its fingerprint; the stage's DVC params).
+SFT_PARAM_KEYS = STAGE_BY_NAME["sft"].params
+
+
+def ablation_params(params: Params, ablation: str | None) -> Params:
+    """``params`` with the ``model`` switches of ``ablation`` (``None``: unchanged)."""
+    if ablation is None:
+        return params
+    if ablation not in ABLATION_SWITCHES:
+        raise ValueError(f"unknown SFT ablation {ablation!r}; known: {list(ABLATION_SWITCHES)}")
+    model = params.model.model_copy(update=ABLATION_SWITCHES[ablation])
+    return params.model_copy(update={"model": model})
+
+
+ABLATIONS_DIR = "models/sft_ablations"
+
+
+def out_dir_name(ablation: str | None) -> str:
+    """Where the main model (``None``) or an ablation's model is trained."""
+    return OUT_DIR if ablation is None else f"{ABLATIONS_DIR}/{ablation}"
+
+
+# ----------------------------------------------------------------------------- data
+def to_pose_sample(item: BenchSample, with_label: bool = True) -> PoseSample:
+    return PoseSample(item["fixed_cloud"], item["moving_cloud"], item.get("manual_before"), item.get("manual_after"),
+                      item.get("instruction", ""), item["pose_bins"] if with_label else None)
+
+
+class SFTCollator:
+    """Bench items -> a training batch through the processor (labels on the pose tokens)."""
+
+    def __init__(self, processor: AssemLMProcessor) -> None:
+        self.processor = processor
+
+    def __call__(self, items: list[BenchSample]) -> dict[str, torch.Tensor]:
+        return self.processor([to_pose_sample(item) for item in items], train=True)
+
+
+def train_val_split(params: Params, bench_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Indices into the train split (shard order) of the SFT and validation steps: whole
+    objects held out by the same stable hash as the warm-up's."""
+    object_ids = np.asarray(read_split(bench_dir, "train", ["object_id"]).column("object_id").to_pylist())
+    return split_train_val(object_ids, params.sft.val_fraction, params.seed)
+
+
+def validate(model: Any, processor: AssemLMProcessor, items: list[BenchSample], params: Params) -> dict[str, float]:
+    """Mean DESIGN 6 metrics of decoding ``items`` (``model.decoding``), with the
+    parse-failure share."""
+    samples = [to_pose_sample(item, with_label=False) for item in items]
+    pose9, parsed = predict_samples(model, processor, samples, params.model.decoding,
+                                    params.model.expected_value_decoding, params.pose.translation_range)
+    R_hat, t_hat = rt_from_pose9(pose9)
+    fixed, moving, R, t = (_stacked(items, key) for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t"))
+    values = gm.pose_metrics(fixed, moving, R, t, R_hat, t_hat, params.eval.success_threshold)
+    return {k: float(np.mean(v)) for k, v in values.items()} | {"parse_failure": float(1 - parsed.mean())}
+
+
+def _stacked(items: list[BenchSample], key: str) -> np.ndarray:
+    return np.stack([np.asarray(item[key], dtype=np.float64) for item in items])
+
+
+def run_fingerprint(params: Params, bench_dir: Path, encoder_dir: Path | None, num_processes: int) -> str:
+    """What makes two runs the same run: the settings, the data, the starting encoder, the layout."""
+    manifest = json.loads((bench_dir / "manifest.json").read_text())
+    encoder = None if encoder_dir is None else [file_sha256(p) for p in sorted(encoder_dir.rglob("*")) if p.is_file()]
+    return str(stable_seed(params_hash(params, SFT_PARAM_KEYS), manifest.get("content_hash"), encoder, num_processes))
+
+
+def warmup_encoder_dir(params: Params, workdir: Path) -> Path | None:
+    """The warm-up encoder SFT starts from (``None`` with ``model.use_warmup`` off); a
+    missing one names the stage to run."""
+    if not params.model.use_warmup:
+        return None
+    directory = workdir / WARMUP_ENCODERS[params.model.encoder]
+    if not directory.is_dir():
+        stage = Path(WARMUP_ENCODERS[params.model.encoder]).parent.name
+        raise FileNotFoundError(f"{directory}: no warm-up encoder (run `assemlm {stage}`, or set model.use_warmup false)")
+    return directory
+
+
+# ----------------------------------------------------------------------------- training
+def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) one SFT model; writes ``out_dir`` and returns the stage metrics."""
+    from accelerate import Accelerator
+    from accelerate.utils import set_seed
+    from tqdm.auto import tqdm
+
+    cfg = params.sft
+    bench_dir = workdir / BENCH_DIR
+    if not (bench_dir / "manifest.json").is_file():
+        raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
+    required_split_shards(bench_dir, "train")
+    cuda = torch.cuda.is_available()
+    accelerator = Accelerator(cpu=not cuda, gradient_accumulation_steps=cfg.grad_accum,
+                              mixed_precision="bf16" if cfg.bf16 else "no")
+    set_seed(params.seed)
+    encoder_dir = warmup_encoder_dir(params, workdir)
+    model, processor = build_assemlm(params, encoder_dir)
+    if cfg.gradient_checkpointing:
+        model.vlm.gradient_checkpointing_enable()
+    data = BenchDataset(bench_dir, "train", variant_from_params(params), with_images=params.model.use_manual)
+    train_index, val_index = train_val_split(params, bench_dir)
+    train_set = Subset(data, train_index.tolist())
+    val_items = [data[int(i)] for i in val_index[: cfg.val_samples]]
+    per_step = cfg.batch_size * accelerator.num_processes
+    if len(train_set) < per_step:
+        raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
+                         f"(sft.batch_size {cfg.batch_size} x {accelerator.num_processes} processes)")
+
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=EpochShuffle(len(train_set), params.seed),
+                        drop_last=True, num_workers=cfg.num_workers, collate_fn=SFTCollator(processor))
+    model, optimizer, loader = accelerator.prepare(model, optimizer, loader)
+    total_steps = cfg.epochs * (len(loader) // cfg.grad_accum)
+    if total_steps < 1:
+        raise ValueError(f"{bench_dir}: {len(loader)} batches per epoch, fewer than sft.grad_accum = {cfg.grad_accum}")
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup_steps))
+    accelerator.register_for_checkpointing(scheduler)
+
+    fingerprint = run_fingerprint(params, bench_dir, encoder_dir, accelerator.num_processes)
+    state = resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
+    unwrapped = accelerator.unwrap_model(model)
+    bar = tqdm(total=total_steps, initial=state.step, desc="sft", unit="step", mininterval=2.0,
+               disable=not (progress and accelerator.is_main_process))
+    started = time.perf_counter() - state.elapsed_s
+    samples_seen = [0, time.perf_counter()]
+
+    def checkpoint() -> None:
+        state.elapsed_s = time.perf_counter() - started
+        save_checkpoint(accelerator, unwrapped, state, out_dir / CHECKPOINTS, cfg.keep_checkpoints)
+
+    validated_at = [state.step if state.step else -1]
+
+    def maybe_validate(force: bool = False) -> None:
+        if not (force or state.step % cfg.val_every == 0) or not val_items or validated_at[0] == state.step:
+            return
+        validated_at[0] = state.step
+        if accelerator.is_main_process:
+            unwrapped.eval()
+            row = {"step": state.step} | validate(unwrapped, processor, val_items, params)
+            unwrapped.train()
+            state.validation.append(row)
+            log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
+            bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
+                      f"SR {100 * row['sr']:.1f}%, parse failures {100 * row['parse_failure']:.1f}%")
+        accelerator.wait_for_everyone()
+
+    model.train()
+    batches_to_skip = state.batch_in_epoch * cfg.grad_accum
+    for epoch in range(state.epoch, cfg.epochs):
+        loader.set_epoch(epoch)
+        batches = accelerator.skip_first_batches(loader, batches_to_skip) if batches_to_skip else loader
+        batches_to_skip = 0
+        for batch in batches:
+            with accelerator.accumulate(model):
+                loss = model(**batch).loss
+                accelerator.backward(loss)
+                if accelerator.sync_gradients and cfg.grad_clip is not None:
+                    accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                optimizer.step()
+                scheduler.step()
+                optimizer.zero_grad(set_to_none=True)
+            samples_seen[0] += len(batch["input_ids"]) * accelerator.num_processes
+            if not accelerator.sync_gradients:
+                continue
+            state.step += 1
+            state.batch_in_epoch += 1
+            mean_loss = float(accelerator.reduce(loss.detach(), "mean"))
+            row = {"step": state.step, "loss": mean_loss, "lr": float(scheduler.get_last_lr()[0])}
+            state.history.append(row)
+            if accelerator.is_main_process and state.step % cfg.log_every == 0:
+                rate = samples_seen[0] / max(1e-9, time.perf_counter() - samples_seen[1])
+                log_metrics({"train/loss": mean_loss, "train/lr": row["lr"], "train/samples_per_s": rate}, state.step)
+            bar.update(1)
+            bar.set_postfix(loss=f"{mean_loss:.4f}", refresh=False)
+            maybe_validate()
+            if state.step % cfg.checkpoint_every == 0:
+                checkpoint()
+            if state.step >= total_steps:
+                break
+        state.epoch, state.batch_in_epoch = epoch + 1, 0
+    bar.close()
+    maybe_validate(force=True)
+    found = list_checkpoints(out_dir / CHECKPOINTS)
+    if not found or read_trainer_state(found[-1]).step != state.step:
+        checkpoint()
+    metrics = run_summary(state, unwrapped, len(train_set), len(val_items), accelerator.num_processes)
+    if accelerator.is_main_process:
+        _write_outputs(unwrapped, processor, state, metrics, out_dir)
+    accelerator.wait_for_everyone()
+    return metrics
+
+
+def _write_outputs(model: Any, processor: AssemLMProcessor, state: TrainerState, metrics: dict[str, Any],
+                   out_dir: Path) -> None:
+    from assemlm.fileio import write_json_atomic
+
+    tmp = out_dir / f".{MODEL_DIR}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    save_assemlm(model, processor, tmp)
+    replace_dir(tmp, out_dir / MODEL_DIR)
+    write_json_atomic(out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation,
+                                               "metrics": metrics})
+
+
+# ----------------------------------------------------------------------------- stage entries
+def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
+    """DVC stage ``sft``: the main model; registered as the MLflow ``candidate``."""
+    from assemlm.training.registry import register_candidate
+
+    out_dir = workdir / OUT_DIR
+    metrics = train_sft(params, workdir, out_dir)
+    version = register_candidate(out_dir / MODEL_DIR, params.sft.registered_model)
+    if version is not None:
+        metrics["registered_version"] = version
+    return metrics
+
+
+def run_ablations_stage(params: Params, workdir: Path) -> dict[str, Any]:
+    """DVC stage ``sft_ablations``: one model per ``sft.ablations`` entry (none: nothing)."""
+    (workdir / ABLATIONS_DIR).mkdir(parents=True, exist_ok=True)
+    return {name: train_sft(ablation_params(params, name), workdir, workdir / out_dir_name(name))
+            for name in params.sft.ablations}
