@@ -315,3 +315,24 @@ def test_samples_of_the_bundled_tokenizer_are_the_real_qwen3_vocabulary():
     assert len(tokenizer) == 151_669
     assert tokenizer.convert_tokens_to_ids(["<|image_pad|>", "<|vision_start|>", "<|im_start|>"]) == [151655, 151652, 151644]
     assert Path(bb.bundled_tokenizer_dir()).name == "tokenizer_files"
+
+
+def test_gradient_checkpointing_gives_the_same_loss_and_gradients():
+    model, processor = build_assemlm(tiny_params())
+    distinct_pose_rows(model)
+    batch = processor(samples(2))
+    model.train()
+
+    def loss_and_grads():
+        model.zero_grad()
+        loss = model(**batch).loss
+        loss.backward()
+        return loss.detach(), {n: p.grad.clone() for n, p in model.vlm.named_parameters() if p.grad is not None}
+
+    plain_loss, plain = loss_and_grads()
+    model.vlm.gradient_checkpointing_enable()
+    ckpt_loss, ckpt = loss_and_grads()
+    torch.testing.assert_close(ckpt_loss, plain_loss)
+    assert plain.keys() == ckpt.keys()
+    for name in plain:
+        torch.testing.assert_close(ckpt[name], plain[name], rtol=1e-4, atol=1e-6, msg=name)

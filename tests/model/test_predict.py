@@ -321,3 +321,15 @@ def test_cli_argument_errors_exit_2(tmp_path: Path, model_dir: Path, capsys):
     assert main(["predict", "--model", str(model_dir), "--fixed", "a.npy", "--sample-id", "s",
                  "--params", str(tmp_path / "none.yaml"), "--device", "cpu"]) == 2
     assert "exactly one input" in capsys.readouterr().err
+
+
+def test_rotations_from_pose9_are_rotations_and_match_the_transform():
+    from assemlm.geometry.pose import rotations_from_pose9
+
+    poses = np.array([[0.1, 0.2, 0.3, 1, 0, 0, 0, 1, 0], [0.5] * 9, [0.0] * 9])
+    R, t = rotations_from_pose9(poses)
+    np.testing.assert_allclose(np.einsum("bji,bjk->bik", R, R), np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0)
+    np.testing.assert_allclose(t, poses[:, :3])
+    for i, pose in enumerate(poses):
+        np.testing.assert_allclose(transform_from_pose9(pose)[:3, :3], R[i])

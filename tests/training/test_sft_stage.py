@@ -116,6 +116,9 @@ def test_ablations_train_their_own_models(bench: Path, tmp_path: Path):
     metrics = run_ablations_stage(p, ws)
     model, processor = load_assemlm(ws / "models/sft_ablations/no_manual/model")
     assert list(metrics) == ["no_manual"] and not model.config.use_manual and not processor.use_manual
+    tables = evaluate(p.model_copy(update={"eval": p.eval.model_copy(update={"methods": ["assemlm-no-manual"]})}),
+                      bench, tmp_path / "report", workdir=ws)
+    assert tables["test"]["assemlm-no-manual"]["All"]["n"] > 0
 
 
 def test_assemlm_methods_join_the_tables(trained: Path, bench: Path, tmp_path: Path):

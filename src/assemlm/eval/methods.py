@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from assemlm.config import SFT_ABLATIONS, Params
-from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
+from assemlm.geometry.pose import pose9_from_rt, rotations_from_pose9, rt_from_pose9
 from assemlm.geometry.tokenizer import PoseTokenizer
 
 
@@ -152,8 +152,7 @@ def _assemlm_predict(batch: StepBatch, params: Params, model_dir: Path, stage: s
     samples = [PoseSample(f, m, decode_png(b) if b is not None else None, decode_png(a) if a is not None else None, text)
                for f, m, (b, a, text) in zip(batch.fixed_cloud, batch.moving_cloud, inputs)]
     pose9, parsed = predict_samples(model, processor, samples, mode, expected_value, params.pose.translation_range)
-    R, t = rt_from_pose9(pose9)
-    return R, t, parsed
+    return (*rotations_from_pose9(pose9), parsed)
 
 
 def _register_assemlm(name: str, description: str, model_dir: str, stage: str, mode: str | None,

@@ -67,3 +67,11 @@ def transform_from_pose9(pose9: np.ndarray) -> np.ndarray:
         c2 = np.eye(3)[np.argmin(np.abs(c1))]
         R, t = rt_from_pose9(np.concatenate([t, c1, c2]))
     return to_homogeneous(R, t)
+
+
+def rotations_from_pose9(pose9: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(B, 9)`` poses -> ``(R (B, 3, 3), t (B, 3))`` (numpy), each through
+    :func:`transform_from_pose9`: always rotations, also for degenerate poses (what the
+    prediction API reports is what the metrics score)."""
+    transforms = np.stack([transform_from_pose9(p) for p in np.asarray(pose9)]) if len(pose9) else np.zeros((0, 4, 4))
+    return transforms[:, :3, :3], transforms[:, :3, 3]

@@ -37,7 +37,7 @@ from assemlm.bench.loaders import BenchDataset, BenchSample, required_split_shar
 from assemlm.bench.shards import read_split
 from assemlm.config import Params, params_hash
 from assemlm.geometry import metrics as gm
-from assemlm.geometry.pose import rt_from_pose9
+from assemlm.geometry.pose import rotations_from_pose9
 from assemlm.model.decoding import predict_samples
 from assemlm.model.factory import build_assemlm, save_assemlm
 from assemlm.model.processor import AssemLMProcessor, PoseSample
@@ -118,7 +118,7 @@ def validate(model: Any, processor: AssemLMProcessor, items: list[BenchSample], 
     samples = [to_pose_sample(item, with_label=False) for item in items]
     pose9, parsed = predict_samples(model, processor, samples, params.model.decoding,
                                     params.model.expected_value_decoding, params.pose.translation_range)
-    R_hat, t_hat = rt_from_pose9(pose9)
+    R_hat, t_hat = rotations_from_pose9(pose9)
     fixed, moving, R, t = (_stacked(items, key) for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t"))
     values = gm.pose_metrics(fixed, moving, R, t, R_hat, t_hat, params.eval.success_threshold)
     return {k: float(np.mean(v)) for k, v in values.items()} | {"parse_failure": float(1 - parsed.mean())}
