@@ -1,11 +1,13 @@
 """The SFT stage on the small session bench: outputs, the warm-up encoder it starts from,
 resume from a checkpoint, gradient accumulation, ablations, the MLflow registry aliases,
-and AssemLM's methods in the evaluation tables."""
+AssemLM's methods in the evaluation tables, and a 2-process ``accelerate launch``."""
 
 from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import mlflow
@@ -13,13 +15,15 @@ import numpy as np
 import pytest
 import torch
 
+from assemlm.config import PROJECT_ROOT, write_overrides
 from assemlm.eval.evaluate import evaluate
 from assemlm.model.encoders import build_encoder, save_encoder
 from assemlm.model.factory import load_assemlm
 from assemlm.training import registry
 from assemlm.training.checkpoints import list_checkpoints
 from assemlm.training.sft import HISTORY_FILE, MODEL_DIR, OUT_DIR, ablation_params, run_ablations_stage, train_sft
-from tests.bench.small import small_params
+from tests.bench.small import SMALL, small_params
+from tests.conftest import subprocess_env
 
 #: A few SFT steps: 2 per epoch on the small bench's train split; no warm-up encoder.
 TRAIN = {"model.encoder_width": 16, "model.knn": 4, "model.tokens_per_cloud": 2, "model.use_warmup": False,
@@ -166,5 +170,32 @@ def test_the_registry_moves_champion_only_for_a_better_candidate(trained: Path, 
                                "instruction": "attach it"}])
         assert len(out) == 1 and len(out[0]["pose9"]) == 9 and out[0]["parsed"]
         assert np.allclose(np.array(out[0]["transform"])[3], [0, 0, 0, 1])
+    finally:
+        mlflow.set_tracking_uri(None)
+
+
+def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
+    """``accelerate launch`` of the sft stage with 2 CPU processes (gloo): one MLflow run, a
+    registered candidate, the global batch 2 x the per-process batch."""
+    ws = workspace(tmp_path / "ws", bench)
+    shutil.copy2(PROJECT_ROOT / "params.yaml", ws / "params.yaml")
+    write_overrides(ws / "params.yaml", SMALL | TRAIN | {"sft.epochs": 2})
+    accelerate = Path(sys.executable).parent / "accelerate"
+    cmd = [str(accelerate), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
+           "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "assemlm.cli", "sft"]
+    env = subprocess_env(MLFLOW_TRACKING_URI=f"sqlite:///{ws / 'mlflow.db'}", ASSEMLM_ROOT=str(ws), OMP_NUM_THREADS="1")
+    out = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout + out.stderr
+    metrics = json.loads((ws / "metrics" / "sft.json").read_text())
+    assert metrics["processes"] == 2 and metrics["registered_version"] == 1
+    assert metrics["steps"] == 2 * (metrics["train_samples"] // (2 * 2))
+    load_assemlm(ws / OUT_DIR / MODEL_DIR)
+    mlflow.set_tracking_uri(f"sqlite:///{ws / 'mlflow.db'}")
+    try:
+        runs = mlflow.search_runs(search_all_experiments=True)
+        assert list(runs["tags.stage"]) == ["sft"]
+        client = mlflow.MlflowClient()
+        assert str(client.get_model_version_by_alias("assemlm", "candidate").version) == "1"
+        assert len(client.get_metric_history(runs["run_id"][0], "train/loss")) == metrics["steps"]
     finally:
         mlflow.set_tracking_uri(None)
