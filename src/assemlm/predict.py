@@ -326,17 +326,14 @@ def prediction(pose9: np.ndarray, parsed: bool, bins: np.ndarray, id: Any) -> Po
 
 def _predict_batch(model: Any, processor: Any, items: list[PredictInput], decoding: str,
                    expected_value: bool) -> list[PosePrediction]:
-    from assemlm.geometry.tokenizer import PoseTokenizer
-    from assemlm.model.decoding import decode_poses
+    from assemlm.model.decoding import predict_samples
     from assemlm.model.processor import PoseSample
 
     samples = [PoseSample(i.fixed_cloud, i.moving_cloud, i.manual_before, i.manual_after, i.instruction)
                for i in items]
-    device = next(model.parameters()).device
-    batch = {k: v.to(device) for k, v in processor(samples, train=False).items()}
-    decoded = decode_poses(model, batch, mode=decoding)
-    poses = decoded.pose9(PoseTokenizer(model.config.translation_range), expected_value=expected_value)
-    return [prediction(p, ok, b, i.id) for p, ok, b, i in zip(poses, decoded.parsed, decoded.bins, items)]
+    out = predict_samples(model, processor, samples, decoding, expected_value, model.config.translation_range,
+                          batch_size=len(samples))
+    return [prediction(p, ok, b, i.id) for p, ok, b, i in zip(out.pose9, out.parsed, out.bins, items)]
 
 
 def predict_poses(model_dir_or_loaded: str | Path | tuple[Any, Any], inputs: list[PredictInput],

@@ -278,8 +278,9 @@ def test_free_decoding_counts_an_answer_that_is_no_pose_as_a_parse_failure():
     constrained = decode_poses(model, prompt, "constrained")
     assert constrained.parsed.all()
     assert not free.parsed.any() and (free.bins == -1).all()
-    pose, parsed = predict_samples(model, processor, samples(2, labels=False), "free")
+    pose, parsed, bins = predict_samples(model, processor, samples(2, labels=False), "free")
     assert not parsed.any() and np.array_equal(pose, np.tile([0.0, 0, 0, 1, 0, 0, 0, 1, 0], (2, 1)))
+    assert (bins == -1).all()
 
 
 def test_bad_inputs_are_clear_errors(tiny):

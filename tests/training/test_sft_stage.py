@@ -18,7 +18,7 @@ import torch
 from assemlm.config import PROJECT_ROOT, write_overrides
 from assemlm.eval.evaluate import evaluate
 from assemlm.model.encoders import build_encoder, save_encoder
-from assemlm.model.factory import load_assemlm
+from assemlm.model.factory import load_assemlm, save_assemlm
 from assemlm.training import registry
 from assemlm.training.checkpoints import list_checkpoints
 from assemlm.training.sft import HISTORY_FILE, MODEL_DIR, OUT_DIR, ablation_params, run_ablations_stage, train_sft
@@ -152,8 +152,15 @@ def test_the_registry_moves_champion_only_for_a_better_candidate(trained: Path, 
         client = mlflow.MlflowClient()
         assert str(client.get_model_version_by_alias("assemlm-test", "candidate").version) == "1"
         assert "champion -> assemlm-test v1" in registry.promote_if_better("assemlm-test", model_dir, 0.2)
+        retrained = tmp_path / "retrained"
         with mlflow.start_run(experiment_id=experiment):
-            registry.register_candidate(model_dir, "assemlm-test")
+            assert registry.register_candidate(model_dir, "assemlm-test") == 1  # same weights: not again
+            model, processor = load_assemlm(model_dir)
+            with torch.no_grad():
+                model.fixed_projector.index.add_(1.0)
+            save_assemlm(model, processor, retrained)
+            assert registry.register_candidate(retrained, "assemlm-test") == 2
+        model_dir = retrained
         assert "stays assemlm-test v1" in registry.promote_if_better("assemlm-test", model_dir, 0.1)
         assert str(client.get_model_version_by_alias("assemlm-test", "champion").version) == "1"
         assert "champion -> assemlm-test v2" in registry.promote_if_better("assemlm-test", model_dir, 0.3)

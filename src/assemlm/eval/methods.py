@@ -151,7 +151,7 @@ def _assemlm_predict(batch: StepBatch, params: Params, model_dir: Path, stage: s
     inputs = _variant_inputs(batch.source, params, processor.use_manual)
     samples = [PoseSample(f, m, decode_png(b) if b is not None else None, decode_png(a) if a is not None else None, text)
                for f, m, (b, a, text) in zip(batch.fixed_cloud, batch.moving_cloud, inputs)]
-    pose9, parsed = predict_samples(model, processor, samples, mode, expected_value, params.pose.translation_range)
+    pose9, parsed, _ = predict_samples(model, processor, samples, mode, expected_value, params.pose.translation_range)
     return (*rotations_from_pose9(pose9), parsed)
 
 

@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -96,20 +96,29 @@ def decode_poses(model: Any, batch: dict[str, torch.Tensor], mode: str = "constr
     )
 
 
+class SamplePredictions(NamedTuple):
+    """``pose9 (B, 9)`` (canonical units; the identity pose where nothing parsed), ``parsed
+    (B,)`` bool, ``bins (B, 9)`` argmax bins (-1 where nothing parsed)."""
+
+    pose9: np.ndarray
+    parsed: np.ndarray
+    bins: np.ndarray
+
+
 def predict_samples(model: Any, processor: Any, samples: list[Any], mode: str = "constrained",
                     expected_value: bool = False, translation_range: float = 1.0, batch_size: int = 16,
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Poses of :class:`~assemlm.model.processor.PoseSample` s: ``pose9 (B, 9)`` (canonical
-    units; the identity pose where nothing parsed) and ``parsed (B,)``, decoded in batches of
-    ``batch_size`` (the samples of one call must have equal cloud sizes per batch)."""
+                    ) -> SamplePredictions:
+    """Decode :class:`~assemlm.model.processor.PoseSample` s in batches of ``batch_size`` (the
+    samples of one batch must have equal cloud sizes)."""
     tokenizer = PoseTokenizer(translation_range)
     device = next(model.parameters()).device
-    poses, parsed = [], []
+    poses, parsed, bins = [], [], []
     for start in range(0, len(samples), batch_size):
         batch = processor(samples[start: start + batch_size], train=False)
         decoded = decode_poses(model, {k: v.to(device) for k, v in batch.items()}, mode)
         poses.append(decoded.pose9(tokenizer, expected_value))
         parsed.append(decoded.parsed)
+        bins.append(decoded.bins)
     if not poses:
-        return np.zeros((0, POSE_LENGTH)), np.zeros(0, dtype=bool)
-    return np.concatenate(poses), np.concatenate(parsed)
+        return SamplePredictions(np.zeros((0, POSE_LENGTH)), np.zeros(0, dtype=bool), np.zeros((0, POSE_LENGTH), dtype=np.int64))
+    return SamplePredictions(np.concatenate(poses), np.concatenate(parsed), np.concatenate(bins))

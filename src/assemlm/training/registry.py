@@ -44,8 +44,8 @@ try:
             samples = [PoseSample(np.asarray(x["fixed_cloud"]), np.asarray(x["moving_cloud"]),
                                   _image(x.get("manual_before")), _image(x.get("manual_after")),
                                   x.get("instruction", "")) for x in model_input]
-            pose9, parsed = predict_samples(self.model, self.processor, samples,
-                                            translation_range=self.model.config.translation_range)
+            pose9, parsed, _ = predict_samples(self.model, self.processor, samples,
+                                               translation_range=self.model.config.translation_range)
             transforms = [transform_from_pose9(p) for p in pose9]
             return [{"pose9": p.tolist(), "transform": m.tolist(), "parsed": bool(ok)}
                     for p, m, ok in zip(pose9, transforms, parsed)]
@@ -62,16 +62,25 @@ def _image(value: Any) -> Any:
 def register_candidate(model_dir: Path, name: str) -> int | None:
     """Log ``model_dir`` as a pyfunc model of the active MLflow run, register it as a new
     version of ``name`` and point ``candidate`` at it; returns the version (``None`` when no
-    run is active, e.g. a direct call outside a stage)."""
+    run is active, e.g. a direct call outside a stage). When the candidate already holds
+    these weights (a finished run started again) nothing new is registered."""
     import mlflow
     from mlflow import MlflowClient
+    from mlflow.exceptions import MlflowException
 
     if mlflow.active_run() is None:
         return None
+    client, weights = MlflowClient(), file_sha256(model_dir / "model.safetensors")
+    try:
+        current = client.get_model_version_by_alias(name, CANDIDATE)
+        if current.tags.get(WEIGHTS_TAG) == weights:
+            return int(current.version)
+    except MlflowException:
+        pass
     info = mlflow.pyfunc.log_model(name="assemlm", python_model=AssemLMPyfunc(),
                                    artifacts={"model": str(model_dir)}, pip_requirements=_PIP_REQUIREMENTS)
-    version = mlflow.register_model(info.model_uri, name, tags={WEIGHTS_TAG: file_sha256(model_dir / "model.safetensors")})
-    MlflowClient().set_registered_model_alias(name, CANDIDATE, version.version)
+    version = mlflow.register_model(info.model_uri, name, tags={WEIGHTS_TAG: weights})
+    client.set_registered_model_alias(name, CANDIDATE, version.version)
     return int(version.version)
 
 

@@ -116,7 +116,7 @@ def validate(model: Any, processor: AssemLMProcessor, items: list[BenchSample], 
     """Mean DESIGN 6 metrics of decoding ``items`` (``model.decoding``), with the
     parse-failure share."""
     samples = [to_pose_sample(item, with_label=False) for item in items]
-    pose9, parsed = predict_samples(model, processor, samples, params.model.decoding,
+    pose9, parsed, _ = predict_samples(model, processor, samples, params.model.decoding,
                                     params.model.expected_value_decoding, params.pose.translation_range)
     R_hat, t_hat = rotations_from_pose9(pose9)
     fixed, moving, R, t = (_stacked(items, key) for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t"))
