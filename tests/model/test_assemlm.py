@@ -184,6 +184,13 @@ def test_a_tiny_backbone_loads_through_the_qwen3_vl_directory_path(tmp_path):
     from_tiny, processor = build_assemlm(tiny_params())
     from_dir, _ = build_assemlm(tiny_params(**{"model.backbone": str(tmp_path / "qwen3-vl-tiny")}))
     assert from_dir.config.vlm_config.model_type == "qwen3_vl"
+    # Wrapping keeps the loaded weights (no re-initialization); only the new token rows changed.
+    original = len(bb.load_tokenizer())
+    for name, value in vlm.state_dict().items():
+        loaded = from_dir.vlm.state_dict()[name]
+        if name.endswith(("embed_tokens.weight", "lm_head.weight")):
+            value, loaded = value[:original], loaded[:original]
+        assert torch.equal(value, loaded), name
     for (name, a), (_, b) in zip(from_tiny.vlm.state_dict().items(), from_dir.vlm.state_dict().items()):
         assert torch.equal(a, b), name
     from_tiny.point_encoder.load_state_dict(from_dir.point_encoder.state_dict())
