@@ -255,7 +255,7 @@ class SFTConfig(_Section):
     keep_checkpoints: int = Field(default=2, ge=1, le=1000)
     log_every: int = Field(default=10, ge=1)
     num_workers: int = Field(default=0, ge=0, le=64)
-    ablations: list[Literal["no_manual", "no_instruction", "no_deepstack", "dgcnn", "no_warmup"]] = Field(
+    ablations: list[Literal[SFT_ABLATIONS]] = Field(  # type: ignore[valid-type]
         default=[], description=f"Ablation models the sft_ablations stage trains (of {list(SFT_ABLATIONS)})."
     )
     registered_model: str = Field(default="assemlm", min_length=1, description="MLflow registry name.")

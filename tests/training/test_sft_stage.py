@@ -206,3 +206,14 @@ def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
         assert len(client.get_metric_history(runs["run_id"][0], "train/loss")) == metrics["steps"]
     finally:
         mlflow.set_tracking_uri(None)
+
+
+def test_every_configurable_ablation_has_its_switches_and_method():
+    from assemlm.config import SFT_ABLATIONS
+    from assemlm.eval.methods import METHODS
+    from assemlm.training.sft import ABLATION_SWITCHES
+
+    assert set(ABLATION_SWITCHES) == set(SFT_ABLATIONS)
+    assert {f"assemlm-{a.replace('_', '-')}" for a in SFT_ABLATIONS} <= set(METHODS)
+    with pytest.raises(ValueError, match="sft.ablations"):
+        params(**{"sft.ablations": ["no_brain"]})

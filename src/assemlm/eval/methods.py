@@ -119,15 +119,24 @@ def _load_assemlm(model_dir: Path, weights_mtime_ns: int):
     return load_assemlm(model_dir)
 
 
+@lru_cache(maxsize=4)
+def _split_columns(bench_dir: Path, split: str, columns: tuple[str, ...], manifest_mtime_ns: int) -> dict[str, list]:
+    """Columns of one split, read once per evaluation (every AssemLM method and the rotated
+    test share them; a regenerated bench has a new manifest, hence a new key)."""
+    from assemlm.bench.shards import read_split
+
+    return read_split(bench_dir, split, list(columns)).to_pydict()
+
+
 def _variant_inputs(source: StepSource, params: Params, with_images: bool) -> list[tuple[bytes | None, bytes | None, str]]:
     """``(before PNG, after PNG, instruction)`` of each step of ``source``, in its order, for
     the variant ``sft.manual_style`` x ``sft.instruction``."""
     from assemlm.bench.loaders import variant_from_params
-    from assemlm.bench.shards import read_split
 
     variant = variant_from_params(params)
-    columns = ["sample_id", variant.text_column, *(variant.image_columns if with_images else ())]
-    table = read_split(source.bench_dir, source.split, columns).to_pydict()
+    columns = ("sample_id", variant.text_column, *(variant.image_columns if with_images else ()))
+    manifest = source.bench_dir / "manifest.json"
+    table = _split_columns(source.bench_dir.resolve(), source.split, columns, manifest.stat().st_mtime_ns)
     rows = {sid: i for i, sid in enumerate(table["sample_id"])}
     missing = [s for s in source.sample_ids if s not in rows]
     if missing:

@@ -134,15 +134,6 @@ def visual_tokens(manual_size: int, config: Qwen3VLConfig) -> int:
     return side * side
 
 
-def backbone_config(spec: str) -> Qwen3VLConfig:
-    """The config a backbone spec names (``tiny``, ``paper``, a directory or a hub id)."""
-    if spec == "tiny":
-        return tiny_backbone_config()
-    if spec == "paper":
-        return paper_backbone_config()
-    return Qwen3VLConfig.from_pretrained(spec)
-
-
 def describe(config: Qwen3VLConfig) -> dict[str, Any]:
     """The architecture facts DESIGN 5 lists, for reports and checks."""
     text, vision = config.text_config, config.vision_config

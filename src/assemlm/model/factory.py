@@ -86,7 +86,7 @@ def build_assemlm(params: Any, encoder_dir: str | Path | None = None, seed: int 
     model_params = params.model
     seed = params.seed if seed is None else seed
     vlm = load_vlm(model_params.backbone, seed)
-    source = None if model_params.backbone in ("tiny", "paper") else model_params.backbone
+    source = None if model_params.backbone == "tiny" else model_params.backbone
     tokenizer = bb.load_tokenizer(source)
     original_size = len(tokenizer)
     add_special_tokens(tokenizer)

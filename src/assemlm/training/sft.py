@@ -36,6 +36,7 @@ from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import BenchDataset, BenchSample, required_split_shards, variant_from_params
 from assemlm.bench.shards import read_split
 from assemlm.config import Params, params_hash
+from assemlm.eval.methods import StepBatch
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.pose import rotations_from_pose9
 from assemlm.model.decoding import predict_samples
@@ -112,20 +113,26 @@ def train_val_split(params: Params, bench_dir: Path) -> tuple[np.ndarray, np.nda
     return split_train_val(object_ids, params.sft.val_fraction, params.seed)
 
 
-def validate(model: Any, processor: AssemLMProcessor, items: list[BenchSample], params: Params) -> dict[str, float]:
-    """Mean DESIGN 6 metrics of decoding ``items`` (``model.decoding``), with the
-    parse-failure share."""
-    samples = [to_pose_sample(item, with_label=False) for item in items]
+def validation_set(items: list[BenchSample]) -> tuple[list[PoseSample], StepBatch | None]:
+    """The validation steps as prompts (no labels) and as a :class:`StepBatch` for the
+    metrics, built once per run (``[], None`` without validation steps)."""
+    if not items:
+        return [], None
+    stacked = [np.stack([np.asarray(item[key], dtype=np.float64) for item in items])
+               for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t")]
+    return [to_pose_sample(item, with_label=False) for item in items], StepBatch(*stacked)
+
+
+def validate(model: Any, processor: AssemLMProcessor, samples: list[PoseSample], batch: StepBatch,
+             params: Params) -> dict[str, float]:
+    """Mean DESIGN 6 metrics of decoding ``samples`` (``model.decoding``) against ``batch``'s
+    labels, with the parse-failure share."""
     pose9, parsed, _ = predict_samples(model, processor, samples, params.model.decoding,
-                                    params.model.expected_value_decoding, params.pose.translation_range)
+                                       params.model.expected_value_decoding, params.pose.translation_range)
     R_hat, t_hat = rotations_from_pose9(pose9)
-    fixed, moving, R, t = (_stacked(items, key) for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t"))
-    values = gm.pose_metrics(fixed, moving, R, t, R_hat, t_hat, params.eval.success_threshold)
+    values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat,
+                             params.eval.success_threshold)
     return {k: float(np.mean(v)) for k, v in values.items()} | {"parse_failure": float(1 - parsed.mean())}
-
-
-def _stacked(items: list[BenchSample], key: str) -> np.ndarray:
-    return np.stack([np.asarray(item[key], dtype=np.float64) for item in items])
 
 
 def run_fingerprint(params: Params, bench_dir: Path, encoder_dir: Path | None, num_processes: int) -> str:
@@ -170,7 +177,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     data = BenchDataset(bench_dir, "train", variant_from_params(params), with_images=params.model.use_manual)
     train_index, val_index = train_val_split(params, bench_dir)
     train_set = Subset(data, train_index.tolist())
-    val_items = [data[int(i)] for i in val_index[: cfg.val_samples]]
+    val_samples, val_batch = validation_set([data[int(i)] for i in val_index[: cfg.val_samples]])
     per_step = cfg.batch_size * accelerator.num_processes
     if len(train_set) < per_step:
         raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
@@ -192,7 +199,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     bar = tqdm(total=total_steps, initial=state.step, desc="sft", unit="step", mininterval=2.0,
                disable=not (progress and accelerator.is_main_process))
     started = time.perf_counter() - state.elapsed_s
-    samples_seen = [0, time.perf_counter()]
+    samples_seen, rate_start = 0, time.perf_counter()
 
     def checkpoint() -> None:
         state.elapsed_s = time.perf_counter() - started
@@ -201,12 +208,12 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     validated_at = [state.step if state.step else -1]
 
     def maybe_validate(force: bool = False) -> None:
-        if not (force or state.step % cfg.val_every == 0) or not val_items or validated_at[0] == state.step:
+        if not (force or state.step % cfg.val_every == 0) or not val_samples or validated_at[0] == state.step:
             return
         validated_at[0] = state.step
         if accelerator.is_main_process:
             unwrapped.eval()
-            row = {"step": state.step} | validate(unwrapped, processor, val_items, params)
+            row = {"step": state.step} | validate(unwrapped, processor, val_samples, val_batch, params)
             unwrapped.train()
             state.validation.append(row)
             log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
@@ -229,7 +236,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
                 optimizer.step()
                 scheduler.step()
                 optimizer.zero_grad(set_to_none=True)
-            samples_seen[0] += len(batch["input_ids"]) * accelerator.num_processes
+            samples_seen += len(batch["input_ids"]) * accelerator.num_processes
             if not accelerator.sync_gradients:
                 continue
             state.step += 1
@@ -238,7 +245,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
             row = {"step": state.step, "loss": mean_loss, "lr": float(scheduler.get_last_lr()[0])}
             state.history.append(row)
             if accelerator.is_main_process and state.step % cfg.log_every == 0:
-                rate = samples_seen[0] / max(1e-9, time.perf_counter() - samples_seen[1])
+                rate = samples_seen / max(1e-9, time.perf_counter() - rate_start)
                 log_metrics({"train/loss": mean_loss, "train/lr": row["lr"], "train/samples_per_s": rate}, state.step)
             bar.update(1)
             bar.set_postfix(loss=f"{mean_loss:.4f}", refresh=False)
@@ -253,7 +260,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     found = list_checkpoints(out_dir / CHECKPOINTS)
     if not found or read_trainer_state(found[-1]).step != state.step:
         checkpoint()
-    metrics = run_summary(state, unwrapped, len(train_set), len(val_items), accelerator.num_processes)
+    metrics = run_summary(state, unwrapped, len(train_set), len(val_samples), accelerator.num_processes)
     if accelerator.is_main_process:
         _write_outputs(unwrapped, processor, state, metrics, out_dir)
     accelerator.wait_for_everyone()
