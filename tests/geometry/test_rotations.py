@@ -1,4 +1,4 @@
-"""Rotations: uniform sampling, Rodrigues, Gram-Schmidt, geodesic angle (cross-checked with scipy)."""
+"""Rotations: uniform sampling, Rodrigues, Gram-Schmidt, Kabsch, geodesic angle (cross-checked with scipy)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from assemlm.geometry.rotations import (
     axis_angle_to_matrix,
     geodesic_angle,
     gram_schmidt,
+    kabsch,
     quaternion_to_matrix,
     random_rotations,
     torch_or_numpy,
@@ -233,3 +234,69 @@ def test_torch_or_numpy_returns_the_type_it_is_given() -> None:
     assert isinstance(out, torch.Tensor)
     out, _ = double(np.arange(6.0).reshape(2, 3)[:, ::-1])  # negative strides are copied
     np.testing.assert_array_equal(out, [[4, 2, 0], [10, 8, 6]])
+
+
+# ----------------------------------------------------------------------------- Kabsch
+def _kabsch_generic_svd(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Kabsch through torch's own SVD backward (the reference)."""
+    U, _, Vh = torch.linalg.svd(b.transpose(1, 2) @ a)
+    d = torch.sign(torch.linalg.det(U @ Vh))
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
+    return U @ D @ Vh
+
+
+@given(seed=SEEDS)
+@FAST
+def test_kabsch_recovers_the_rotation_and_is_equivariant(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    R, Q_a, Q_b = (torch.from_numpy(random_rotations(rng, 3)) for _ in range(3))
+    a = torch.from_numpy(rng.normal(size=(3, 7, 3)))
+    torch.testing.assert_close(kabsch(a, a @ R.transpose(1, 2)), R, atol=1e-10, rtol=0)
+    noisy = a @ R.transpose(1, 2) + 0.3 * torch.from_numpy(rng.normal(size=(3, 7, 3)))
+    K = kabsch(a, noisy)
+    torch.testing.assert_close(K.transpose(1, 2) @ K, torch.eye(3, dtype=K.dtype).expand(3, 3, 3), atol=1e-10, rtol=0)
+    torch.testing.assert_close(torch.linalg.det(K), torch.ones(3, dtype=K.dtype), atol=1e-10, rtol=0)
+    moved = kabsch(a @ Q_a.transpose(1, 2), noisy @ Q_b.transpose(1, 2))
+    torch.testing.assert_close(moved, Q_b @ K @ Q_a.transpose(1, 2), atol=1e-9, rtol=0)
+
+
+def test_kabsch_fixes_the_determinant_of_a_reflection() -> None:
+    a = torch.eye(3, dtype=torch.float64)[None]
+    b = a * torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)  # b = a mirrored in z
+    R = kabsch(a, b)
+    assert torch.linalg.det(R).item() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_kabsch_gradient_is_exact_and_equals_the_generic_svd_gradient(mirrored: bool) -> None:
+    """Finite differences confirm the polar-factor backward, also where the determinant is
+    fixed; on well-separated singular values it equals torch's SVD backward."""
+    g = torch.Generator().manual_seed(3)
+    a = torch.randn(4, 6, 3, generator=g, dtype=torch.float64) * torch.tensor([3.0, 1.0, 0.3], dtype=torch.float64)
+    b = torch.randn(4, 6, 3, generator=g, dtype=torch.float64)
+    if mirrored:
+        b = a * torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64) + 0.1 * b
+    a.requires_grad_(True)
+    b.requires_grad_(True)
+    assert torch.autograd.gradcheck(kabsch, (a, b))
+    weights = torch.randn(4, 3, 3, generator=g, dtype=torch.float64)
+    ours = torch.autograd.grad((kabsch(a, b) * weights).sum(), (a, b))
+    generic = torch.autograd.grad((_kabsch_generic_svd(a, b) * weights).sum(), (a, b))
+    for x, y in zip(ours, generic):
+        torch.testing.assert_close(x, y, atol=1e-8, rtol=1e-6)
+
+
+def test_kabsch_gradient_stays_finite_and_exact_at_equal_singular_values() -> None:
+    """Matched vectors with an isotropic cross-covariance (H = c I, three equal singular
+    values): the nearest rotation is smooth there and finite differences confirm our
+    gradient, while the generic SVD backward (dividing by S_i^2 - S_j^2) is not finite."""
+    a = torch.cat([torch.eye(3), -torch.eye(3)]).double()[None] * 0.01
+    b = a.clone()
+    a.requires_grad_(True)
+    b.requires_grad_(True)
+    assert torch.autograd.gradcheck(kabsch, (a, b))
+    weights = torch.arange(9, dtype=torch.float64).view(1, 3, 3)
+    grads = torch.autograd.grad((kabsch(a, b) * weights).sum(), (a, b))
+    assert all(torch.isfinite(x).all() for x in grads)
+    generic = torch.autograd.grad((_kabsch_generic_svd(a, b) * weights).sum(), (a, b))
+    assert not all(torch.isfinite(x).all() for x in generic)

@@ -8,9 +8,9 @@ import torch
 
 from assemlm.geometry.losses import pose_loss
 from assemlm.geometry.pose import rt_from_pose9
-from assemlm.geometry.rotations import random_rotations
+from assemlm.geometry.rotations import kabsch, random_rotations
 from assemlm.model.encoders import EncoderConfig
-from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel, kabsch
+from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 
 TINY = EncoderConfig(width=16, knn=6, channels=6)
 

@@ -1,4 +1,5 @@
-"""Rotations in SO(3): uniform sampling, axis-angle, Gram-Schmidt from two columns, geodesic angle.
+"""Rotations in SO(3): uniform sampling, axis-angle, Gram-Schmidt from two columns, Kabsch
+alignment of matched vectors, geodesic angle.
 
 Conventions (DESIGN 3): rows are points, ``X @ R.T`` rotates a cloud; angles are in radians.
 Functions marked *torch or numpy* take either kind of array and return the kind they were given
@@ -149,6 +150,43 @@ def gram_schmidt(c1: torch.Tensor, c2: torch.Tensor) -> torch.Tensor:
     e2 = u2 / torch.linalg.vector_norm(u2, dim=-1, keepdim=True).clamp_min(NORM_EPS)
     e3 = torch.linalg.cross(e1, e2, dim=-1)
     return torch.stack([e1, e2, e3], dim=-1)
+
+
+class _ProperPolar(torch.autograd.Function):
+    """The rotation nearest ``H (B, 3, 3)``: ``U D V^T`` from ``H = U S V^T``, ``D =
+    diag(1, 1, det(U V^T))``. The backward is the polar factor's derivative, whose
+    denominators are the sums ``s_i + s_j`` of the signed singular values ``s = S D``; torch's
+    generic SVD backward divides by the differences ``S_i^2 - S_j^2``, which blow up for
+    nearly equal singular values (as at the start of training, where matched vectors are
+    nearly equal) although the rotation itself is well defined there."""
+
+    @staticmethod
+    def forward(ctx: Any, H: torch.Tensor) -> torch.Tensor:
+        U, S, Vh = torch.linalg.svd(H)
+        det = torch.sign(torch.linalg.det(U @ Vh))
+        signs = torch.stack([torch.ones_like(det), torch.ones_like(det), det], dim=-1)  # (B, 3)
+        V = Vh.transpose(-1, -2) * signs[..., None, :]
+        ctx.save_for_backward(U, V, S * signs)
+        return U @ V.transpose(-1, -2)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        U, V, s = ctx.saved_tensors
+        A = U.transpose(-1, -2) @ grad @ V
+        # s_i + s_j <= 0 only where the nearest rotation is not unique (H of rank <= 1, or a
+        # reflection with two equal smallest singular values): clamp to a tiny positive value.
+        floor = 1e-9 * s[..., :1, None].abs() + torch.finfo(s.dtype).tiny
+        sums = (s[..., :, None] + s[..., None, :]).clamp_min(floor)
+        return U @ ((A - A.transpose(-1, -2)) / sums) @ V.transpose(-1, -2)
+
+
+def kabsch(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """The rotation ``R (B, 3, 3)`` minimising ``sum_k |R a_k - b_k|^2`` for matched vectors
+    ``a``, ``b`` ``(B, K, 3)``: the nearest rotation to the cross-covariance ``H = sum_k b_k
+    a_k^T`` (SVD, determinant fixed to +1). Differentiable with a stable gradient (see
+    :class:`_ProperPolar`); rotating ``a`` by ``Q_a`` and ``b`` by ``Q_b`` gives ``Q_b R
+    Q_a^T``."""
+    return _ProperPolar.apply(b.transpose(-1, -2) @ a)
 
 
 # ----------------------------------------------------------------------------- distances

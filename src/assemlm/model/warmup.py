@@ -37,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
 from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
-from assemlm.geometry.rotations import gram_schmidt
+from assemlm.geometry.rotations import gram_schmidt, kabsch
 from assemlm.model.encoders import EncoderConfig, build_encoder, correlation, encode_pair
 from assemlm.model.pretrained import load_config, load_weights, save_pretrained
 
@@ -68,16 +68,6 @@ class WarmupPoseConfig(BaseModel):
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
                    relative_position=w.relative_position)
-
-
-def kabsch(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """The rotation ``R (B, 3, 3)`` minimising ``sum_k |R a_k - b_k|^2`` for matched vectors
-    ``a``, ``b`` ``(B, K, 3)`` (SVD of the cross-covariance, determinant fixed to +1)."""
-    H = b.transpose(1, 2) @ a  # (B, 3, 3) = sum_k b_k a_k^T
-    U, _, Vh = torch.linalg.svd(H)
-    d = torch.sign(torch.linalg.det(U @ Vh))
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
-    return U @ D @ Vh
 
 
 class _GatedVectors(nn.Module):
