@@ -2,7 +2,9 @@
 
 ``predict(batch, params, workdir)``: ``workdir`` is the workspace whose stage outputs
 (trained models under ``models/``) a method reads. Registered: ``identity``,
-``oracle-quantized``, ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
+``oracle-quantized``, ``symmetry-floor`` (the label less the translation the fixed cloud's
+rotational symmetries hide: the least RMSE(T) of any rotation-equivariant geometry-only
+method on SO(3)-rotated inputs), ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
 family, point clouds only), ``geometry-only-dgcnn`` (the same with the non-equivariant
 DGCNN encoder, the "w/o equivariant" ablation), ``assemlm`` (the SFT model, decoding as
 ``model.decoding`` / ``model.expected_value_decoding``), ``assemlm-expected`` and
@@ -81,6 +83,15 @@ def predict_identity(batch: StepBatch, params: Params, workdir: Path) -> tuple[n
 def predict_oracle_quantized(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     tokenizer = PoseTokenizer(params.pose.translation_range)
     return rt_from_pose9(tokenizer.quantize(pose9_from_rt(batch.label_R, batch.label_t)))
+
+
+@register("symmetry-floor", "The label with the translation the fixed cloud's rotational symmetries hide removed "
+                            "(the least RMSE(T) of any rotation-equivariant geometry-only method, so3 inputs).")
+def predict_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    from assemlm.geometry.symmetry import projected_translation
+
+    t_hat = projected_translation(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t)
+    return np.asarray(batch.label_R, dtype=np.float64).copy(), t_hat
 
 
 @lru_cache(maxsize=8)

@@ -1,0 +1,107 @@
+"""Rotational self-symmetries of a point cloud, and the share of a pose label they hide.
+
+Under the ``so3`` policy a method sees the fixed cloud in an arbitrary orientation. If a
+rotation ``Q`` about the fixed cloud's centroid maps the cloud onto itself, any
+rotation-equivariant method (VN-DGCNN with an equivariant head, SE(3)-Assembly, TwoByTwo)
+predicts the same offset ``v`` of the moving part's centroid for the cloud and for its
+rotated copy, so ``v = Q v``: only the component of ``v`` that every such ``Q`` fixes can be
+predicted. :func:`translation_floor` measures what is left: a floor on RMSE(T) for every
+rotation-equivariant geometry-only method on that step.
+
+Symmetries are found among candidates (:func:`candidate_rotations`: the 24 rotations of a
+cube and n-fold turns about the principal axes, enough for boxes, cylinders, plates and
+regular prisms) and accepted at the sampling resolution: SCD of the rotated cloud to itself
+at most ``tolerance`` times the cloud's mean squared nearest-neighbour spacing (two FPS
+samplings of one surface differ by about half that). Units: canonical.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+#: n of the n-fold turns about each principal axis tried besides the cube's rotations.
+TURN_ORDERS = (3, 5, 6, 8, 12)
+#: Default acceptance: SCD(Q P, P) at most this many mean squared neighbour spacings.
+DEFAULT_TOLERANCE = 1.0
+
+
+def principal_axes(points: np.ndarray) -> np.ndarray:
+    """``(3, 3)`` rotation whose columns are the principal axes of ``points (N, 3)``
+    (eigenvectors of the centred scatter matrix, ascending eigenvalues)."""
+    centred = np.asarray(points, dtype=np.float64) - np.mean(points, axis=0)
+    _, axes = np.linalg.eigh(centred.T @ centred)
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    return axes
+
+
+def candidate_rotations(points: np.ndarray) -> np.ndarray:
+    """``(K, 3, 3)`` rotations to test as symmetries of ``points (N, 3)``: the 24 rotations of
+    the cube aligned with the principal axes, and the turns by ``2 pi k / n`` about each
+    principal axis for ``n`` in :data:`TURN_ORDERS`, each once. The identity comes first."""
+    axes = principal_axes(points)
+    cube = Rotation.create_group("O").as_matrix()
+    cube = cube[np.argsort([np.abs(q - np.eye(3)).sum() for q in cube], kind="stable")]
+    turns = [Rotation.from_rotvec(axes[:, i] * 2 * np.pi * k / n).as_matrix()
+             for i in range(3) for n in TURN_ORDERS for k in range(1, n)]
+    candidates = np.concatenate([axes @ cube @ axes.T, np.asarray(turns)])
+    distinct = [0]
+    for i in range(1, len(candidates)):
+        if np.abs(candidates[distinct] - candidates[i]).max(axis=(1, 2)).min() > 1e-9:
+            distinct.append(i)
+    return candidates[distinct]
+
+
+def _scd(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric mean squared nearest-neighbour distance of ``a`` and ``b`` (DESIGN 6's SCD)."""
+    return float(np.mean(cKDTree(b).query(a)[0] ** 2) + np.mean(cKDTree(a).query(b)[0] ** 2))
+
+
+def self_symmetries(points: np.ndarray, tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
+    """``(S, 3, 3)`` candidate rotations about the centroid that map ``points (N >= 2, 3)``
+    onto itself within ``tolerance`` mean squared neighbour spacings (always holds the
+    identity)."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2:
+        raise ValueError(f"points must be (N >= 2, 3), got {points.shape}")
+    centred = points - points.mean(axis=0)
+    spacing = float(np.mean(cKDTree(centred).query(centred, k=2)[0][:, 1] ** 2))
+    candidates = candidate_rotations(points)
+    keep = [q for q in candidates if _scd(centred @ q.T, centred) <= tolerance * spacing]
+    return np.asarray(keep)
+
+
+def fixed_directions(rotations: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """``(d, 3)`` orthonormal basis of the vectors every one of ``rotations (S, 3, 3)`` leaves
+    unchanged (``d = 3`` for the identity alone, 1 for turns about one axis, else 0)."""
+    stacked = np.concatenate([q - np.eye(3) for q in rotations])
+    _, singular, vt = np.linalg.svd(stacked)
+    return vt[np.concatenate([singular, np.zeros(3 - len(singular))]) < eps]
+
+
+def translation_floor(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R: np.ndarray, label_t: np.ndarray,
+                      tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
+    """Per step, the translation error ``(B,)`` (RMSE(T), canonical units) that no
+    rotation-equivariant geometry-only method can avoid: ``|v - P v| / sqrt(3)`` with ``v`` the
+    labelled offset of the moving part's centroid from the fixed cloud's and ``P`` the
+    projection onto :func:`fixed_directions` of the fixed cloud's :func:`self_symmetries`.
+    Inputs: clouds ``(B, N, 3)``, labels ``(B, 3, 3)`` and ``(B, 3)``, in the fixed input frame."""
+    t_hat = projected_translation(fixed_cloud, moving_cloud, label_R, label_t, tolerance)
+    return np.sqrt(np.mean((t_hat - np.asarray(label_t, dtype=np.float64)) ** 2, axis=1))
+
+
+def projected_translation(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R: np.ndarray, label_t: np.ndarray,
+                          tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
+    """``(B, 3)`` translations that place the moving part's centroid (rotated by the label)
+    at the fixed centroid plus ``P v`` (see :func:`translation_floor`): the label's
+    translation with its symmetry-hidden part removed."""
+    out = []
+    for f, m, R, t in zip(fixed_cloud, moving_cloud, label_R, label_t):
+        c_f, c_m = np.mean(f, axis=0), np.mean(m, axis=0)
+        v = R @ c_m + t - c_f
+        basis = fixed_directions(self_symmetries(f, tolerance))
+        out.append(c_f + basis.T @ (basis @ v) - R @ c_m)
+    return np.asarray(out, dtype=np.float64)
+
