@@ -105,7 +105,7 @@ sft:                        # `assemlm sft`: the whole model, cross-entropy on t
   registered_model: assemlm # MLflow model registry name (aliases: candidate, champion)
 
 eval:                       # `assemlm evaluate`
-  methods: [identity, oracle-quantized, symmetry-floor, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free]
+  methods: [identity, oracle-quantized, symmetry-floor, nearest-neighbours, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free]
   success_threshold: 0.02   # SR counts SCD below this
   rotated_test: true        # also `test_so3`: test inputs rotated uniformly (equivariance check)
 

@@ -27,7 +27,8 @@ def test_params_yaml_is_the_tiny_default():
     params = load_params(PARAMS)
     assert params == Params.model_validate(yaml.safe_load(PARAMS.read_text()))
     assert params.bench.points == 256
-    assert params.eval.methods == ["identity", "oracle-quantized", "symmetry-floor", "geometry-only", "geometry-only-dgcnn", "assemlm",
+    assert params.eval.methods == ["identity", "oracle-quantized", "symmetry-floor", "nearest-neighbours",
+                                   "geometry-only", "geometry-only-dgcnn", "assemlm",
                                    "assemlm-expected", "assemlm-free"]
 
 

@@ -264,7 +264,8 @@ class SFTConfig(_Section):
 # ----------------------------------------------------------------------------- eval / sim / logs
 class EvalConfig(_Section):
     methods: list[str] = Field(
-        default=["identity", "oracle-quantized", "symmetry-floor", "geometry-only", "geometry-only-dgcnn", "assemlm",
+        default=["identity", "oracle-quantized", "symmetry-floor", "nearest-neighbours",
+                 "geometry-only", "geometry-only-dgcnn", "assemlm",
                  "assemlm-expected", "assemlm-free"], min_length=1
     )
     success_threshold: float = Field(default=0.02, gt=0, description="SR counts SCD below this.")

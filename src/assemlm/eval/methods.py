@@ -4,7 +4,8 @@
 (trained models under ``models/``) a method reads. Registered: ``identity``,
 ``oracle-quantized``, ``symmetry-floor`` (the label less the translation the fixed cloud's
 rotational symmetries hide: the least RMSE(T) of any rotation-equivariant geometry-only
-method on SO(3)-rotated inputs), ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
+method on SO(3)-rotated inputs), ``nearest-neighbours`` (no training: the offset of the most
+similar training steps, in the fixed cloud's principal frame), ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
 family, point clouds only), ``geometry-only-dgcnn`` (the same with the non-equivariant
 DGCNN encoder, the "w/o equivariant" ablation), ``assemlm`` (the SFT model, decoding as
 ``model.decoding`` / ``model.expected_value_decoding``), ``assemlm-expected`` and
@@ -92,6 +93,49 @@ def predict_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> t
 
     t_hat = projected_translation(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t)
     return np.asarray(batch.label_R, dtype=np.float64).copy(), t_hat
+
+
+#: Training steps averaged by ``nearest-neighbours``.
+NEIGHBOURS = 5
+
+
+@lru_cache(maxsize=4)
+def _neighbour_table(bench_dir: Path, manifest_mtime_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per training step of ``bench_dir``: the descriptors of both clouds ``(S, 32)`` and the
+    labelled offset of the moving centroid from the fixed one in the fixed cloud's signed
+    principal frame ``(S, 3)``."""
+    from assemlm.bench.shards import read_pose_arrays
+    from assemlm.geometry.descriptors import shape_descriptor, signed_principal_frame
+
+    train = read_pose_arrays(bench_dir, "train")
+    descriptors, offsets = [], []
+    for X_f, X_m, R, t in zip(train["fixed_cloud"], train["moving_cloud"], train["label_R"], train["label_t"]):
+        descriptors.append(np.concatenate([shape_descriptor(X_f), shape_descriptor(X_m)]))
+        offset = R @ X_m.mean(axis=0) + t - X_f.mean(axis=0)
+        offsets.append(signed_principal_frame(X_f).T @ offset)
+    return np.asarray(descriptors).reshape(-1, 32), np.asarray(offsets).reshape(-1, 3)
+
+
+@register("nearest-neighbours", f"No training: the mean offset of the {NEIGHBOURS} training steps with the most similar "
+                                "clouds, in the fixed cloud's principal frame; R = I.")
+def predict_nearest_neighbours(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    from assemlm.geometry.descriptors import shape_descriptor, signed_principal_frame
+
+    if batch.source is None:
+        raise ValueError("nearest-neighbours needs the training split: the batch has no StepSource")
+    bench_dir = batch.source.bench_dir.resolve()
+    table, offsets = _neighbour_table(bench_dir, (bench_dir / "manifest.json").stat().st_mtime_ns)
+    if len(table) == 0:
+        raise ValueError(f"{bench_dir}: no training steps for nearest-neighbours")
+    mean, scale = table.mean(axis=0), table.std(axis=0) + 1e-12
+    reference = (table - mean) / scale
+    t_hat = np.zeros((len(batch.label_t), 3))
+    for i, (X_f, X_m) in enumerate(zip(batch.fixed_cloud, batch.moving_cloud)):
+        query = (np.concatenate([shape_descriptor(X_f), shape_descriptor(X_m)]) - mean) / scale
+        nearest = np.argsort(((reference - query) ** 2).sum(axis=1), kind="stable")[:NEIGHBOURS]
+        offset = signed_principal_frame(X_f) @ offsets[nearest].mean(axis=0)
+        t_hat[i] = X_f.mean(axis=0) + offset - X_m.mean(axis=0)
+    return np.broadcast_to(np.eye(3), (len(t_hat), 3, 3)).copy(), t_hat
 
 
 @lru_cache(maxsize=8)
