@@ -5,8 +5,8 @@
 ``oracle-quantized``, ``symmetry-floor`` (the label less the translation the fixed cloud's
 rotational symmetries hide: the least RMSE(T) of any rotation-equivariant geometry-only
 method on SO(3)-rotated inputs), ``nearest-neighbours`` (no training: the offset of the most
-similar training steps, in the fixed cloud's principal frame), ``geometry-only`` (the warm-up model: the SE(3)-Assembly / TwoByTwo
-family, point clouds only), ``geometry-only-dgcnn`` (the same with the non-equivariant
+similar training steps, in the fixed cloud's principal frame), ``geometry-only`` (the
+warm-up model: the SE(3)-Assembly / TwoByTwo family, point clouds only), ``geometry-only-dgcnn`` (the same with the non-equivariant
 DGCNN encoder, the "w/o equivariant" ablation), ``assemlm`` (the SFT model, decoding as
 ``model.decoding`` / ``model.expected_value_decoding``), ``assemlm-expected`` and
 ``assemlm-free`` (the same model with expected-value and free decoding), and one

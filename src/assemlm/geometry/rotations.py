@@ -157,8 +157,8 @@ class _ProperPolar(torch.autograd.Function):
     diag(1, 1, det(U V^T))``. The backward is the polar factor's derivative, whose
     denominators are the sums ``s_i + s_j`` of the signed singular values ``s = S D``; torch's
     generic SVD backward divides by the differences ``S_i^2 - S_j^2``, which blow up for
-    nearly equal singular values (as at the start of training, where matched vectors are
-    nearly equal) although the rotation itself is well defined there."""
+    nearly equal singular values (e.g. a nearly isotropic ``H``) although the rotation
+    itself is smooth there."""
 
     @staticmethod
     def forward(ctx: Any, H: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,20 @@
+# The `medium` profile: the small profile's settings with 4x the objects (40 instances per
+# procedural category), for data-scaling checks of the geometry-only model (about 25 min of
+# warm-up on 2 CPU cores). Merged over params.yaml:
+#   dvc exp run $(assemlm params --profile medium --dvc-args)
+assets:
+  procedural:
+    instances_per_category: 40    # x 39 categories
+bench:
+  test_fraction: 0.15
+warmup:
+  head: kabsch
+  epochs: 8
+  warmup_steps: 200
+  val_every: 200
+  checkpoint_every: 200
+  log_every: 20
+sft:
+  val_every: 200
+  checkpoint_every: 200
+  log_every: 20
