@@ -21,6 +21,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from assemlm.geometry.metrics import chamfer_sq
+
 #: n of the n-fold turns about each principal axis tried besides the cube's rotations.
 TURN_ORDERS = (3, 5, 6, 8, 12)
 #: Default acceptance: SCD(Q P, P) at most this many mean squared neighbour spacings.
@@ -54,11 +56,6 @@ def candidate_rotations(points: np.ndarray) -> np.ndarray:
     return candidates[distinct]
 
 
-def _scd(a: np.ndarray, b: np.ndarray) -> float:
-    """Symmetric mean squared nearest-neighbour distance of ``a`` and ``b`` (DESIGN 6's SCD)."""
-    return float(np.mean(cKDTree(b).query(a)[0] ** 2) + np.mean(cKDTree(a).query(b)[0] ** 2))
-
-
 def self_symmetries(points: np.ndarray, tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
     """``(S, 3, 3)`` candidate rotations about the centroid that map ``points (N >= 2, 3)``
     onto itself within ``tolerance`` mean squared neighbour spacings (always holds the
@@ -69,8 +66,8 @@ def self_symmetries(points: np.ndarray, tolerance: float = DEFAULT_TOLERANCE) ->
     centred = points - points.mean(axis=0)
     spacing = float(np.mean(cKDTree(centred).query(centred, k=2)[0][:, 1] ** 2))
     candidates = candidate_rotations(points)
-    keep = [q for q in candidates if _scd(centred @ q.T, centred) <= tolerance * spacing]
-    return np.asarray(keep)
+    rotated = np.einsum("nj,kij->kni", centred, candidates)  # (K, N, 3)
+    return candidates[chamfer_sq(rotated, centred[None]) <= tolerance * spacing]
 
 
 def fixed_directions(rotations: np.ndarray, eps: float = 1e-6) -> np.ndarray:
