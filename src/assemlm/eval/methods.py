@@ -74,10 +74,15 @@ def register(name: str, description: str) -> Callable[[PredictFunction], Predict
     return add
 
 
+def _identity_rotations(b: int) -> np.ndarray:
+    """``(b, 3, 3)`` identity rotations (a writable array)."""
+    return np.broadcast_to(np.eye(3), (b, 3, 3)).copy()
+
+
 @register("identity", "No motion: R = I, t = 0 (the floor any method must beat).")
 def predict_identity(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     b = len(batch.label_t)
-    return np.broadcast_to(np.eye(3), (b, 3, 3)).copy(), np.zeros((b, 3))
+    return _identity_rotations(b), np.zeros((b, 3))
 
 
 @register("oracle-quantized", "The label through the 201-bin pose tokenizer (quantization floor).")
@@ -110,9 +115,10 @@ def _neighbour_table(bench_dir: Path, manifest_mtime_ns: int) -> tuple[np.ndarra
     train = read_pose_arrays(bench_dir, "train")
     descriptors, offsets = [], []
     for X_f, X_m, R, t in zip(train["fixed_cloud"], train["moving_cloud"], train["label_R"], train["label_t"]):
-        descriptors.append(np.concatenate([shape_descriptor(X_f), shape_descriptor(X_m)]))
+        frame = signed_principal_frame(X_f)
+        descriptors.append(np.concatenate([shape_descriptor(X_f, frame), shape_descriptor(X_m)]))
         offset = R @ X_m.mean(axis=0) + t - X_f.mean(axis=0)
-        offsets.append(signed_principal_frame(X_f).T @ offset)
+        offsets.append(frame.T @ offset)
     return np.asarray(descriptors).reshape(-1, 32), np.asarray(offsets).reshape(-1, 3)
 
 
@@ -131,11 +137,11 @@ def predict_nearest_neighbours(batch: StepBatch, params: Params, workdir: Path) 
     reference = (table - mean) / scale
     t_hat = np.zeros((len(batch.label_t), 3))
     for i, (X_f, X_m) in enumerate(zip(batch.fixed_cloud, batch.moving_cloud)):
-        query = (np.concatenate([shape_descriptor(X_f), shape_descriptor(X_m)]) - mean) / scale
+        frame = signed_principal_frame(X_f)
+        query = (np.concatenate([shape_descriptor(X_f, frame), shape_descriptor(X_m)]) - mean) / scale
         nearest = np.argsort(((reference - query) ** 2).sum(axis=1), kind="stable")[:NEIGHBOURS]
-        offset = signed_principal_frame(X_f) @ offsets[nearest].mean(axis=0)
-        t_hat[i] = X_f.mean(axis=0) + offset - X_m.mean(axis=0)
-    return np.broadcast_to(np.eye(3), (len(t_hat), 3, 3)).copy(), t_hat
+        t_hat[i] = X_f.mean(axis=0) + frame @ offsets[nearest].mean(axis=0) - X_m.mean(axis=0)
+    return _identity_rotations(len(t_hat)), t_hat
 
 
 @lru_cache(maxsize=8)

@@ -21,22 +21,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from assemlm.geometry.descriptors import principal_axes
 from assemlm.geometry.metrics import chamfer_sq
 
 #: n of the n-fold turns about each principal axis tried besides the cube's rotations.
 TURN_ORDERS = (3, 5, 6, 8, 12)
 #: Default acceptance: SCD(Q P, P) at most this many mean squared neighbour spacings.
 DEFAULT_TOLERANCE = 1.0
-
-
-def principal_axes(points: np.ndarray) -> np.ndarray:
-    """``(3, 3)`` rotation whose columns are the principal axes of ``points (N, 3)``
-    (eigenvectors of the centred scatter matrix, ascending eigenvalues)."""
-    centred = np.asarray(points, dtype=np.float64) - np.mean(points, axis=0)
-    _, axes = np.linalg.eigh(centred.T @ centred)
-    if np.linalg.det(axes) < 0:
-        axes[:, 2] *= -1
-    return axes
 
 
 def candidate_rotations(points: np.ndarray) -> np.ndarray:
