@@ -62,9 +62,10 @@ model:                      # AssemLM; encoder settings also used by the warm-up
   use_warmup: true
 
 warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pose head
-  head: mlp                 # mlp (the paper's) | kabsch (equivariant SVD read-out)
+  head: mlp                 # mlp (the paper's) | kabsch (equivariant SVD read-out) | frames | points
   hidden: 256               # MLP head width
-  vectors: 16               # matched vectors of the kabsch head
+  vectors: 16               # matched vectors of the kabsch head, anchors of the points head
+  point_descriptors: 8      # VN combinations per point of the points head
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   epochs: 2
   batch_size: 8             # per process

@@ -1,6 +1,6 @@
 # The `medium` profile: the small profile's settings with 4x the objects (40 instances per
-# procedural category), for data-scaling checks of the geometry-only model (about 25 min of
-# warm-up on 2 CPU cores). Merged over params.yaml:
+# procedural category) and the `points` read-out, for data-scaling checks of the
+# geometry-only model (about 40 min of warm-up on 2 CPU cores). Merged over params.yaml:
 #   dvc exp run $(assemlm params --profile medium --dvc-args)
 assets:
   procedural:
@@ -8,11 +8,12 @@ assets:
 bench:
   test_fraction: 0.15
 warmup:
-  head: kabsch
-  epochs: 8
+  head: points
+  grad_clip: null   # the rotation branch's large gradient would set every step's scale
+  epochs: 12
   warmup_steps: 200
-  val_every: 200
-  checkpoint_every: 200
+  val_every: 500
+  checkpoint_every: 500
   log_every: 20
 sft:
   val_every: 200

@@ -197,11 +197,14 @@ class ModelConfig(_Section):
 class WarmupConfig(_Section):
     """The geometry warm-up stage (DESIGN 5, stage 1): encoder + pose head, pose loss."""
 
-    head: Literal["mlp", "kabsch", "frames"] = Field(
-        default="mlp", description="mlp (the paper's) | kabsch (equivariant SVD read-out) | frames (equivariant, two-vector frames)."
+    head: Literal["mlp", "kabsch", "frames", "points"] = Field(
+        default="mlp",
+        description="mlp (the paper's) | kabsch (equivariant SVD read-out) | frames (equivariant, "
+        "two-vector frames) | points (equivariant read-out of per-point features).",
     )
     hidden: int = Field(default=256, ge=8, le=16_384, description="MLP head hidden width.")
-    vectors: int = Field(default=16, ge=3, le=1024, description="Matched vectors (kabsch head).")
+    vectors: int = Field(default=16, ge=3, le=1024, description="Matched vectors (kabsch head) or anchors (points head).")
+    point_descriptors: int = Field(default=8, ge=1, le=64, description="VN combinations per point (points head).")
     relative_position: bool = Field(
         default=False,
         description="The head also sees the input clouds' centroid offset and corrects it (for the "

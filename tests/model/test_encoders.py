@@ -225,6 +225,28 @@ def test_vn_dgcnn_train_mode_batch_norm_keeps_equivariance() -> None:
 
 
 @pytest.mark.parametrize("kind", KINDS)
+def test_encode_points_gives_forward_and_the_pooled_per_point_features(kind: str) -> None:
+    """One pass gives forward's F and G and the per-point features (VN-DGCNN: equivariant
+    and translation invariant; DGCNN: scalar channels)."""
+    P = clouds(40)
+    enc = calibrated(make(kind), clouds(41))
+    R = rotations(42, 3)
+    with torch.no_grad():
+        (F, G), V = enc.encode_points(P)
+        out = enc(P)
+        (_, _), V_moved = enc.encode_points(rotate_rows(P, R) + 2.5)
+    torch.testing.assert_close(F, out.F, atol=0, rtol=0)
+    torch.testing.assert_close(G, out.G, atol=0, rtol=0)
+    channels = TINY["channels"] * len(enc.config.block_layers)
+    if kind == "vn_dgcnn":
+        assert V.shape == (3, channels, 3, 48)
+        assert V.abs().max() > 1e-3
+        assert max_rel(V_moved, rotate_vn(V, R)) < 1e-9
+    else:
+        assert V.shape == (3, channels, 48)
+
+
+@pytest.mark.parametrize("kind", KINDS)
 def test_clouds_are_centred(kind: str) -> None:
     P = clouds(8)
     enc = calibrated(make(kind), clouds(9))

@@ -1,4 +1,4 @@
-"""The warm-up pose model: Kabsch, exact equivariance of the kabsch and frames heads, save/load, learning."""
+"""The warm-up pose model: Kabsch, exact equivariance of the kabsch, frames and points heads, save/load, learning."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def test_kabsch_recovers_a_rotation():
     torch.testing.assert_close(kabsch(a, a @ R.transpose(1, 2)), R, atol=1e-10, rtol=0)
 
 
-@pytest.mark.parametrize("head", ["kabsch", "frames"])
+@pytest.mark.parametrize("head", ["kabsch", "frames", "points"])
 def test_equivariant_heads_are_equivariant_to_both_clouds(head):
     """Rotating and moving the fixed cloud (Q_f, s) and the moving one (Q_m, u) moves the
     predicted placement of the moving part exactly with the fixed cloud."""
@@ -49,7 +49,7 @@ def test_equivariant_heads_are_equivariant_to_both_clouds(head):
     torch.testing.assert_close(placed2, placed @ Q_f.transpose(1, 2) + s, atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("head", ["kabsch", "frames", "mlp"])
+@pytest.mark.parametrize("head", ["kabsch", "frames", "mlp", "points"])
 def test_save_and_load_give_identical_outputs(head, tmp_path):
     torch.manual_seed(0)
     model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head=head, hidden=32)).eval()
@@ -73,7 +73,7 @@ def test_bad_checkpoints_are_clear_errors(tmp_path):
         WarmupPoseModel.from_pretrained(tmp_path)
 
 
-@pytest.mark.parametrize("head", ["mlp", "kabsch", "frames"])
+@pytest.mark.parametrize("head", ["mlp", "kabsch", "frames", "points"])
 def test_a_few_steps_fit_a_tiny_batch(head):
     """Behaviour, not speed: 120 Adam steps on 4 fixed pairs lower the pose loss a lot."""
     torch.manual_seed(0)
@@ -107,3 +107,33 @@ def test_evaluation_matches_training_once_the_running_statistics_settle():
             train_out = model(fixed, moving)
         model.eval()
         torch.testing.assert_close(model(fixed, moving), train_out, atol=2e-3, rtol=0)
+
+
+def test_points_head_rotation_loss_does_not_train_the_encoder():
+    """The points head's rotation branch reads detached descriptors: the rotation loss
+    reaches only the rotation branch's weights, the translation loss reaches the encoder."""
+    torch.manual_seed(0)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head="points", vectors=4, hidden=32))
+    fixed, moving = (c.float() for c in _clouds())
+    R = torch.from_numpy(random_rotations(np.random.default_rng(3), 2)).float()
+    target = torch.cat([torch.randn(2, 3) * 0.2, R[:, :, 0], R[:, :, 1]], dim=1)
+    loss = pose_loss(model(fixed, moving), target)
+    named = dict(model.named_parameters())
+    rotation = dict(zip(named, torch.autograd.grad(loss.rotation, list(named.values()), retain_graph=True, allow_unused=True)))
+    translation = dict(zip(named, torch.autograd.grad(loss.translation, list(named.values()), allow_unused=True)))
+    reached = {n for n, g in rotation.items() if g is not None and g.abs().max() > 0}
+    assert reached and all(n.startswith("point_head.rotation_") for n in reached), reached
+    assert translation["encoder.blocks.0.0.weight"].abs().max() > 0
+
+
+def test_points_head_starts_inside_the_fixed_part():
+    """With the second direction's gain at its initial zero, the placed centroid is a convex
+    combination of fixed points: inside the fixed cloud's bounding box, in any input frame."""
+    torch.manual_seed(0)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head="points", vectors=4, hidden=32)).double().eval()
+    fixed, moving = _clouds(batch=3)
+    fixed = fixed + torch.tensor([3.0, -1.0, 0.5], dtype=torch.float64)
+    with torch.no_grad():
+        R, t = rt_from_pose9(model(fixed, moving))
+    placed = (moving @ R.transpose(1, 2) + t[:, None]).mean(dim=1)
+    assert (placed >= fixed.amin(dim=1) - 1e-9).all() and (placed <= fixed.amax(dim=1) + 1e-9).all()

@@ -81,6 +81,7 @@ __all__ = [
     "centre",
     "correlation",
     "encode_pair",
+    "encode_pair_points",
     "encoder_from_pretrained",
     "save_encoder",
 ]
@@ -161,11 +162,25 @@ def encode_pair(encoder: nn.Module, fixed: torch.Tensor, moving: torch.Tensor) -
     through the encoder as one batch: in training mode its batch norms then see one set of
     statistics, the blend their running averages hold at evaluation (two calls would
     normalize fixed and moving clouds by different statistics in training only)."""
+    return _encode_pair(encoder, fixed, moving)
+
+
+def encode_pair_points(encoder: nn.Module, fixed: torch.Tensor, moving: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """As :func:`encode_pair`, with the per-point features of ``encoder.encode_points``:
+    ``F_f, G_f, V_f, F_m, G_m, V_m`` (one encoder pass)."""
+    return _encode_pair(lambda points: _flat(*encoder.encode_points(points)), fixed, moving)
+
+
+def _flat(output: EncoderOutput, V: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    return (*output, V)
+
+
+def _encode_pair(encode: Callable[[torch.Tensor], tuple[torch.Tensor, ...]], fixed: torch.Tensor, moving: torch.Tensor) -> tuple[torch.Tensor, ...]:
     if fixed.shape[1:] == moving.shape[1:]:
-        F, G = encoder(torch.cat([fixed, moving]))
         b = len(fixed)
-        return F[:b], G[:b], F[b:], G[b:]
-    return (*encoder(fixed), *encoder(moving))
+        outputs = encode(torch.cat([fixed, moving]))
+        return (*(x[:b] for x in outputs), *(x[b:] for x in outputs))
+    return (*encode(fixed), *encode(moving))
 
 
 def _check_points(points: torch.Tensor, config: EncoderConfig) -> None:
@@ -235,6 +250,12 @@ class VNDGCNNEncoder(nn.Module):
         return F
 
     def forward(self, points: torch.Tensor) -> EncoderOutput:
+        return self.encode_points(points)[0]
+
+    def encode_points(self, points: torch.Tensor) -> tuple[EncoderOutput, torch.Tensor]:
+        """``forward``'s output and the per-point features it pools: the graph blocks'
+        outputs ``V (B, C L, 3, N)`` (``C = channels``, ``L`` blocks), equivariant like ``F``
+        (``V(P @ R.T + t) = R V(P)`` on the 3-axis)."""
         k = self.config.knn
         _check_points(points, self.config)
         x = centre(points).transpose(1, 2).unsqueeze(1)  # (B, 1, 3, N)
@@ -249,8 +270,9 @@ class VNDGCNNEncoder(nn.Module):
             for i in range(1, last + 1):
                 x = block[i](x, pool=i == last)
             outs.append(x)
-        F = self._pool_points(torch.cat(outs, dim=1))
-        return EncoderOutput(F, self.head(F))
+        V = torch.cat(outs, dim=1)
+        F = self._pool_points(V)
+        return EncoderOutput(F, self.head(F)), V
 
     def forward_unfused(self, points: torch.Tensor) -> EncoderOutput:
         """The same function written as the public code does it: the edge features
@@ -326,7 +348,7 @@ class DGCNNEncoder(nn.Module):
         self.point_layer = _EdgeLinearBNLeaky(c * len(config.block_layers), 3 * point_out, slope)
         self.head = _Head(config)
 
-    def _features(self, points: torch.Tensor, unfused: bool) -> EncoderOutput:
+    def _features(self, points: torch.Tensor, unfused: bool) -> tuple[EncoderOutput, torch.Tensor]:
         k = self.config.knn
         _check_points(points, self.config)
         x = centre(points).transpose(1, 2)  # (B, 3, N)
@@ -345,18 +367,24 @@ class DGCNNEncoder(nn.Module):
                     h = layer(h)
             x = h.mean(dim=-1)  # (B, c, N)
             outs.append(x)
-        y = self.point_layer(torch.cat(outs, dim=1))  # (B, 3 f', N)
+        V = torch.cat(outs, dim=1)
+        y = self.point_layer(V)  # (B, 3 f', N)
         F = y.mean(dim=-1).view(y.shape[0], -1, 3)  # (B, f', 3)
         if self.config.concat_global_mean:
             F = torch.cat([F, F], dim=1)
-        return EncoderOutput(F, self.head(F))
+        return EncoderOutput(F, self.head(F)), V
 
     def forward(self, points: torch.Tensor) -> EncoderOutput:
+        return self._features(points, unfused=False)[0]
+
+    def encode_points(self, points: torch.Tensor) -> tuple[EncoderOutput, torch.Tensor]:
+        """``forward``'s output and the per-point features it pools: the graph blocks'
+        outputs ``V (B, C L, N)`` (scalar channels; not equivariant)."""
         return self._features(points, unfused=False)
 
     def forward_unfused(self, points: torch.Tensor) -> EncoderOutput:
         """As :meth:`VNDGCNNEncoder.forward_unfused`: edge features materialized."""
-        return self._features(points, unfused=True)
+        return self._features(points, unfused=True)[0]
 
 
 # ----------------------------------------------------------------------------- registry

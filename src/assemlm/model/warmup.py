@@ -18,9 +18,23 @@ Heads (``WarmupPoseConfig.head``, ``params.warmup.head``):
   and ``v`` a gated read-out of ``[F_fixed, C @ R.T]`` (both in the fixed frame).
 - ``frames``: the same read-outs with ``K = 2``; ``R`` maps the Gram-Schmidt frame of the
   two moving vectors onto that of the two fixed ones (no SVD in the gradient).
+- ``points``: a read-out of the encoder's per-point features ``V`` (its graph blocks'
+  outputs, before pooling) instead of the pooled ``C`` and ``F_fixed``. Each point gets
+  rotation-invariant descriptors (the Gram matrix of ``d`` learned VN combinations of its
+  features, their projections on its centred position, its distance from the centroid);
+  MLPs on the descriptors and on the clouds' pooled descriptors give, for ``K`` anchors,
+  softmax weights over the fixed cloud's points and over the moving cloud's. ``v`` is a
+  weighted mean of the anchors, each a weighted mean of fixed points plus a learned multiple
+  of a second weighted mean direction (so it can leave the fixed part's hull, e.g. a leg
+  below a seat). ``R`` aligns weighted means of the moving cloud with weighted means of the
+  fixed one (weighted Kabsch), from the same descriptors detached: only the translation
+  loss trains the encoder (a rotation gradient hundreds of times the translation gradient
+  at initialization dominated it with the ``kabsch`` head; see :class:`_PointPoseHead`).
+  The encoder's point layer and ``G`` head are not used, so this warm-up does not train
+  them (SFT does).
 
-With ``kabsch`` and ``frames``, rotating or moving either input cloud transforms the
-predicted pose exactly as it transforms the label.
+With ``kabsch``, ``frames`` and ``points``, rotating or moving either input cloud transforms
+the predicted pose exactly as it transforms the label (VN-DGCNN encoder).
 
 ``save_pretrained(dir)`` / ``from_pretrained(dir)`` follow the transformers contract:
 ``config.json`` + ``model.safetensors``.
@@ -38,8 +52,9 @@ from torch import nn
 
 from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
 from assemlm.geometry.rotations import gram_schmidt, kabsch
-from assemlm.model.encoders import EncoderConfig, build_encoder, correlation, encode_pair
+from assemlm.model.encoders import EncoderConfig, build_encoder, centre, correlation, encode_pair, encode_pair_points
 from assemlm.model.pretrained import load_config, load_weights, save_pretrained
+from assemlm.model.vn import VNLinear
 
 
 class WarmupPoseConfig(BaseModel):
@@ -48,8 +63,11 @@ class WarmupPoseConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     encoder: EncoderConfig = EncoderConfig()
-    head: Literal["mlp", "kabsch", "frames"] = "mlp"
-    vectors: int = Field(default=16, ge=3, le=1024, description="K matched vectors (kabsch head).")
+    head: Literal["mlp", "kabsch", "frames", "points"] = "mlp"
+    vectors: int = Field(default=16, ge=3, le=1024, description="K matched vectors (kabsch head) or anchors (points head).")
+    point_descriptors: int = Field(
+        default=8, ge=1, le=64, description="d VN combinations per point (points head): d^2 + d + 1 invariants."
+    )
     hidden: int = Field(default=256, ge=8, le=16384, description="MLP head hidden width.")
     relative_position: bool = Field(
         default=False,
@@ -67,7 +85,7 @@ class WarmupPoseConfig(BaseModel):
             encoder = encoder.model_copy(update={"kind": encoder_kind})
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
-                   relative_position=w.relative_position)
+                   point_descriptors=w.point_descriptors, relative_position=w.relative_position)
 
 
 class _GatedVectors(nn.Module):
@@ -102,6 +120,100 @@ def frame_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return F_b @ F_a.transpose(1, 2)
 
 
+#: Scale of the point heads' softmax logits: sharp enough at initialization that anchors
+#: start near single points rather than all at the centroid.
+_SOFTMAX_SCALE = 10.0
+
+
+class _PointDescriptors(nn.Module):
+    """Per-point descriptors ``(B, N, D)`` from per-point encoder features ``V`` and the
+    centred points ``p (B, N, 3)``. VN features ``V (B, c, 3, N)``: ``U = W V`` (``d`` VN
+    channels), then the Gram matrix ``<U_i, U_j>`` (``d^2``), ``<U_i, p>`` (``d``) and ``|p|``,
+    all rotation invariant (``D = d^2 + d + 1``). Scalar features ``V (B, c, N)`` (DGCNN): a
+    linear map of ``[V, p]`` to ``d^2 + d`` numbers and ``|p|`` (not invariant). Layer-normed."""
+
+    def __init__(self, channels: int, equivariant: bool, d: int) -> None:
+        super().__init__()
+        self.equivariant = equivariant
+        self.size = d * d + d + 1
+        self.mix = VNLinear(channels, d) if equivariant else nn.Linear(channels + 3, d * d + d)
+        self.norm = nn.LayerNorm(self.size)
+
+    def forward(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        radius = p.norm(dim=-1, keepdim=True)
+        if self.equivariant:
+            U = self.mix(V)  # (B, d, 3, N)
+            gram = torch.einsum("bixn,bjxn->bnij", U, U).flatten(2)
+            along = torch.einsum("bixn,bnx->bni", U, p)
+            q = torch.cat([gram, along, radius], dim=-1)
+        else:
+            q = torch.cat([self.mix(torch.cat([V.transpose(1, 2), p], dim=-1)), radius], dim=-1)
+        return self.norm(q)
+
+
+def _point_mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(d_in, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, d_out)
+    )
+
+
+class _PointPoseHead(nn.Module):
+    """The ``points`` head (see the module docstring): per-point features of both clouds ->
+    ``R (B, 3, 3)`` and ``v (B, 3)`` (fixed frame, relative to the fixed centroid).
+
+    The rotation branch reads the descriptors detached: its gradient (through the weighted
+    Kabsch of means that start close together) was about 6,000 times the translation's at
+    initialization on the medium data, and through the shared descriptors and encoder it
+    would decide every update. So translation trains the encoder; the rotation branch learns
+    its own weights on top of it."""
+
+    def __init__(self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int) -> None:
+        super().__init__()
+        self.anchors = anchors
+        self.describe = _PointDescriptors(channels, equivariant, d)
+        D = self.describe.size
+        self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
+        self.fixed_logits = _point_mlp(D + 2 * hidden, hidden, 2 * anchors)
+        self.anchor_logits = nn.Linear(2 * hidden, anchors)
+        self.gain = nn.Linear(2 * hidden, anchors)
+        # The second direction starts switched off: anchors start inside the fixed part.
+        nn.init.zeros_(self.gain.weight)
+        nn.init.zeros_(self.gain.bias)
+        self.rotation_moving_logits = _point_mlp(D + 2 * hidden, hidden, anchors)
+        self.rotation_fixed_logits = _point_mlp(D + 2 * hidden, hidden, anchors)
+        self.rotation_weight_logits = nn.Linear(2 * hidden, anchors)
+
+    @staticmethod
+    def _means(logits: nn.Module, q: torch.Tensor, own: torch.Tensor, other: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        """Weighted means ``(B, out, 3)`` of the points ``p (B, N, 3)``, with softmax weights
+        over the points from ``logits([q, own context, other context])``."""
+        n = q.shape[1]
+        x = torch.cat([q, own[:, None].expand(-1, n, -1), other[:, None].expand(-1, n, -1)], dim=-1)
+        return (_SOFTMAX_SCALE * logits(x)).softmax(dim=1).transpose(1, 2) @ p
+
+    def forward(self, V_f: torch.Tensor, p_f: torch.Tensor, V_m: torch.Tensor, p_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        q_f, q_m = self.describe(V_f, p_f), self.describe(V_m, p_m)
+        g_f = self.context(torch.cat([q_f.mean(dim=1), q_f.amax(dim=1)], dim=-1))
+        g_m = self.context(torch.cat([q_m.mean(dim=1), q_m.amax(dim=1)], dim=-1))
+        g = torch.cat([g_f, g_m], dim=-1)
+        points, directions = self._means(self.fixed_logits, q_f, g_f, g_m, p_f).split(self.anchors, dim=1)
+        anchors = points + self.gain(g)[..., None] * directions  # (B, K, 3)
+        v = (self.anchor_logits(g).softmax(dim=-1)[..., None] * anchors).sum(dim=1)
+        return self._rotation(q_f.detach(), g_f.detach(), p_f, q_m.detach(), g_m.detach(), p_m), v
+
+    def _rotation(
+        self, q_f: torch.Tensor, g_f: torch.Tensor, p_f: torch.Tensor, q_m: torch.Tensor, g_m: torch.Tensor, p_m: torch.Tensor
+    ) -> torch.Tensor:
+        """Weighted Kabsch of matched weighted means of the two clouds (descriptors ``q``,
+        contexts ``g``, centred points ``p``), each set centred on its weighted mean."""
+        a = self._means(self.rotation_moving_logits, q_m, g_m, g_f, p_m)
+        b = self._means(self.rotation_fixed_logits, q_f, g_f, g_m, p_f)
+        w = self.rotation_weight_logits(torch.cat([g_f, g_m], dim=-1)).softmax(dim=-1)[..., None]
+        a = a - (w * a).sum(dim=1, keepdim=True)
+        b = b - (w * b).sum(dim=1, keepdim=True)
+        return kabsch(w.sqrt() * a, w.sqrt() * b)
+
+
 class WarmupPoseModel(nn.Module):
     """``forward(fixed (B, N, 3), moving (B, M, 3)) -> pose9 (B, 9)`` in the fixed input frame."""
 
@@ -122,6 +234,11 @@ class WarmupPoseModel(nn.Module):
             # clouds, as under so3).
             nn.init.zeros_(self.mlp[-1].weight)
             nn.init.zeros_(self.mlp[-1].bias)
+        elif config.head == "points":
+            enc = config.encoder
+            self.point_head = _PointPoseHead(
+                enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors
+            )
         else:
             k = config.vectors if config.head == "kabsch" else 2
             self.norm = nn.LayerNorm(4 * f)
@@ -131,9 +248,13 @@ class WarmupPoseModel(nn.Module):
 
     def forward(self, fixed: torch.Tensor, moving: torch.Tensor) -> torch.Tensor:
         c_f, c_m = fixed.mean(dim=1), moving.mean(dim=1)
+        d = c_m - c_f if self.config.relative_position else torch.zeros_like(c_f)
+        if self.config.head == "points":
+            _, _, V_f, _, _, V_m = encode_pair_points(self.encoder, fixed, moving)
+            R, v = self.point_head(V_f, centre(fixed), V_m, centre(moving))
+            return self._pose(R, d + v, c_f, c_m)
         F_f, G_f, F_m, G_m = encode_pair(self.encoder, fixed, moving)
         C = correlation(G_f, F_m)
-        d = c_m - c_f if self.config.relative_position else torch.zeros_like(c_f)
         if self.config.head == "mlp":
             raw = self.mlp(torch.cat([C.flatten(1), F_f.flatten(1), d], dim=1)) + self.identity_pose
             v, R = d + raw[:, :3], gram_schmidt(raw[:, 3:6], raw[:, 6:9])
@@ -142,8 +263,12 @@ class WarmupPoseModel(nn.Module):
             a, b = self.moving_vectors(s, C), self.fixed_vectors(s, F_f)
             R = kabsch(a, b) if self.config.head == "kabsch" else frame_rotation(a, b)
             v = d + self.offset(s, torch.cat([F_f, C @ R.transpose(1, 2)], dim=1))[:, 0]
-        t = c_f + v - (R @ c_m[:, :, None])[:, :, 0]
-        return pose9_from_rt(R, t)
+        return self._pose(R, v, c_f, c_m)
+
+    @staticmethod
+    def _pose(R: torch.Tensor, v: torch.Tensor, c_f: torch.Tensor, c_m: torch.Tensor) -> torch.Tensor:
+        """pose9 of ``R`` and ``t = c_f + v - R c_m`` (the moving centroid lands at ``c_f + v``)."""
+        return pose9_from_rt(R, c_f + v - (R @ c_m[:, :, None])[:, :, 0])
 
     @torch.no_grad()
     def predict(self, fixed: np.ndarray, moving: np.ndarray, batch_size: int = 64) -> tuple[np.ndarray, np.ndarray]:
