@@ -128,7 +128,8 @@ def test_points_head_rotation_loss_does_not_train_the_encoder():
 
 def test_points_head_starts_inside_the_fixed_part():
     """With the second direction's gain at its initial zero, the placed centroid is a convex
-    combination of fixed points: inside the fixed cloud's bounding box, in any input frame."""
+    combination of fixed points: inside the fixed cloud's bounding box (here far from the
+    origin)."""
     torch.manual_seed(0)
     model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head="points", vectors=4, hidden=32)).double().eval()
     fixed, moving = _clouds(batch=3)
@@ -137,3 +138,30 @@ def test_points_head_starts_inside_the_fixed_part():
         R, t = rt_from_pose9(model(fixed, moving))
     placed = (moving @ R.transpose(1, 2) + t[:, None]).mean(dim=1)
     assert (placed >= fixed.amin(dim=1) - 1e-9).all() and (placed <= fixed.amax(dim=1) + 1e-9).all()
+
+
+def test_points_head_on_the_plain_dgcnn_encoder_trains_and_reloads(tmp_path):
+    """The "w/o equivariance" ablation behind the points head (scalar per-point features):
+    proper rotations, a lower loss after a few steps, identical outputs after reloading."""
+    torch.manual_seed(0)
+    config = WarmupPoseConfig(encoder=TINY.model_copy(update={"kind": "dgcnn"}), head="points", vectors=4, hidden=32)
+    model = WarmupPoseModel(config)
+    fixed, moving = (c.float() for c in _clouds(batch=4))
+    target = torch.cat([torch.randn(4, 3) * 0.2, torch.eye(3)[:, 0].expand(4, 3), torch.eye(3)[:, 1].expand(4, 3)], dim=1)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(60):
+        loss = pose_loss(model(fixed, moving), target).translation
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.8 * losses[0], losses[::10]
+    model.eval()
+    R, _ = rt_from_pose9(model(fixed, moving).detach().double())
+    torch.testing.assert_close(R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(4, 3, 3), atol=1e-5, rtol=0)
+    torch.testing.assert_close(torch.linalg.det(R), torch.ones(4, dtype=torch.float64), atol=1e-5, rtol=0)
+    model.save_pretrained(tmp_path / "ckpt")
+    loaded = WarmupPoseModel.from_pretrained(tmp_path / "ckpt").eval()
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(fixed, moving), model(fixed, moving), atol=0, rtol=0)
