@@ -22,6 +22,19 @@ def _clouds(batch: int = 2, n: int = 48, seed: int = 0) -> tuple[torch.Tensor, t
     return fixed, moving
 
 
+def _fit(model, fixed, moving, target, steps: int, part: str) -> list[float]:
+    """``steps`` full-batch Adam steps (lr 1e-3) on one part of the pose loss; the losses."""
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(steps):
+        loss = getattr(pose_loss(model(fixed, moving), target), part)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    return losses
+
+
 def test_kabsch_recovers_a_rotation():
     R = torch.from_numpy(random_rotations(np.random.default_rng(0), 4))
     a = torch.randn(4, 10, 3, dtype=torch.float64)
@@ -81,14 +94,7 @@ def test_a_few_steps_fit_a_tiny_batch(head):
     fixed, moving = (c.float() for c in _clouds(batch=4))
     R = torch.from_numpy(random_rotations(np.random.default_rng(2), 4)).float()
     target = torch.cat([torch.randn(4, 3) * 0.2, R[:, :, 0], R[:, :, 1]], dim=1)
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    losses = []
-    for _ in range(120):
-        loss = pose_loss(model(fixed, moving), target).total
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        losses.append(loss.item())
+    losses = _fit(model, fixed, moving, target, steps=120, part="total")
     assert np.isfinite(losses).all() and losses[-1] < 0.6 * losses[0], losses[::10]
 
 
@@ -148,14 +154,7 @@ def test_points_head_on_the_plain_dgcnn_encoder_trains_and_reloads(tmp_path):
     model = WarmupPoseModel(config)
     fixed, moving = (c.float() for c in _clouds(batch=4))
     target = torch.cat([torch.randn(4, 3) * 0.2, torch.eye(3)[:, 0].expand(4, 3), torch.eye(3)[:, 1].expand(4, 3)], dim=1)
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    losses = []
-    for _ in range(60):
-        loss = pose_loss(model(fixed, moving), target).translation
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        losses.append(loss.item())
+    losses = _fit(model, fixed, moving, target, steps=60, part="translation")
     assert losses[-1] < 0.8 * losses[0], losses[::10]
     model.eval()
     R, _ = rt_from_pose9(model(fixed, moving).detach().double())
