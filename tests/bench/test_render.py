@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 
 import numpy as np
 import pytest
@@ -166,3 +167,71 @@ def test_manual_camera_shows_every_new_part():
     assert d[1] < 0 and d[2] > 0  # from the front (-y), above
     # Where every new part shows from the front right, that view is kept.
     assert R.manual_camera(meshes, [1, 0]) == front_right
+
+
+def test_flat_obj_round_trip(tmp_path, meshes):
+    """The OBJ the renderer loads holds the mesh's exact vertices and faces, and each face's
+    normal at its three corners."""
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    path = tmp_path / "sphere.obj"
+    R.write_flat_obj(mesh, path)
+    lines = path.read_text().splitlines()
+    vertices = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("v ")])
+    normals = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("vn ")])
+    corners = np.array([[c.split("//") for c in ln.split()[1:]] for ln in lines if ln.startswith("f ")], dtype=int)
+    np.testing.assert_array_equal(vertices, mesh.vertices)
+    np.testing.assert_array_equal(normals, mesh.face_normals)
+    np.testing.assert_array_equal(corners[..., 0] - 1, mesh.faces)
+    np.testing.assert_array_equal(corners[..., 1] - 1, np.repeat(np.arange(len(mesh.faces))[:, None], 3, axis=1))
+
+
+def _spheres(count: int, subdivisions: int) -> list[list[trimesh.Trimesh]]:
+    """``count`` different one-part objects (shifted icospheres)."""
+    return [[trimesh.creation.icosphere(subdivisions=subdivisions, radius=0.3 + 0.001 * i)] for i in range(count)]
+
+
+def _connected_clients() -> int:
+    import pybullet as p
+
+    return sum(p.getConnectionInfo(client)["isConnected"] for client in range(64))
+
+
+def test_new_object_gets_a_fresh_client_and_the_old_one_is_freed():
+    first, second = _spheres(2, 1)
+    R.render_state(first, [0], None, R.camera_for(first), 32)
+    renderer = R._renderer()
+    client, mesh_dir, connected = renderer.client, renderer.mesh_dir.name, _connected_clients()
+    R.render_state(first, [0], 0, R.camera_for(first), 32)
+    assert (renderer.client, renderer.mesh_dir.name) == (client, mesh_dir)  # same object: shapes reused
+    R.render_state(second, [0], None, R.camera_for(second), 32)
+    assert renderer.mesh_dir.name != mesh_dir and not os.path.exists(mesh_dir)
+    assert _connected_clients() == connected
+    renderer.close()
+    assert _connected_clients() == connected - 1 and renderer.client is None
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/status") as status:
+        return next(int(ln.split()[1]) for ln in status if ln.startswith("VmRSS")) / 1024
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
+def test_rendering_many_objects_does_not_grow_memory():
+    """Each object's meshes are freed when the next one is shown. With one long-lived client
+    fed Python lists (before), these 30 objects left 635 MiB of Python allocations behind:
+    pybullet keeps a reference to every list passed to ``createVisualShape``."""
+    import tracemalloc
+
+    objects = _spheres(31, 5)  # 20,480 faces each
+    for (mesh,) in objects:
+        mesh.face_normals  # trimesh caches these on the mesh: not the renderer's memory
+    camera = R.camera_for(objects[0])
+    R.render_state(objects[0], [0], None, camera, 32)
+    tracemalloc.start()
+    before_py, before_rss = tracemalloc.get_traced_memory()[0], _rss_mib()
+    for obj in objects[1:]:
+        R.render_state(obj, [0], None, camera, 32)
+    grown_py, grown_rss = tracemalloc.get_traced_memory()[0] - before_py, _rss_mib() - before_rss
+    tracemalloc.stop()
+    assert grown_py < 2**20, f"Python allocations grew by {grown_py / 2**20:.1f} MiB"
+    assert grown_rss < 60, f"resident memory grew by {grown_rss:.0f} MiB"

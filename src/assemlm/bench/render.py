@@ -18,12 +18,13 @@ deterministic too (same inputs, byte-identical PNGs).
 
 from __future__ import annotations
 
-import gc
 import hashlib
 import io
 import math
+import tempfile
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
@@ -197,14 +198,35 @@ class StateRender:
         return int(self.rgb.shape[0])
 
 
+def write_flat_obj(mesh: trimesh.Trimesh, path: Path) -> None:
+    """Write ``mesh`` as a Wavefront OBJ whose every face uses its own face normal at all three
+    corners (flat-shaded faces, crisp box edges), vertex positions shared."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64) + 1
+    face_normal = np.arange(1, len(faces) + 1, dtype=np.int64)[:, None]
+    corners = np.stack([faces, np.broadcast_to(face_normal, faces.shape)], axis=-1).reshape(len(faces), 6)
+    with open(path, "w", encoding="ascii") as out:
+        for line, rows in (("v %.17g %.17g %.17g\n", vertices), ("vn %.17g %.17g %.17g\n", normals),
+                           ("f %d//%d %d//%d %d//%d\n", corners)):
+            out.write((line * len(rows)) % tuple(rows.ravel().tolist()))
+
+
 class _Renderer:
-    """The process's pybullet client, with the visual shapes of the last object cached."""
+    """This thread's pybullet client, showing one object at a time.
+
+    Each object gets a fresh client, and its parts' visual shapes are loaded from OBJ files:
+    pybullet 3.2.7 keeps a reference to every Python list passed to ``createVisualShape``
+    and, after ``resetSimulation``, the memory of the meshes it loaded, so a long-lived
+    client grew by megabytes per object (a shard worker by gigabytes per shard); a
+    disconnect frees the meshes, and files leave no Python objects behind."""
 
     def __init__(self) -> None:
-        self.client = p.connect(p.DIRECT)
+        self.client: int | None = None
         self.key: tuple | None = None
         self.shapes: dict[int, int] = {}
-        self.meshes: list[tuple[np.ndarray, np.ndarray]] = []
+        self.meshes: list[trimesh.Trimesh] = []
+        self.mesh_dir: tempfile.TemporaryDirectory | None = None
 
     def set_object(self, meshes: list[trimesh.Trimesh]) -> None:
         digest = hashlib.sha1()
@@ -213,36 +235,29 @@ class _Renderer:
             digest.update(np.ascontiguousarray(m.faces, dtype=np.int64).tobytes())
             digest.update(b"|")
         key = (len(meshes), digest.hexdigest())
-        if key == self.key:
+        if key == self.key and self.client is not None:
             return
-        p.resetSimulation(physicsClientId=self.client)
-        self.key, self.shapes = key, {}
-        self.meshes = []
-        for m in meshes:
-            # Unshared vertices with face normals: flat-shaded faces, crisp box edges.
-            tris = np.asarray(m.vertices, float)[np.asarray(m.faces)].reshape(-1, 3)
-            normals = np.repeat(np.asarray(m.face_normals, float), 3, axis=0)
-            self.meshes.append((tris, normals))
+        self.close()
+        self.client = p.connect(p.DIRECT)
+        self.mesh_dir = tempfile.TemporaryDirectory(prefix="assemlm-render-")
+        self.key, self.shapes, self.meshes = key, {}, list(meshes)
+
+    def close(self) -> None:
+        """Disconnect the client and delete the object's mesh files."""
+        if self.client is not None:
+            p.disconnect(physicsClientId=self.client)
+            self.client = None
+        if self.mesh_dir is not None:
+            self.mesh_dir.cleanup()
+            self.mesh_dir = None
+        self.key, self.shapes, self.meshes = None, {}, []
 
     def shape(self, part: int) -> int:
         """The visual shape of ``part`` (created once per object; bodies set its colour)."""
         if part not in self.shapes:
-            tris, normals = self.meshes[part]
-            # pybullet takes nested lists; building them allocates millions of small objects,
-            # which would set off the cyclic garbage collector again and again.
-            gc_was_enabled = gc.isenabled()
-            gc.disable()
-            try:
-                self.shapes[part] = p.createVisualShape(
-                    p.GEOM_MESH,
-                    vertices=tris.tolist(),
-                    indices=list(range(len(tris))),
-                    normals=normals.tolist(),
-                    physicsClientId=self.client,
-                )
-            finally:
-                if gc_was_enabled:
-                    gc.enable()
+            path = Path(self.mesh_dir.name) / f"part_{part}.obj"
+            write_flat_obj(self.meshes[part], path)
+            self.shapes[part] = p.createVisualShape(p.GEOM_MESH, fileName=str(path), physicsClientId=self.client)
         return self.shapes[part]
 
     def body(self, part: int, accent: bool) -> int:
