@@ -50,6 +50,7 @@ stages:
     - seed
     - model.encoder
     - model.encoder_width
+    - model.encoder_channels
     - model.knn
     - warmup
     deps:
@@ -73,6 +74,7 @@ stages:
     params:
     - seed
     - model.encoder_width
+    - model.encoder_channels
     - model.knn
     - warmup
     deps:

@@ -52,6 +52,7 @@ model:                      # AssemLM; encoder settings also used by the warm-up
   backbone: tiny            # tiny | a local Qwen3-VL directory | a hub id
   encoder: vn_dgcnn         # vn_dgcnn | dgcnn (w/o equivariance ablation)
   encoder_width: 64         # f (paper: 1024)
+  encoder_channels: 21      # graph layers' VN channels (paper: 64 // 3 = 21)
   knn: 10                   # k neighbours (paper: 20)
   tokens_per_cloud: 8       # point tokens per cloud (paper: 256)
   decoding: constrained     # constrained | free

@@ -184,6 +184,10 @@ class ModelConfig(_Section):
     )
     encoder: Literal["vn_dgcnn", "dgcnn"] = "vn_dgcnn"
     encoder_width: int = Field(default=64, ge=8, le=4096, description="f (paper: 1024).")
+    encoder_channels: int = Field(
+        default=21, ge=1, le=1024,
+        description="Graph layers' width: VN channels of vn_dgcnn, scalar channels of dgcnn (paper: 64 // 3 = 21).",
+    )  # fmt: skip
     knn: int = Field(default=10, ge=2, le=128, description="k neighbours (paper: 20).")
     tokens_per_cloud: int = Field(default=8, ge=1, le=4096, description="Paper: 256.")
     decoding: Literal["constrained", "free"] = "constrained"

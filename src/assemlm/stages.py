@@ -63,7 +63,7 @@ def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], descr
         name=name,
         function=f"assemlm.training.warmup:{function}",
         description=description,
-        params=("seed", *encoder_keys, "model.encoder_width", "model.knn", "warmup"),
+        params=("seed", *encoder_keys, "model.encoder_width", "model.encoder_channels", "model.knn", "warmup"),
         deps=_WARMUP_DEPS,
         outs=(f"models/{name}",),
         metrics=f"metrics/{name}.json",

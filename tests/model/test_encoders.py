@@ -121,13 +121,13 @@ def test_concat_global_mean_layout(kind: str) -> None:
 def test_config_from_params_and_registry() -> None:
     params = load_params()
     config = EncoderConfig.from_params(params)
-    assert (config.kind, config.width, config.knn) == (
-        params.model.encoder, params.model.encoder_width, params.model.knn
+    assert (config.kind, config.width, config.channels, config.knn) == (
+        params.model.encoder, params.model.encoder_width, params.model.encoder_channels, params.model.knn
     )  # fmt: skip
     assert isinstance(build_encoder(params), ENCODERS[params.model.encoder])
-    paper = Params.model_validate({"model": {"encoder": "dgcnn", "encoder_width": 1024, "knn": 20}})
+    paper = Params.model_validate({"model": {"encoder": "dgcnn", "encoder_width": 1024, "encoder_channels": 42, "knn": 20}})
     assert EncoderConfig.from_params(paper, graph="static") == EncoderConfig(
-        kind="dgcnn", width=1024, knn=20, graph="static"
+        kind="dgcnn", width=1024, channels=42, knn=20, graph="static"
     )
     # every encoder params.yaml may name is registered
     allowed = Params.model_fields["model"].annotation.model_fields["encoder"].annotation.__args__

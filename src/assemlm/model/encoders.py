@@ -132,9 +132,11 @@ class EncoderConfig(BaseModel):
     @classmethod
     def from_params(cls, params: Any, **overrides: Any) -> EncoderConfig:
         """From a :class:`assemlm.config.Params` (or anything with ``.model`` holding
-        ``encoder``, ``encoder_width`` and ``knn``); ``overrides`` set further fields."""
+        ``encoder``, ``encoder_width``, ``encoder_channels`` and ``knn``); ``overrides`` set
+        further fields."""
         model = params.model
-        return cls(kind=model.encoder, width=model.encoder_width, knn=model.knn, **overrides)
+        return cls(kind=model.encoder, width=model.encoder_width, channels=model.encoder_channels,
+                   knn=model.knn, **overrides)
 
 
 class EncoderOutput(NamedTuple):
