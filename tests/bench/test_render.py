@@ -169,7 +169,7 @@ def test_manual_camera_shows_every_new_part():
     assert R.manual_camera(meshes, [1, 0]) == front_right
 
 
-def test_flat_obj_round_trip(tmp_path, meshes):
+def test_flat_obj_round_trip(tmp_path):
     """The OBJ the renderer loads holds the mesh's exact vertices and faces, and each face's
     normal at its three corners."""
     mesh = trimesh.creation.icosphere(subdivisions=2)
