@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import glob
 import io
 import os
+import tempfile
 
 import numpy as np
 import pytest
@@ -196,16 +198,21 @@ def _connected_clients() -> int:
     return sum(p.getConnectionInfo(client)["isConnected"] for client in range(64))
 
 
+def _render_dirs() -> set[str]:
+    return set(glob.glob(os.path.join(tempfile.gettempdir(), "assemlm-render-*")))
+
+
 def test_new_object_gets_a_fresh_client_and_the_old_one_is_freed():
     first, second = _spheres(2, 1)
+    dirs = _render_dirs()
     R.render_state(first, [0], None, R.camera_for(first), 32)
     renderer = R._renderer()
-    client, mesh_dir, connected = renderer.client, renderer.mesh_dir.name, _connected_clients()
+    client, shapes, connected = renderer.client, dict(renderer.shapes), _connected_clients()
     R.render_state(first, [0], 0, R.camera_for(first), 32)
-    assert (renderer.client, renderer.mesh_dir.name) == (client, mesh_dir)  # same object: shapes reused
+    assert (renderer.client, renderer.shapes) == (client, shapes)  # same object: shapes reused
     R.render_state(second, [0], None, R.camera_for(second), 32)
-    assert renderer.mesh_dir.name != mesh_dir and not os.path.exists(mesh_dir)
-    assert _connected_clients() == connected
+    assert _connected_clients() == connected  # the first object's client was disconnected
+    assert _render_dirs() == dirs  # each mesh file is deleted once pybullet has read it
     renderer.close()
     assert _connected_clients() == connected - 1 and renderer.client is None
 

@@ -226,7 +226,6 @@ class _Renderer:
         self.key: tuple | None = None
         self.shapes: dict[int, int] = {}
         self.meshes: list[trimesh.Trimesh] = []
-        self.mesh_dir: tempfile.TemporaryDirectory | None = None
 
     def set_object(self, meshes: list[trimesh.Trimesh]) -> None:
         digest = hashlib.sha1()
@@ -239,25 +238,23 @@ class _Renderer:
             return
         self.close()
         self.client = p.connect(p.DIRECT)
-        self.mesh_dir = tempfile.TemporaryDirectory(prefix="assemlm-render-")
         self.key, self.shapes, self.meshes = key, {}, list(meshes)
 
     def close(self) -> None:
-        """Disconnect the client and delete the object's mesh files."""
+        """Disconnect the client (freeing the object's meshes)."""
         if self.client is not None:
             p.disconnect(physicsClientId=self.client)
             self.client = None
-        if self.mesh_dir is not None:
-            self.mesh_dir.cleanup()
-            self.mesh_dir = None
         self.key, self.shapes, self.meshes = None, {}, []
 
     def shape(self, part: int) -> int:
         """The visual shape of ``part`` (created once per object; bodies set its colour)."""
         if part not in self.shapes:
-            path = Path(self.mesh_dir.name) / f"part_{part}.obj"
-            write_flat_obj(self.meshes[part], path)
-            self.shapes[part] = p.createVisualShape(p.GEOM_MESH, fileName=str(path), physicsClientId=self.client)
+            # pybullet reads the file here, once: it is not needed afterwards.
+            with tempfile.TemporaryDirectory(prefix="assemlm-render-") as mesh_dir:
+                path = Path(mesh_dir) / f"part_{part}.obj"
+                write_flat_obj(self.meshes[part], path)
+                self.shapes[part] = p.createVisualShape(p.GEOM_MESH, fileName=str(path), physicsClientId=self.client)
         return self.shapes[part]
 
     def body(self, part: int, accent: bool) -> int:
