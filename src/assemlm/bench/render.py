@@ -234,7 +234,7 @@ class _Renderer:
             digest.update(np.ascontiguousarray(m.faces, dtype=np.int64).tobytes())
             digest.update(b"|")
         key = (len(meshes), digest.hexdigest())
-        if key == self.key and self.client is not None:
+        if key == self.key:
             return
         self.close()
         self.client = p.connect(p.DIRECT)
