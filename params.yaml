@@ -67,6 +67,7 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   hidden: 256               # MLP head width
   vectors: 16               # matched vectors of the kabsch head, anchors of the points head
   point_descriptors: 8      # VN combinations per point of the points head
+  chiral: false             # points head: also mirror-sensitive (triple-product) descriptors
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   epochs: 2
   batch_size: 8             # per process
@@ -107,7 +108,7 @@ sft:                        # `assemlm sft`: the whole model, cross-entropy on t
   registered_model: assemlm # MLflow model registry name (aliases: candidate, champion)
 
 eval:                       # `assemlm evaluate`
-  methods: [identity, oracle-quantized, symmetry-floor, nearest-neighbours, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free]
+  methods: [identity, oracle-quantized, symmetry-floor, mirror-symmetry-floor, slot-ambiguity, nearest-neighbours, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free]
   success_threshold: 0.02   # SR counts SCD below this
   rotated_test: true        # also `test_so3`: test inputs rotated uniformly (equivariance check)
 

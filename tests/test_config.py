@@ -27,9 +27,9 @@ def test_params_yaml_is_the_tiny_default():
     params = load_params(PARAMS)
     assert params == Params.model_validate(yaml.safe_load(PARAMS.read_text()))
     assert params.bench.points == 256
-    assert params.eval.methods == ["identity", "oracle-quantized", "symmetry-floor", "nearest-neighbours",
-                                   "geometry-only", "geometry-only-dgcnn", "assemlm",
-                                   "assemlm-expected", "assemlm-free"]
+    assert params.eval.methods == ["identity", "oracle-quantized", "symmetry-floor", "mirror-symmetry-floor",
+                                   "slot-ambiguity", "nearest-neighbours", "geometry-only", "geometry-only-dgcnn",
+                                   "assemlm", "assemlm-expected", "assemlm-free"]
 
 
 def test_params_yaml_sets_every_setting_explicitly():

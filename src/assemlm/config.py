@@ -209,6 +209,11 @@ class WarmupConfig(_Section):
     hidden: int = Field(default=256, ge=8, le=16_384, description="MLP head hidden width.")
     vectors: int = Field(default=16, ge=3, le=1024, description="Matched vectors (kabsch head) or anchors (points head).")
     point_descriptors: int = Field(default=8, ge=1, le=64, description="VN combinations per point (points head).")
+    chiral: bool = Field(
+        default=False,
+        description="Points head: also the triple products of each point's VN combinations with its "
+        "position, so the head can tell mirror images apart (rotation- but not reflection-equivariant).",
+    )
     relative_position: bool = Field(
         default=False,
         description="The head also sees the input clouds' centroid offset and corrects it (for the "
@@ -271,8 +276,8 @@ class SFTConfig(_Section):
 # ----------------------------------------------------------------------------- eval / sim / logs
 class EvalConfig(_Section):
     methods: list[str] = Field(
-        default=["identity", "oracle-quantized", "symmetry-floor", "nearest-neighbours",
-                 "geometry-only", "geometry-only-dgcnn", "assemlm",
+        default=["identity", "oracle-quantized", "symmetry-floor", "mirror-symmetry-floor", "slot-ambiguity",
+                 "nearest-neighbours", "geometry-only", "geometry-only-dgcnn", "assemlm",
                  "assemlm-expected", "assemlm-free"], min_length=1
     )
     success_threshold: float = Field(default=0.02, gt=0, description="SR counts SCD below this.")

@@ -38,6 +38,15 @@ def test_csvs_and_pngs(tmp_path):
         assert image.shape[0] > 100 and len(np.unique(image.reshape(-1, 3), axis=0)) > 10
 
 
+def test_every_method_gets_its_own_bar_colour():
+    """The default colour cycle repeats after 10: with the default 11 methods two would share one."""
+    for count in (3, 11, 20, 25):
+        assert len(set(plots.method_colors(count))) == count
+    figure = plots.bar_figure({f"m{i}": ROWS for i in range(11)}, "rmse_t", "t")
+    colours = {tuple(bar.get_facecolor()) for bar in figure.axes[0].patches}
+    assert len(colours) == 11
+
+
 def test_prediction_sample_is_fixed_and_spread():
     ids = np.array([f"s/{i:03d}" for i in (5, 3, 9, 1, 7, 0, 2, 8, 6, 4)])
     picked = plots.prediction_sample(ids, 4)

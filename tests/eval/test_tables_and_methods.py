@@ -71,3 +71,28 @@ def test_oracle_quantized_is_the_quantization_floor(tmp_path):
     assert values["sr"].mean() == 1.0
     assert values["rmse_t"].max() <= 0.005 + 1e-12
     assert values["geodesic_deg"].max() < 2.0
+
+
+def test_the_mirror_floor_hides_what_a_mirror_symmetry_hides(tmp_path):
+    """A fixed cloud symmetric under the reflection across its own z = 0 plane only (rotated
+    into each step's frame): symmetry-floor returns the label, mirror-symmetry-floor removes
+    the offset's component along the mirror's normal."""
+    params = load_params(PROJECT_ROOT / "params.yaml")
+    rng = np.random.default_rng(7)
+    half = rng.normal(size=(40, 3)) * [0.5, 0.3, 0.2] + [0.0, 0.0, 0.3]
+    cloud = np.concatenate([half, half * [1.0, 1.0, -1.0]])
+    frames = random_rotations(rng, 4)
+    batch = StepBatch(
+        fixed_cloud=np.einsum("nj,bij->bni", cloud, frames),
+        moving_cloud=rng.normal(size=(4, 30, 3)) * 0.05,
+        label_R=random_rotations(rng, 4),
+        label_t=rng.uniform(-0.5, 0.5, (4, 3)),
+    )
+    for name, hidden in (("symmetry-floor", 0.0), ("mirror-symmetry-floor", 1.0)):
+        R_hat, t_hat = METHODS[name].predict(batch, params, tmp_path)
+        np.testing.assert_array_equal(R_hat, batch.label_R)
+        normal = frames[:, :, 2]  # the mirror's normal in each step's frame
+        c_m = batch.moving_cloud.mean(axis=1)
+        v = np.einsum("bij,bj->bi", batch.label_R, c_m) + batch.label_t - batch.fixed_cloud.mean(axis=1)
+        along = np.sum(v * normal, axis=1, keepdims=True) * normal
+        np.testing.assert_allclose(t_hat, batch.label_t - hidden * along, atol=1e-9)

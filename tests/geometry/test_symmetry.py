@@ -1,4 +1,4 @@
-"""Rotational self-symmetries of clouds and the translation floor they set (hand-computed)."""
+"""Self-symmetries of clouds (rotations; with ``improper``, mirrors too) and the translation floor they set (hand-computed)."""
 
 from __future__ import annotations
 
@@ -100,11 +100,46 @@ def test_pyramid_keeps_the_axial_part_in_any_frame():
         assert translation_floor(*_step(pyramid, offset, np.random.default_rng(seed)))[0] == pytest.approx(0.3 / np.sqrt(3))
 
 
+def mirrored_cloud(seed: int = 5) -> np.ndarray:
+    """A generic cloud and its mirror image across z = 0: symmetric under that reflection
+    only (no rotation but the identity maps it onto itself)."""
+    half = np.random.default_rng(seed).normal(size=(80, 3)) * [0.5, 0.3, 0.2] + [0.0, 0.0, 0.3]
+    return np.concatenate([half, half * [1.0, 1.0, -1.0]])
+
+
+def test_a_mirror_hides_the_normal_part_only_for_reflection_equivariant_methods():
+    """Rotations alone see no symmetry; with improper ones the reflection across z = 0 is
+    found and the floor is the offset's z part, in any input frame."""
+    cloud = mirrored_cloud()
+    assert len(self_symmetries(cloud)) == 1
+    mirrors = self_symmetries(cloud, improper=True)
+    assert len(mirrors) == 2
+    np.testing.assert_allclose(mirrors[1], np.diag([1.0, 1.0, -1.0]), atol=1e-9)
+    offset = np.array([0.2, -0.1, 0.3])
+    for seed in range(3):
+        step = _step(cloud, offset, np.random.default_rng(seed))
+        assert translation_floor(*step)[0] == pytest.approx(0.0, abs=1e-12)
+        assert translation_floor(*step, improper=True)[0] == pytest.approx(0.3 / np.sqrt(3))
+
+
+def test_mirrors_that_fix_no_new_direction_leave_the_floor_unchanged():
+    """A box's mirrors (and its inversion) and a hexagonal pyramid's vertical mirrors hide nothing their
+    rotations did not: the improper floor equals the proper one there."""
+    box = box_surface((1.0, 0.6, 0.3))
+    assert len(self_symmetries(box, improper=True)) == 8
+    rng = np.random.default_rng(6)
+    for cloud in (box, hexagonal_pyramid()):
+        step = _step(cloud, rng.normal(size=3) * 0.3, rng)
+        assert translation_floor(*step, improper=True)[0] == pytest.approx(translation_floor(*step)[0], abs=1e-12)
+
+
 def test_floor_never_exceeds_identity_error():
     rng = np.random.default_rng(4)
-    for cloud in (box_surface((1.0, 1.0, 0.2)), hexagonal_pyramid(), rng.normal(size=(100, 3))):
+    for cloud in (box_surface((1.0, 1.0, 0.2)), hexagonal_pyramid(), rng.normal(size=(100, 3)), mirrored_cloud()):
         step = _step(cloud, rng.normal(size=3) * 0.3, rng)
-        assert translation_floor(*step)[0] <= np.linalg.norm(step[3]) / np.sqrt(3) + 1e-12
+        identity_error = np.linalg.norm(step[3]) / np.sqrt(3)
+        proper, improper = translation_floor(*step)[0], translation_floor(*step, improper=True)[0]
+        assert proper <= improper + 1e-12 <= identity_error + 2e-12
 
 
 def test_bad_cloud_is_an_error():

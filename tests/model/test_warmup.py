@@ -41,15 +41,20 @@ def test_kabsch_recovers_a_rotation():
     torch.testing.assert_close(kabsch(a, a @ R.transpose(1, 2)), R, atol=1e-10, rtol=0)
 
 
-@pytest.mark.parametrize("head", ["kabsch", "frames", "points"])
-def test_equivariant_heads_are_equivariant_to_both_clouds(head):
+def _perturbed_model(**config) -> WarmupPoseModel:
+    """A float64 model in eval mode whose zero-initialized gates got random weights too."""
+    torch.manual_seed(0)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, vectors=8, **config)).double()
+    for p in model.parameters():
+        p.data.add_(0.1 * torch.randn_like(p))
+    return model.eval()
+
+
+@pytest.mark.parametrize(("head", "chiral"), [("kabsch", False), ("frames", False), ("points", False), ("points", True)])
+def test_equivariant_heads_are_equivariant_to_both_clouds(head, chiral):
     """Rotating and moving the fixed cloud (Q_f, s) and the moving one (Q_m, u) moves the
     predicted placement of the moving part exactly with the fixed cloud."""
-    torch.manual_seed(0)
-    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head=head, vectors=8)).double()
-    for p in model.parameters():  # the gates start at zero: give them weight to test them too
-        p.data.add_(0.1 * torch.randn_like(p))
-    model.eval()
+    model = _perturbed_model(head=head, chiral=chiral)
     fixed, moving = _clouds()
     rng = np.random.default_rng(1)
     Q_f, Q_m = (torch.from_numpy(random_rotations(rng, 2)) for _ in range(2))
@@ -60,6 +65,27 @@ def test_equivariant_heads_are_equivariant_to_both_clouds(head):
     placed = moving @ R.transpose(1, 2) + t[:, None]
     placed2 = (moving @ Q_m.transpose(1, 2) + u) @ R2.transpose(1, 2) + t2[:, None]
     torch.testing.assert_close(placed2, placed @ Q_f.transpose(1, 2) + s, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("chiral", [False, True])
+def test_only_the_chiral_points_head_tells_mirror_images_apart(chiral):
+    """Mirroring the fixed cloud (a reflection M, det -1) mirrors the predicted centroid of
+    the placed moving part exactly when the descriptors are reflection invariant (VN features
+    alone); the chiral descriptors change sign under M, so the prediction is not mirrored."""
+    model = _perturbed_model(head="points", chiral=chiral)
+    fixed, moving = _clouds()
+    M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)) @ torch.from_numpy(
+        random_rotations(np.random.default_rng(3), 1)[0])
+    with torch.no_grad():
+        R, t = rt_from_pose9(model(fixed, moving))
+        R2, t2 = rt_from_pose9(model(fixed @ M.T, moving))
+    centroid = (moving.mean(dim=1, keepdim=True) @ R.transpose(1, 2))[:, 0] + t
+    centroid2 = (moving.mean(dim=1, keepdim=True) @ R2.transpose(1, 2))[:, 0] + t2
+    gap = (centroid2 - centroid @ M.T).abs().max().item()
+    if chiral:
+        assert gap > 1e-3, gap
+    else:
+        assert gap < 1e-9, gap
 
 
 @pytest.mark.parametrize("head", ["kabsch", "frames", "mlp", "points"])

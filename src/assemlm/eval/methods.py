@@ -4,8 +4,12 @@
 (trained models under ``models/``) a method reads. Registered: ``identity``,
 ``oracle-quantized``, ``symmetry-floor`` (the label less the translation the fixed cloud's
 rotational symmetries hide: the least RMSE(T) of any rotation-equivariant geometry-only
-method on SO(3)-rotated inputs), ``nearest-neighbours`` (no training: the offset of the most
-similar training steps, in the fixed cloud's principal frame), ``geometry-only`` (the
+method on SO(3)-rotated inputs), ``mirror-symmetry-floor`` (the same with its mirror
+symmetries too: the floor of methods also equivariant to reflections, such as the warm-up
+``points`` head on Vector Neuron features without chiral descriptors), ``nearest-neighbours`` (no training: the offset of the most
+similar training steps, in the fixed cloud's principal frame), ``slot-ambiguity`` (an oracle
+that knows the finished object but not which of the remaining parts of the moving part's
+shape comes next), ``geometry-only`` (the
 warm-up model: the SE(3)-Assembly / TwoByTwo family, point clouds only), ``geometry-only-dgcnn`` (the same with the non-equivariant
 DGCNN encoder, the "w/o equivariant" ablation), ``assemlm`` (the SFT model, decoding as
 ``model.decoding`` / ``model.expected_value_decoding``), ``assemlm-expected`` and
@@ -94,9 +98,20 @@ def predict_oracle_quantized(batch: StepBatch, params: Params, workdir: Path) ->
 @register("symmetry-floor", "The label with the translation the fixed cloud's rotational symmetries hide removed "
                             "(the least RMSE(T) of any rotation-equivariant geometry-only method, so3 inputs).")
 def predict_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    return _label_less_symmetries(batch, improper=False)
+
+
+@register("mirror-symmetry-floor", "As symmetry-floor with the fixed cloud's mirror symmetries too (the least RMSE(T) "
+                                   "of a method also equivariant to reflections, e.g. the points head without chiral features).")
+def predict_mirror_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    return _label_less_symmetries(batch, improper=True)
+
+
+def _label_less_symmetries(batch: StepBatch, improper: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The label's rotation, and its translation less what the fixed cloud's symmetries hide."""
     from assemlm.geometry.symmetry import projected_translation
 
-    t_hat = projected_translation(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t)
+    t_hat = projected_translation(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, improper=improper)
     return np.asarray(batch.label_R, dtype=np.float64).copy(), t_hat
 
 
@@ -142,6 +157,68 @@ def predict_nearest_neighbours(batch: StepBatch, params: Params, workdir: Path) 
         nearest = np.argsort(((reference - query) ** 2).sum(axis=1), kind="stable")[:NEIGHBOURS]
         t_hat[i] = X_f.mean(axis=0) + frame @ offsets[nearest].mean(axis=0) - X_m.mean(axis=0)
     return _identity_rotations(len(t_hat)), t_hat
+
+
+#: ``slot-ambiguity``: two parts have the same shape when their spreads and radial quantiles
+#: (:func:`~assemlm.geometry.descriptors.shape_descriptor` without the third moments, which
+#: are noisy for the symmetric parts that come in identical sets) differ by at most this share
+#: of the moving part's.
+SAME_SHAPE_TOLERANCE = 0.05
+
+
+@lru_cache(maxsize=8)
+def _slot_table(bench_dir: Path, split: str, manifest_mtime_ns: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per step of ``split``: ``sample_id -> (fixed cloud (N, 3), shift (3,))``, both in the
+    step's stored fixed input frame; ``shift`` moves the labelled centroid of the moving part
+    to the mean assembled centroid of the parts not yet assembled that have its shape (the
+    moving part included; "shape" up to rotation and reflection). Parts' assembled clouds come
+    from the split itself: each part's from the step that moves it, the first part's from the
+    step it is alone in."""
+    from assemlm.bench.shards import clouds, fixed_arrays, read_split
+    from assemlm.geometry.descriptors import shape_descriptor
+
+    table = read_split(bench_dir, split, columns=["sample_id", "object_id", "moving_part", "fixed_parts", "fixed_cloud",
+                                                  "moving_cloud", "A_f", "b_f", "A_m", "b_m"])
+    X_f, X_m = clouds(table, "fixed_cloud").astype(np.float64), clouds(table, "moving_cloud").astype(np.float64)
+    A_f, b_f = fixed_arrays(table, "A_f", (3, 3)), fixed_arrays(table, "b_f", (3,))
+    A_m, b_m = fixed_arrays(table, "A_m", (3, 3)), fixed_arrays(table, "b_m", (3,))
+    ids, objects, moving, fixed = (table.column(c).to_pylist() for c in ("sample_id", "object_id", "moving_part", "fixed_parts"))
+    assembled: dict[str, dict[int, np.ndarray]] = {}  # object -> part -> canonical assembled cloud
+    for i, obj in enumerate(objects):
+        parts = assembled.setdefault(obj, {})
+        parts[moving[i]] = (X_m[i] - b_m[i]) @ A_m[i]
+        if len(fixed[i]) == 1:
+            parts[fixed[i][0]] = (X_f[i] - b_f[i]) @ A_f[i]
+    centroids = {obj: {p: c.mean(axis=0) for p, c in parts.items()} for obj, parts in assembled.items()}
+    shapes = {obj: {p: np.delete(shape_descriptor(c), [3, 4, 5]) for p, c in parts.items()}
+              for obj, parts in assembled.items()}
+    out = {}
+    for i, obj in enumerate(objects):
+        own = shapes[obj][moving[i]]
+        alike = [p for p in centroids[obj] if p not in fixed[i]
+                 and np.linalg.norm(shapes[obj][p] - own) <= SAME_SHAPE_TOLERANCE * np.linalg.norm(own)]
+        shift = np.mean([centroids[obj][p] for p in alike], axis=0) - centroids[obj][moving[i]]
+        out[ids[i]] = (X_f[i], A_f[i] @ shift)
+    return out
+
+
+@register("slot-ambiguity", "Knows the finished object: the label's rotation, the moving centroid at the mean assembled "
+                            "centroid of the parts not yet assembled that have the moving part's shape (what not knowing "
+                            "which of identical parts comes next costs).")
+def predict_slot_ambiguity(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
+    if batch.source is None:
+        raise ValueError("slot-ambiguity needs the split's other steps: the batch has no StepSource")
+    bench_dir = batch.source.bench_dir.resolve()
+    table = _slot_table(bench_dir, batch.source.split, (bench_dir / "manifest.json").stat().st_mtime_ns)
+    t_hat = np.asarray(batch.label_t, dtype=np.float64).copy()
+    for i, sample_id in enumerate(batch.source.sample_ids):
+        stored_fixed, shift = table[str(sample_id)]
+        # The batch's fixed cloud is the stored one moved rigidly (e.g. test_so3), point for
+        # point: the least-squares affine map between them carries the shift over exactly.
+        design = np.hstack([stored_fixed, np.ones((len(stored_fixed), 1))])
+        linear = np.linalg.lstsq(design, np.asarray(batch.fixed_cloud[i], dtype=np.float64), rcond=None)[0][:3]
+        t_hat[i] += linear.T @ shift
+    return np.asarray(batch.label_R, dtype=np.float64).copy(), t_hat
 
 
 @lru_cache(maxsize=8)

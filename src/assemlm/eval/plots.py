@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -74,6 +75,16 @@ def _save(fig: Figure, path: Path) -> None:
     tmp.replace(path)
 
 
+def method_colors(count: int) -> list[tuple[float, float, float, float]]:
+    """``count`` distinct RGBA colours, one per method: tab10, or tab20 (up to 20) and then
+    evenly spaced hues where more methods share one plot (the default cycle repeats after 10)."""
+    if count <= 10:
+        return [colormaps["tab10"](i) for i in range(count)]
+    if count <= 20:
+        return [colormaps["tab20"](i) for i in range(count)]
+    return [colormaps["hsv"](i / count) for i in range(count)]
+
+
 def bar_figure(by_method: dict[str, dict[str, dict[str, float]]], metric: str, title: str) -> Figure:
     """Grouped horizontal bars: a group per category/macro/All row, a bar per method."""
     methods = list(by_method)
@@ -82,9 +93,9 @@ def bar_figure(by_method: dict[str, dict[str, dict[str, float]]], metric: str, t
     fig = Figure(figsize=(8, 0.3 * len(labels) * max(1, len(methods) / 2) + 1.5), layout="constrained")
     ax = fig.add_subplot()
     y = np.arange(len(labels))
-    for i, method in enumerate(methods):
+    for i, (method, color) in enumerate(zip(methods, method_colors(len(methods)))):
         values = dict(category_values(by_method[method], metric))
-        ax.barh(y + i * height, [values.get(label, np.nan) for label in labels], height, label=method)
+        ax.barh(y + i * height, [values.get(label, np.nan) for label in labels], height, label=method, color=color)
     ax.set_yticks(y + height * (len(methods) - 1) / 2, labels)
     ax.invert_yaxis()
     ax.set_xlabel(METRICS[metric])

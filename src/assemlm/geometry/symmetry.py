@@ -1,18 +1,26 @@
-"""Rotational self-symmetries of a point cloud, and the share of a pose label they hide.
+"""Self-symmetries of a point cloud, and the share of a pose label they hide.
 
 Under the ``so3`` policy a method sees the fixed cloud in an arbitrary orientation. If a
 rotation ``Q`` about the fixed cloud's centroid maps the cloud onto itself, any
-rotation-equivariant method (VN-DGCNN with an equivariant head, SE(3)-Assembly, TwoByTwo)
+rotation-equivariant method (SE(3)-Assembly, TwoByTwo, VN-DGCNN with an equivariant head)
 predicts the same offset ``v`` of the moving part's centroid for the cloud and for its
 rotated copy, so ``v = Q v``: only the component of ``v`` that every such ``Q`` fixes can be
 predicted. :func:`translation_floor` measures what is left: a floor on RMSE(T) for every
 rotation-equivariant geometry-only method on that step.
 
+Vector Neuron features are equivariant to reflections as well (their layers are linear maps
+of 3-vectors and functions of inner products, which every orthogonal matrix preserves), so
+for a method whose offset is built from them alone (the warm-up ``points`` head without
+chiral descriptors) a mirror symmetry of the fixed cloud hides the offset's component along
+the mirror's normal too: ``improper=True`` adds the reflections and rotoreflections (``-Q`` for
+every candidate rotation ``Q``) and gives their, higher, floor.
+
 Symmetries are found among candidates (:func:`candidate_rotations`: the 24 rotations of a
 cube and n-fold turns about the principal axes, enough for boxes, cylinders, plates and
-regular prisms) and accepted at the sampling resolution: SCD of the rotated cloud to itself
-at most ``tolerance`` times the cloud's mean squared nearest-neighbour spacing (two FPS
-samplings of one surface differ by about half that). Units: canonical.
+regular prisms; a mirror's normal is always a principal axis) and accepted at the sampling
+resolution: SCD of the mapped cloud to itself at most ``tolerance`` times the cloud's mean
+squared nearest-neighbour spacing (two FPS samplings of one surface differ by about half
+that). Units: canonical.
 """
 
 from __future__ import annotations
@@ -47,16 +55,18 @@ def candidate_rotations(points: np.ndarray) -> np.ndarray:
     return candidates[distinct]
 
 
-def self_symmetries(points: np.ndarray, tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
-    """``(S, 3, 3)`` candidate rotations about the centroid that map ``points (N >= 2, 3)``
-    onto itself within ``tolerance`` mean squared neighbour spacings (always holds the
-    identity)."""
+def self_symmetries(points: np.ndarray, tolerance: float = DEFAULT_TOLERANCE, improper: bool = False) -> np.ndarray:
+    """``(S, 3, 3)`` candidate rotations about the centroid (with ``improper``, also their
+    negatives: reflections and rotoreflections) that map ``points (N >= 2, 3)`` onto itself
+    within ``tolerance`` mean squared neighbour spacings (always holds the identity)."""
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2:
         raise ValueError(f"points must be (N >= 2, 3), got {points.shape}")
     centred = points - points.mean(axis=0)
     spacing = float(np.mean(cKDTree(centred).query(centred, k=2)[0][:, 1] ** 2))
     candidates = candidate_rotations(points)
+    if improper:
+        candidates = np.concatenate([candidates, -candidates])
     rotated = np.einsum("nj,kij->kni", centred, candidates)  # (K, N, 3)
     return candidates[chamfer_sq(rotated, centred[None]) <= tolerance * spacing]
 
@@ -70,18 +80,19 @@ def fixed_directions(rotations: np.ndarray, eps: float = 1e-6) -> np.ndarray:
 
 
 def translation_floor(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R: np.ndarray, label_t: np.ndarray,
-                      tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
+                      tolerance: float = DEFAULT_TOLERANCE, improper: bool = False) -> np.ndarray:
     """Per step, the translation error ``(B,)`` (RMSE(T), canonical units) that no
-    rotation-equivariant geometry-only method can avoid: ``|v - P v| / sqrt(3)`` with ``v`` the
-    labelled offset of the moving part's centroid from the fixed cloud's and ``P`` the
-    projection onto :func:`fixed_directions` of the fixed cloud's :func:`self_symmetries`.
+    rotation-equivariant (with ``improper``: rotation- and reflection-equivariant)
+    geometry-only method can avoid: ``|v - P v| / sqrt(3)`` with ``v`` the labelled offset of
+    the moving part's centroid from the fixed cloud's and ``P`` the projection onto
+    :func:`fixed_directions` of the fixed cloud's :func:`self_symmetries`.
     Inputs: clouds ``(B, N, 3)``, labels ``(B, 3, 3)`` and ``(B, 3)``, in the fixed input frame."""
-    t_hat = projected_translation(fixed_cloud, moving_cloud, label_R, label_t, tolerance)
+    t_hat = projected_translation(fixed_cloud, moving_cloud, label_R, label_t, tolerance, improper)
     return np.sqrt(np.mean((t_hat - np.asarray(label_t, dtype=np.float64)) ** 2, axis=1))
 
 
 def projected_translation(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R: np.ndarray, label_t: np.ndarray,
-                          tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
+                          tolerance: float = DEFAULT_TOLERANCE, improper: bool = False) -> np.ndarray:
     """``(B, 3)`` translations that place the moving part's centroid (rotated by the label)
     at the fixed centroid plus ``P v`` (see :func:`translation_floor`): the label's
     translation with its symmetry-hidden part removed."""
@@ -89,7 +100,7 @@ def projected_translation(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, lab
     for f, m, R, t in zip(fixed_cloud, moving_cloud, label_R, label_t):
         c_f, c_m = np.mean(f, axis=0), np.mean(m, axis=0)
         v = R @ c_m + t - c_f
-        basis = fixed_directions(self_symmetries(f, tolerance))
+        basis = fixed_directions(self_symmetries(f, tolerance, improper))
         out.append(c_f + basis.T @ (basis @ v) - R @ c_m)
     return np.asarray(out, dtype=np.float64)
 

@@ -34,7 +34,13 @@ Heads (``WarmupPoseConfig.head``, ``params.warmup.head``):
   them (SFT does).
 
 With ``kabsch``, ``frames`` and ``points``, rotating or moving either input cloud transforms
-the predicted pose exactly as it transforms the label (VN-DGCNN encoder).
+the predicted pose exactly as it transforms the label (VN-DGCNN encoder). The ``points``
+head's offset ``v`` is also mirrored with a mirrored fixed cloud (Vector Neuron features and
+its descriptors cannot tell mirror images apart; the other heads' offsets go through a
+rotation of determinant +1), so a fixed cloud with a mirror symmetry hides the offset's
+component along the mirror's normal (``mirror-symmetry-floor`` in the evaluation);
+``chiral`` gives the head triple-product descriptors that change sign under a reflection,
+which lifts that limit and keeps the rotation equivariance.
 
 ``save_pretrained(dir)`` / ``from_pretrained(dir)`` follow the transformers contract:
 ``config.json`` + ``model.safetensors``.
@@ -69,6 +75,11 @@ class WarmupPoseConfig(BaseModel):
         default=8, ge=1, le=64, description="d VN combinations per point (points head): d^2 + d + 1 invariants."
     )
     hidden: int = Field(default=256, ge=8, le=16384, description="MLP head hidden width.")
+    chiral: bool = Field(
+        default=False,
+        description="Points head: add the d (d - 1) / 2 pseudo-scalars <U_i x U_j, p> per point, so "
+        "the head can tell a cloud from its mirror image (equivariant to rotations, not reflections).",
+    )
     relative_position: bool = Field(
         default=False,
         description="The head also sees d = c_m - c_f (the input clouds' centroid offset) and predicts "
@@ -85,7 +96,7 @@ class WarmupPoseConfig(BaseModel):
             encoder = encoder.model_copy(update={"kind": encoder_kind})
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
-                   point_descriptors=w.point_descriptors, relative_position=w.relative_position)
+                   point_descriptors=w.point_descriptors, chiral=w.chiral, relative_position=w.relative_position)
 
 
 class _GatedVectors(nn.Module):
@@ -129,26 +140,33 @@ class _PointDescriptors(nn.Module):
     """Per-point descriptors ``(B, N, D)`` from per-point encoder features ``V`` and the
     centred points ``p (B, N, 3)``. VN features ``V (B, c, 3, N)``: ``U = W V`` (``d`` VN
     channels), then the Gram matrix ``<U_i, U_j>`` (``d^2``), ``<U_i, p>`` (``d``) and ``|p|``,
-    all rotation invariant (``D = d^2 + d + 1``). Scalar features ``V (B, c, N)`` (DGCNN): a
-    linear map of ``[V, p]`` to ``d^2 + d`` numbers and ``|p|`` (not invariant). Layer-normed."""
+    all invariant to rotations and reflections (``D = d^2 + d + 1``); with ``chiral`` also the
+    triple products ``<U_i x U_j, p>`` for ``i < j`` (``d (d - 1) / 2`` more), invariant to
+    rotations but negated by a reflection. Scalar features ``V (B, c, N)`` (DGCNN): a linear
+    map of ``[V, p]`` to ``D - 1`` numbers and ``|p|`` (not invariant). Layer-normed."""
 
-    def __init__(self, channels: int, equivariant: bool, d: int) -> None:
+    def __init__(self, channels: int, equivariant: bool, d: int, chiral: bool = False) -> None:
         super().__init__()
-        self.equivariant = equivariant
-        self.size = d * d + d + 1
-        self.mix = VNLinear(channels, d) if equivariant else nn.Linear(channels + 3, d * d + d)
+        self.equivariant, self.chiral = equivariant, chiral
+        self.size = d * d + d + 1 + (d * (d - 1) // 2 if chiral else 0)
+        self.mix = VNLinear(channels, d) if equivariant else nn.Linear(channels + 3, self.size - 1)
         self.norm = nn.LayerNorm(self.size)
+        self.register_buffer("pairs", torch.triu_indices(d, d, offset=1), persistent=False)
 
     def forward(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         radius = p.norm(dim=-1, keepdim=True)
-        if self.equivariant:
-            U = self.mix(V)  # (B, d, 3, N)
-            gram = torch.einsum("bixn,bjxn->bnij", U, U).flatten(2)
-            along = torch.einsum("bixn,bnx->bni", U, p)
-            q = torch.cat([gram, along, radius], dim=-1)
-        else:
-            q = torch.cat([self.mix(torch.cat([V.transpose(1, 2), p], dim=-1)), radius], dim=-1)
-        return self.norm(q)
+        if not self.equivariant:
+            return self.norm(torch.cat([self.mix(torch.cat([V.transpose(1, 2), p], dim=-1)), radius], dim=-1))
+        U = self.mix(V)  # (B, d, 3, N)
+        gram = torch.einsum("bixn,bjxn->bnij", U, U)
+        along = torch.einsum("bixn,bnx->bni", U, p)
+        parts = [gram.flatten(2), along, radius]
+        if self.chiral:
+            # <U_i x U_j, p> = <p x U_i, U_j>
+            p_cross_U = torch.linalg.cross(p.transpose(1, 2)[:, None].expand_as(U), U, dim=2)
+            triple = torch.einsum("bixn,bjxn->bnij", p_cross_U, U)
+            parts.append(triple[:, :, self.pairs[0], self.pairs[1]])
+        return self.norm(torch.cat(parts, dim=-1))
 
 
 def _point_mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
@@ -167,10 +185,10 @@ class _PointPoseHead(nn.Module):
     would decide every update. So translation trains the encoder; the rotation branch learns
     its own weights on top of it."""
 
-    def __init__(self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int) -> None:
+    def __init__(self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, chiral: bool = False) -> None:
         super().__init__()
         self.anchors = anchors
-        self.describe = _PointDescriptors(channels, equivariant, d)
+        self.describe = _PointDescriptors(channels, equivariant, d, chiral)
         D = self.describe.size
         self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
         self.fixed_logits = _point_mlp(D + 2 * hidden, hidden, 2 * anchors)
@@ -237,7 +255,8 @@ class WarmupPoseModel(nn.Module):
         elif config.head == "points":
             enc = config.encoder
             self.point_head = _PointPoseHead(
-                enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors
+                enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors,
+                config.chiral,
             )
         else:
             k = config.vectors if config.head == "kabsch" else 2
