@@ -38,3 +38,10 @@ sft:
   ablations: [no_manual, no_instruction, no_deepstack, dgcnn, no_warmup]
   bf16: true
   gradient_checkpointing: true
+eval:
+  # The paper's table: baselines, AssemLM and its ablations. Left out: symmetry-floor and
+  # mirror-symmetry-floor (about 0.24 s and 0.53 s per step at 1024 points on one CPU core:
+  # 1 and 2.2 hours for the paper's 15K test steps), slot-ambiguity and nearest-neighbours
+  # (diagnostics for the small profiles; add them back with -S where wanted).
+  methods: [identity, oracle-quantized, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free,
+            assemlm-no-manual, assemlm-no-instruction, assemlm-no-deepstack, assemlm-dgcnn, assemlm-no-warmup]

@@ -53,6 +53,15 @@ def test_paper_profile_has_the_paper_sizes():
     assert p.bench.num_shards % 8 == 0
 
 
+def test_paper_profile_evaluates_every_ablation_it_trains():
+    from assemlm.eval.methods import METHODS
+
+    p = load_params(PARAMS, profile="paper")
+    assert set(p.eval.methods) <= set(METHODS)
+    assert {f"assemlm-{a.replace('_', '-')}" for a in p.sft.ablations} <= set(p.eval.methods)
+    assert {"geometry-only", "geometry-only-dgcnn", "assemlm"} <= set(p.eval.methods)
+
+
 @pytest.mark.parametrize(
     ("override", "key", "hint"),
     [
