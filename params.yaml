@@ -69,6 +69,7 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   point_descriptors: 8      # VN combinations per point of the points head
   chiral: false             # points head: also mirror-sensitive (triple-product) descriptors
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
+  init_from: null           # a warm-up model dir whose weights start the run (longer training)
   epochs: 2
   batch_size: 8             # per process
   lr: 0.001                 # AdamW peak, cosine decay

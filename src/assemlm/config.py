@@ -219,6 +219,13 @@ class WarmupConfig(_Section):
         description="The head also sees the input clouds' centroid offset and corrects it (for the "
         "`local` policy, where both clouds share a frame; not exactly equivariant).",
     )
+    init_from: str | None = Field(
+        default=None,
+        description="A warm-up model directory (`models/warmup/model` of an earlier run, relative to "
+        "the workspace) whose weights start the `warmup` stage instead of a random init: longer "
+        "training or fine-tuning. Its model settings must equal this run's; `warmup_dgcnn` always "
+        "starts from random weights.",
+    )
     epochs: int = Field(default=2, ge=1, le=10_000)
     batch_size: int = Field(default=8, ge=1, le=4096, description="Per process.")
     lr: float = Field(default=1e-3, gt=0, le=1, description="Peak AdamW learning rate (cosine decay).")

@@ -198,3 +198,30 @@ def test_geometry_only_methods_join_the_tables(trained: Path, bench: Path, tmp_p
 def test_a_missing_model_names_the_stage_to_run(bench: Path, tmp_path: Path):
     with pytest.raises(FileNotFoundError, match="models/warmup/model: no trained model \\(run `assemlm warmup`\\)"):
         evaluate(params(), bench, tmp_path / "report", workdir=tmp_path)
+
+
+def test_init_from_starts_from_the_saved_weights(trained: Path, bench: Path, tmp_path: Path):
+    """With warmup.init_from the run starts at the saved model: at a learning rate too small to
+    move anything, its final parameters are the saved ones; a run from random weights ends at
+    its (seeded) random start, which the saved model's six training steps have left behind
+    (batch-norm statistics move with the data either way)."""
+    def weights(directory: Path) -> dict[str, torch.Tensor]:
+        return dict(WarmupPoseModel.from_pretrained(directory).named_parameters())
+
+    start = weights(trained / "model")
+    still = params(**{"warmup.init_from": str(trained / "model"), "warmup.lr": 1e-12})
+    train_warmup(still, bench, tmp_path / "continued", progress=False, init_from=trained / "model")
+    continued = weights(tmp_path / "continued" / "model")
+    assert max((continued[k] - start[k]).abs().max().item() for k in start) < 1e-8
+    train_warmup(params(**{"warmup.lr": 1e-12}), bench, tmp_path / "fresh", progress=False)
+    fresh = weights(tmp_path / "fresh" / "model")
+    assert max((fresh[k] - start[k]).abs().max().item() for k in start) > 1e-3
+
+
+def test_init_from_with_other_settings_or_no_model_is_a_clear_error(trained: Path, bench: Path, tmp_path: Path):
+    other = params(**{"warmup.head": "kabsch"})
+    with pytest.raises(ValueError, match=r"model: warmup.init_from has other model settings than this run \(head"):
+        train_warmup(other, bench, tmp_path / "a", progress=False, init_from=trained / "model")
+    with pytest.raises(ValueError, match="config.json: missing"):
+        train_warmup(params(), bench, tmp_path / "b", progress=False, init_from=tmp_path / "nothing")
+    assert not (tmp_path / "a" / "model").exists() and not (tmp_path / "b" / "model").exists()

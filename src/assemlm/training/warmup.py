@@ -36,13 +36,14 @@ from assemlm.bench.loaders import required_split_shards
 from assemlm.bench.shards import read_pose_arrays
 from assemlm.config import Params, params_hash
 from assemlm.eval.methods import StepBatch
-from assemlm.fileio import write_json_atomic
+from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.losses import pose_loss
 from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 from assemlm.model.encoders import save_encoder
+from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 from assemlm.seeding import stable_seed
 from assemlm.stages import STAGE_BY_NAME
@@ -131,19 +132,38 @@ def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float) -> dict
     return {k: float(np.mean(v)) for k, v in values.items()}
 
 
-def run_fingerprint(params: Params, bench_dir: Path, encoder_kind: str, num_processes: int) -> str:
-    """What makes two runs the same run: the stage's settings, the data and the layout."""
+def run_fingerprint(params: Params, bench_dir: Path, encoder_kind: str, num_processes: int,
+                    init_from: Path | None = None) -> str:
+    """What makes two runs the same run: the stage's settings, the data, the starting weights
+    and the layout."""
     manifest = json.loads((bench_dir / "manifest.json").read_text())
     # The DGCNN stage's params are the warm-up's but model.encoder, which encoder_kind gives.
     settings = params_hash(params, STAGE_BY_NAME["warmup_dgcnn"].params)
-    return str(stable_seed(settings, manifest.get("content_hash"), encoder_kind, num_processes))
+    start = None if init_from is None else file_sha256(init_from / WEIGHTS_FILE)
+    return str(stable_seed(settings, manifest.get("content_hash"), encoder_kind, num_processes, start))
 
 
 # ----------------------------------------------------------------------------- training
+def initial_model(config: WarmupPoseConfig, init_from: Path | None) -> WarmupPoseModel:
+    """A random model of ``config``, or the weights of the warm-up model saved in
+    ``init_from`` (its config must equal ``config``; a clear ``ValueError`` names the
+    directory and the settings that differ)."""
+    if init_from is None:
+        return WarmupPoseModel(config)
+    start = WarmupPoseModel.from_pretrained(init_from)
+    if start.config != config:
+        ours, theirs = config.model_dump(), start.config.model_dump()
+        differ = sorted(k for k in ours if ours[k] != theirs.get(k))
+        raise ValueError(f"{init_from}: warmup.init_from has other model settings than this run ({', '.join(differ)}: "
+                         f"{[theirs.get(k) for k in differ]} there, {[ours[k] for k in differ]} here)")
+    return start
+
+
 def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: str | None = None,
-                 progress: bool = True) -> dict[str, Any]:
-    """Train (or resume) one warm-up model; writes ``out_dir`` (see the module docstring) and
-    returns the stage metrics (training time, steps, final losses, last validation)."""
+                 progress: bool = True, init_from: Path | None = None) -> dict[str, Any]:
+    """Train (or resume) one warm-up model, from random weights or those saved in
+    ``init_from``; writes ``out_dir`` (see the module docstring) and returns the stage metrics
+    (training time, steps, final losses, last validation)."""
     from accelerate import Accelerator
     from accelerate.utils import set_seed
     from tqdm.auto import tqdm
@@ -164,7 +184,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
         raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
                          f"(warmup.batch_size {cfg.batch_size} x {accelerator.num_processes} processes)")
 
-    model = WarmupPoseModel(model_config)
+    model = initial_model(model_config, init_from)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sampler = EpochShuffle(len(train_set), params.seed)
     loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True, num_workers=cfg.num_workers)
@@ -173,7 +193,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup_steps))
     accelerator.register_for_checkpointing(scheduler)
 
-    fingerprint = run_fingerprint(params, bench_dir, model_config.encoder.kind, accelerator.num_processes)
+    fingerprint = run_fingerprint(params, bench_dir, model_config.encoder.kind, accelerator.num_processes, init_from)
     state = resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
     unwrapped = accelerator.unwrap_model(model)
     bar = tqdm(total=total_steps, initial=state.step, desc=f"warmup {model_config.encoder.kind}",
@@ -257,10 +277,13 @@ def _write_outputs(model: WarmupPoseModel, state: TrainerState, metrics: dict[st
 
 # ----------------------------------------------------------------------------- stage entries
 def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
-    """DVC stage ``warmup``: the encoder of ``params.model.encoder``."""
-    return train_warmup(params, workdir / BENCH_DIR, workdir / OUT_DIR)
+    """DVC stage ``warmup``: the encoder of ``params.model.encoder``, started from
+    ``params.warmup.init_from`` (relative to ``workdir``) when set."""
+    init_from = None if params.warmup.init_from is None else workdir / params.warmup.init_from
+    return train_warmup(params, workdir / BENCH_DIR, workdir / OUT_DIR, init_from=init_from)
 
 
 def run_dgcnn_stage(params: Params, workdir: Path) -> dict[str, Any]:
-    """DVC stage ``warmup_dgcnn``: the non-equivariant DGCNN encoder (the ablation)."""
+    """DVC stage ``warmup_dgcnn``: the non-equivariant DGCNN encoder (the ablation), always
+    from random weights (``warmup.init_from`` names a model of the main encoder)."""
     return train_warmup(params, workdir / BENCH_DIR, workdir / DGCNN_OUT_DIR, encoder_kind="dgcnn")
