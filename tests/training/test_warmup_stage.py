@@ -22,7 +22,7 @@ from assemlm.eval.evaluate import evaluate
 from assemlm.model.encoders import encoder_from_pretrained
 from assemlm.model.warmup import WarmupPoseModel
 from assemlm.training.checkpoints import list_checkpoints, read_trainer_state
-from assemlm.training.warmup import HISTORY_FILE, OUT_DIR, train_warmup
+from assemlm.training.warmup import HISTORY_FILE, OUT_DIR, run_fingerprint, train_warmup
 from tests.bench.small import SMALL, small_params
 from tests.conftest import PROJECT_ROOT, subprocess_env
 
@@ -225,3 +225,19 @@ def test_init_from_with_other_settings_or_no_model_is_a_clear_error(trained: Pat
     with pytest.raises(ValueError, match="config.json: missing"):
         train_warmup(params(), bench, tmp_path / "b", progress=False, init_from=tmp_path / "nothing")
     assert not (tmp_path / "a" / "model").exists() and not (tmp_path / "b" / "model").exists()
+
+
+def test_the_starting_weights_are_part_of_the_run(trained: Path, bench: Path, tmp_path: Path):
+    """A checkpoint of a run started from other weights (or from random ones) is not resumed."""
+    other = tmp_path / "other"
+    shutil.copytree(trained / "model", other)
+    def fingerprint(init_from: Path | None) -> str:
+        return run_fingerprint(params(), bench, "vn_dgcnn", 1, init_from)
+
+    fingerprints = {fingerprint(None), fingerprint(trained / "model")}
+    assert len(fingerprints) == 2
+    assert fingerprint(other) == fingerprint(trained / "model")  # the same weights elsewhere
+    model = WarmupPoseModel.from_pretrained(other)
+    next(model.parameters()).data.add_(1.0)
+    model.save_pretrained(other)
+    assert fingerprint(other) not in fingerprints

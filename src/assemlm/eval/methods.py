@@ -175,7 +175,7 @@ def _slot_table(bench_dir: Path, split: str, manifest_mtime_ns: int) -> dict[str
     from the split itself: each part's from the step that moves it, the first part's from the
     step it is alone in."""
     from assemlm.bench.shards import clouds, fixed_arrays, read_split
-    from assemlm.geometry.descriptors import shape_descriptor
+    from assemlm.geometry.descriptors import THIRD_MOMENTS, shape_descriptor
 
     table = read_split(bench_dir, split, columns=["sample_id", "object_id", "moving_part", "fixed_parts", "fixed_cloud",
                                                   "moving_cloud", "A_f", "b_f", "A_m", "b_m"])
@@ -190,7 +190,7 @@ def _slot_table(bench_dir: Path, split: str, manifest_mtime_ns: int) -> dict[str
         if len(fixed[i]) == 1:
             parts[fixed[i][0]] = (X_f[i] - b_f[i]) @ A_f[i]
     centroids = {obj: {p: c.mean(axis=0) for p, c in parts.items()} for obj, parts in assembled.items()}
-    shapes = {obj: {p: np.delete(shape_descriptor(c), [3, 4, 5]) for p, c in parts.items()}
+    shapes = {obj: {p: np.delete(shape_descriptor(c), THIRD_MOMENTS) for p, c in parts.items()}
               for obj, parts in assembled.items()}
     out = {}
     for i, obj in enumerate(objects):

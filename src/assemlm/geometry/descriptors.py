@@ -13,6 +13,9 @@ import numpy as np
 
 #: Quantiles of the distances to the centroid in :func:`shape_descriptor`.
 RADIAL_QUANTILES = np.linspace(0.1, 1.0, 10)
+#: Where :func:`shape_descriptor` keeps the cube roots of the third moments (the entries that
+#: depend on the signed frame; the others are invariant to reflections too).
+THIRD_MOMENTS = slice(3, 6)
 
 
 def principal_axes(points: np.ndarray) -> np.ndarray:

@@ -162,7 +162,8 @@ def initial_model(config: WarmupPoseConfig, init_from: Path | None) -> WarmupPos
 def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: str | None = None,
                  progress: bool = True, init_from: Path | None = None) -> dict[str, Any]:
     """Train (or resume) one warm-up model, from random weights or those saved in
-    ``init_from``; writes ``out_dir`` (see the module docstring) and returns the stage metrics
+    ``init_from`` (the ``warmup`` stage passes ``params.warmup.init_from`` resolved against
+    its workspace; this function does not read that setting itself); writes ``out_dir`` (see the module docstring) and returns the stage metrics
     (training time, steps, final losses, last validation)."""
     from accelerate import Accelerator
     from accelerate.utils import set_seed
