@@ -68,6 +68,8 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   vectors: 16               # matched vectors of the kabsch head, anchors of the points head
   point_descriptors: 8      # VN combinations per point of the points head
   chiral: false             # points head: also mirror-sensitive (triple-product) descriptors
+  global_axes: false        # points head: also each point's coordinates along its cloud's mean VN axes
+  cross_attention: 0        # points head: attention heads by which fixed points read the moving cloud
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   init_from: null           # a warm-up model dir whose weights start the run (longer training)
   epochs: 2
@@ -76,6 +78,7 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   weight_decay: 0.0
   warmup_steps: 0
   grad_clip: 1.0
+  translation_loss: l1      # l1 (the paper's) | euclidean (frame-independent distance)
   translation_loss_weight: 1.0
   rotation_loss_weight: 1.0
   augment: so3              # so3 | yaw | none: random rotation of the input clouds per sample

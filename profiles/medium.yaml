@@ -1,6 +1,8 @@
 # The `medium` profile: the small profile's settings with 4x the objects (40 instances per
-# procedural category) and the `points` read-out, for data-scaling checks of the
-# geometry-only model (about 40 min of warm-up on 2 CPU cores). Merged over params.yaml:
+# procedural category) and the `points` read-out with its global axes, cross-attention and
+# the Euclidean translation loss (the best geometry-only settings measured; README), for
+# data-scaling checks of the geometry-only model (about 42 min of warm-up on 2 CPU cores).
+# Merged over params.yaml:
 #   dvc exp run $(assemlm params --profile medium --dvc-args)
 assets:
   procedural:
@@ -9,6 +11,9 @@ bench:
   test_fraction: 0.15
 warmup:
   head: points
+  global_axes: true
+  cross_attention: 4
+  translation_loss: euclidean
   grad_clip: null   # the rotation branch's large gradient would set every step's scale
   epochs: 12
   warmup_steps: 200

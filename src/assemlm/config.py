@@ -214,6 +214,17 @@ class WarmupConfig(_Section):
         description="Points head: also the triple products of each point's VN combinations with its "
         "position, so the head can tell mirror images apart (rotation- but not reflection-equivariant).",
     )
+    global_axes: bool = Field(
+        default=False,
+        description="Points head: also each point's projections on its cloud's mean VN combinations "
+        "(global axes the encoder learns) and their Gram matrix, so a point's descriptor says where "
+        "it lies in the whole part, not only around it.",
+    )
+    cross_attention: int = Field(
+        default=0, ge=0, le=64,
+        description="Points head: attention heads by which each fixed point reads the moving cloud's "
+        "point descriptors (0: off; the moving part then enters only through pooled descriptors).",
+    )
     relative_position: bool = Field(
         default=False,
         description="The head also sees the input clouds' centroid offset and corrects it (for the "
@@ -232,6 +243,11 @@ class WarmupConfig(_Section):
     weight_decay: float = Field(default=0.0, ge=0, le=1)
     warmup_steps: int = Field(default=0, ge=0, description="Linear learning-rate ramp (optimizer steps).")
     grad_clip: float | None = Field(default=1.0, gt=0, description="Max gradient norm (null: off).")
+    translation_loss: Literal["l1", "euclidean"] = Field(
+        default="l1",
+        description="l1 (per-axis mean absolute error, the paper's) | euclidean (the distance: "
+        "frame-independent, the loss whose minimizer is RMSE(T)'s).",
+    )
     translation_loss_weight: float = Field(default=1.0, ge=0)
     rotation_loss_weight: float = Field(default=1.0, ge=0)
     augment: Literal["so3", "yaw", "none"] = Field(

@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from assemlm.geometry.losses import pose_loss, rotation_geodesic, translation_l1
+from assemlm.geometry.losses import pose_loss, rotation_geodesic, translation_euclidean, translation_l1
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 
@@ -60,6 +60,24 @@ def test_translation_l1_by_hand_and_weights():
     assert loss.translation.item() == pytest.approx(0.35)
     assert loss.rotation.item() == pytest.approx(0.0, abs=1e-7)
     assert loss.total.item() == pytest.approx(0.7)
+
+
+def test_translation_euclidean_by_hand_frame_independent_and_finite_at_zero():
+    t_true = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
+    t_pred = torch.tensor([[0.3, -0.4, 0.0], [1.0, 2.0, 3.0]], requires_grad=True)
+    assert translation_euclidean(t_pred, t_true, "none").tolist() == pytest.approx([0.5, 0.0])
+    translation_euclidean(t_pred, t_true).backward()
+    assert torch.isfinite(t_pred.grad).all()
+    assert t_pred.grad[0].tolist() == pytest.approx([0.3, -0.4, 0.0])  # the unit vector (0.6, -0.8, 0) / 2 samples
+    assert t_pred.grad[1].tolist() == [0.0, 0.0, 0.0]
+    R = torch.from_numpy(random_rotations(np.random.default_rng(0), 1)[0]).float()
+    rotated = translation_euclidean(t_pred.detach() @ R.T, t_true @ R.T, "none")
+    assert rotated.tolist() == pytest.approx([0.5, 0.0], abs=1e-6)
+    Rs = torch.eye(3).expand(2, 3, 3)
+    loss = pose_loss(pose9_from_rt(Rs, t_pred.detach()), pose9_from_rt(Rs, t_true), translation="euclidean")
+    assert loss.translation.item() == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="translation loss must be one of"):
+        pose_loss(pose9_from_rt(Rs, t_true), pose9_from_rt(Rs, t_true), translation="l2")
 
 
 def test_unnormalized_prediction_columns_are_gram_schmidt():

@@ -10,7 +10,8 @@ from assemlm.geometry.losses import pose_loss
 from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import kabsch, random_rotations
 from assemlm.model.encoders import EncoderConfig
-from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
+from assemlm.model.vn import VNLinear
+from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel, _CrossAttention, _PointDescriptors
 
 TINY = EncoderConfig(width=16, knn=6, channels=6)
 
@@ -50,11 +51,18 @@ def _perturbed_model(**config) -> WarmupPoseModel:
     return model.eval()
 
 
-@pytest.mark.parametrize(("head", "chiral"), [("kabsch", False), ("frames", False), ("points", False), ("points", True)])
-def test_equivariant_heads_are_equivariant_to_both_clouds(head, chiral):
+EQUIVARIANT_HEADS = [
+    {"head": "kabsch"}, {"head": "frames"}, {"head": "points"}, {"head": "points", "chiral": True},
+    {"head": "points", "global_axes": True}, {"head": "points", "cross_attention": 2},
+    {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2},
+]
+
+
+@pytest.mark.parametrize("head_config", EQUIVARIANT_HEADS, ids=lambda c: "-".join(f"{k}={v}" for k, v in c.items()))
+def test_equivariant_heads_are_equivariant_to_both_clouds(head_config):
     """Rotating and moving the fixed cloud (Q_f, s) and the moving one (Q_m, u) moves the
     predicted placement of the moving part exactly with the fixed cloud."""
-    model = _perturbed_model(head=head, chiral=chiral)
+    model = _perturbed_model(**head_config)
     fixed, moving = _clouds()
     rng = np.random.default_rng(1)
     Q_f, Q_m = (torch.from_numpy(random_rotations(rng, 2)) for _ in range(2))
@@ -88,10 +96,51 @@ def test_only_the_chiral_points_head_tells_mirror_images_apart(chiral):
         assert gap < 1e-9, gap
 
 
-@pytest.mark.parametrize("head", ["kabsch", "frames", "mlp", "points"])
-def test_save_and_load_give_identical_outputs(head, tmp_path):
+def test_global_axes_are_each_points_coordinates_along_the_clouds_mean_combinations():
+    """The last d + d^2 descriptors (before the layer norm) are <Ubar_i, p> and the Gram
+    matrix of Ubar, Ubar = the cloud's mean of U = W V, computed here by hand."""
     torch.manual_seed(0)
-    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head=head, hidden=32)).eval()
+    d, c, n = 3, 5, 7
+    describe = _PointDescriptors(channels=c, equivariant=True, d=d, global_axes=True).double()
+    describe.norm = torch.nn.Identity()
+    V = torch.randn(2, c, 3, n, dtype=torch.float64)
+    p = torch.randn(2, n, 3, dtype=torch.float64)
+    q = describe(V, p)
+    assert q.shape == (2, n, 2 * (d * d + d) + 1) == (2, n, describe.size)
+    U = describe.mix(V)
+    axes = U.mean(dim=-1)  # (2, d, 3)
+    for b in range(2):
+        for i in range(d):
+            torch.testing.assert_close(q[b, :, d * d + d + 1 + i], p[b] @ axes[b, i], atol=1e-12, rtol=0)
+        for point in range(n):
+            torch.testing.assert_close(q[b, point, -d * d:], (axes[b] @ axes[b].T).flatten(), atol=1e-12, rtol=0)
+    assert isinstance(describe.mix, VNLinear)
+
+
+def test_cross_attention_reads_the_moving_points():
+    """With one moving point every fixed point reads exactly its value; the read-out does
+    not depend on the order of the moving points."""
+    torch.manual_seed(0)
+    attend = _CrossAttention(d_in=6, heads=2).double()
+    q_f = torch.randn(3, 5, 6, dtype=torch.float64)
+    one = torch.randn(3, 1, 6, dtype=torch.float64)
+    torch.testing.assert_close(attend(q_f, one), attend.value(one).expand(-1, 5, -1), atol=1e-12, rtol=0)
+    q_m = torch.randn(3, 9, 6, dtype=torch.float64)
+    out = attend(q_f, q_m)
+    assert out.shape == (3, 5, 2 * _CrossAttention.head_dim)
+    torch.testing.assert_close(attend(q_f, q_m[:, torch.randperm(9)]), out, atol=1e-12, rtol=0)
+    assert (attend(q_f, q_m + 1.0) - out).abs().max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    "head_config",
+    [{"head": "kabsch"}, {"head": "frames"}, {"head": "mlp"}, {"head": "points"},
+     {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2}],
+    ids=lambda c: "-".join(f"{k}={v}" for k, v in c.items()),
+)
+def test_save_and_load_give_identical_outputs(head_config, tmp_path):
+    torch.manual_seed(0)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, hidden=32, **head_config)).eval()
     fixed, moving = (c.float() for c in _clouds())
     model.save_pretrained(tmp_path / "ckpt")
     loaded = WarmupPoseModel.from_pretrained(tmp_path / "ckpt").eval()
@@ -172,11 +221,13 @@ def test_points_head_starts_inside_the_fixed_part():
     assert (placed >= fixed.amin(dim=1) - 1e-9).all() and (placed <= fixed.amax(dim=1) + 1e-9).all()
 
 
-def test_points_head_on_the_plain_dgcnn_encoder_trains_and_reloads(tmp_path):
+@pytest.mark.parametrize("options", [{}, {"global_axes": True, "cross_attention": 2}], ids=["plain", "global-cross"])
+def test_points_head_on_the_plain_dgcnn_encoder_trains_and_reloads(options, tmp_path):
     """The "w/o equivariance" ablation behind the points head (scalar per-point features):
     proper rotations, a lower loss after a few steps, identical outputs after reloading."""
     torch.manual_seed(0)
-    config = WarmupPoseConfig(encoder=TINY.model_copy(update={"kind": "dgcnn"}), head="points", vectors=4, hidden=32)
+    config = WarmupPoseConfig(
+        encoder=TINY.model_copy(update={"kind": "dgcnn"}), head="points", vectors=4, hidden=32, **options)
     model = WarmupPoseModel(config)
     fixed, moving = (c.float() for c in _clouds(batch=4))
     target = torch.cat([torch.randn(4, 3) * 0.2, torch.eye(3)[:, 0].expand(4, 3), torch.eye(3)[:, 1].expand(4, 3)], dim=1)

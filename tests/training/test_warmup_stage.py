@@ -86,6 +86,16 @@ def test_other_settings_start_over(trained: Path, bench: Path, tmp_path: Path, c
     assert history(out)["history"][0]["lr"] == pytest.approx(0.01, rel=0.5)
 
 
+def test_the_translation_loss_setting_is_the_loss_trained(trained: Path, bench: Path, tmp_path: Path):
+    """Same seed, same first batch and starting weights: the first step's Euclidean
+    translation loss is between sqrt(3) and 3 times the L1 run's (the per-axis mean |e_i|:
+    |e|_1 / sqrt(3) <= |e|_2 <= |e|_1), and the rotation loss is the same."""
+    train_warmup(params(**{"warmup.translation_loss": "euclidean"}), bench, tmp_path, progress=False)
+    l1, euclidean = history(trained)["history"][0], history(tmp_path)["history"][0]
+    assert 3 ** 0.5 * l1["loss_t"] <= euclidean["loss_t"] <= 3 * l1["loss_t"]
+    assert euclidean["loss_r"] == pytest.approx(l1["loss_r"], rel=1e-6)
+
+
 def test_a_broken_checkpoint_is_a_clear_error_and_nothing_is_removed(trained: Path, bench: Path, tmp_path: Path):
     out = tmp_path / "w"
     shutil.copytree(trained, out)

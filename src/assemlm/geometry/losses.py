@@ -1,7 +1,10 @@
 """Training losses on the 9D pose (DESIGN 5), shared by every model that regresses a pose.
 
 The warm-up head's loss: L1 on the translation (canonical units) plus the geodesic distance
-(radians) between the Gram-Schmidt rotation of the prediction and the label's rotation.
+(radians) between the Gram-Schmidt rotation of the prediction and the label's rotation. The
+translation term may instead be the Euclidean distance, which unlike the per-axis L1 does not
+depend on the frame the clouds come in and whose minimizer over ambiguous labels (the
+geometric median) is the one of RMSE(T) averaged over samples.
 Torch only (they are trained through); shapes ``(B, 9)`` -> scalars, or per sample with
 ``reduction="none"``.
 """
@@ -16,6 +19,7 @@ from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import geodesic_angle
 
 REDUCTIONS = ("mean", "none")
+TRANSLATION_LOSSES = ("l1", "euclidean")
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,14 @@ def translation_l1(t_pred: torch.Tensor, t_true: torch.Tensor, reduction: str = 
     return _reduce((t_pred - t_true).abs().mean(dim=-1), reduction)
 
 
+def translation_euclidean(t_pred: torch.Tensor, t_true: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
+    """Euclidean distance (canonical units): ``(..., 3)`` -> ``(...)`` or its mean; its
+    gradient at zero distance is zero, not NaN."""
+    squared = (t_pred - t_true).square().sum(dim=-1)
+    safe = torch.where(squared > 0, squared, torch.ones_like(squared))
+    return _reduce(torch.where(squared > 0, safe.sqrt(), torch.zeros_like(squared)), reduction)
+
+
 def rotation_geodesic(R_pred: torch.Tensor, R_true: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
     """Geodesic distance (radians, in ``[0, pi]``) between rotations ``(..., 3, 3)``; its
     gradient is finite at zero distance."""
@@ -52,14 +64,18 @@ def pose_loss(
     translation_weight: float = 1.0,
     rotation_weight: float = 1.0,
     reduction: str = "mean",
+    translation: str = "l1",
 ) -> PoseLoss:
     """The warm-up loss of predicted 9D poses ``(B, 9)`` against labels ``(B, 9)``: the
     prediction's rotation is Gram-Schmidt of its two column vectors (any non-degenerate
-    9-vector is valid)."""
+    9-vector is valid); ``translation`` is ``"l1"`` (per-axis mean) or ``"euclidean"``."""
     if pred9.shape != true9.shape or pred9.shape[-1:] != (9,):
         raise ValueError(f"pose shapes must match and end in 9, got {tuple(pred9.shape)} and {tuple(true9.shape)}")
+    if translation not in TRANSLATION_LOSSES:
+        raise ValueError(f"translation loss must be one of {TRANSLATION_LOSSES}, got {translation!r}")
     R_pred, t_pred = rt_from_pose9(pred9)
     R_true, t_true = rt_from_pose9(true9)
-    translation = translation_l1(t_pred, t_true, reduction)
+    distance = translation_l1 if translation == "l1" else translation_euclidean
+    translation = distance(t_pred, t_true, reduction)
     rotation = rotation_geodesic(R_pred, R_true, reduction)
     return PoseLoss(translation_weight * translation + rotation_weight * rotation, translation, rotation)

@@ -31,7 +31,10 @@ Heads (``WarmupPoseConfig.head``, ``params.warmup.head``):
   loss trains the encoder (a rotation gradient hundreds of times the translation gradient
   at initialization dominated it with the ``kabsch`` head; see :class:`_PointPoseHead`).
   The encoder's point layer and ``G`` head are not used, so this warm-up does not train
-  them (SFT does).
+  them (SFT does). Options: ``global_axes`` adds each point's coordinates along the cloud's
+  mean VN combinations (where the point lies in the whole part, not only around it);
+  ``cross_attention`` lets each fixed point attend over the moving cloud's point descriptors
+  before its weights are computed (otherwise the moving part enters only pooled).
 
 With ``kabsch``, ``frames`` and ``points``, rotating or moving either input cloud transforms
 the predicted pose exactly as it transforms the label (VN-DGCNN encoder). The ``points``
@@ -80,6 +83,16 @@ class WarmupPoseConfig(BaseModel):
         description="Points head: add the d (d - 1) / 2 pseudo-scalars <U_i x U_j, p> per point, so "
         "the head can tell a cloud from its mirror image (equivariant to rotations, not reflections).",
     )
+    global_axes: bool = Field(
+        default=False,
+        description="Points head: add each point's projections <Ubar_i, p> on the cloud's mean VN "
+        "combinations and their Gram matrix <Ubar_i, Ubar_j> (d + d^2 invariants).",
+    )
+    cross_attention: int = Field(
+        default=0, ge=0, le=64,
+        description="Points head: heads of an attention by which each fixed point reads the moving "
+        "cloud's point descriptors (invariant); 0: off.",
+    )
     relative_position: bool = Field(
         default=False,
         description="The head also sees d = c_m - c_f (the input clouds' centroid offset) and predicts "
@@ -96,7 +109,8 @@ class WarmupPoseConfig(BaseModel):
             encoder = encoder.model_copy(update={"kind": encoder_kind})
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
-                   point_descriptors=w.point_descriptors, chiral=w.chiral, relative_position=w.relative_position)
+                   point_descriptors=w.point_descriptors, chiral=w.chiral, global_axes=w.global_axes,
+                   cross_attention=w.cross_attention, relative_position=w.relative_position)
 
 
 class _GatedVectors(nn.Module):
@@ -142,21 +156,34 @@ class _PointDescriptors(nn.Module):
     channels), then the Gram matrix ``<U_i, U_j>`` (``d^2``), ``<U_i, p>`` (``d``) and ``|p|``,
     all invariant to rotations and reflections (``D = d^2 + d + 1``); with ``chiral`` also the
     triple products ``<U_i x U_j, p>`` for ``i < j`` (``d (d - 1) / 2`` more), invariant to
-    rotations but negated by a reflection. Scalar features ``V (B, c, N)`` (DGCNN): a linear
-    map of ``[V, p]`` to ``D - 1`` numbers and ``|p|`` (not invariant). Layer-normed."""
+    rotations but negated by a reflection; with ``global_axes`` also ``<Ubar_i, p>`` (``d``)
+    and ``<Ubar_i, Ubar_j>`` (``d^2``, the same for every point), ``Ubar`` the mean of ``U``
+    over the cloud: the point's coordinates along axes of the whole part. Scalar features
+    ``V (B, c, N)`` (DGCNN): a linear map of ``[V, p]`` to ``D - 1`` numbers (with
+    ``global_axes``, ``d + d^2`` of them are the cloud's mean of such a map) and ``|p|`` (not
+    invariant). Layer-normed."""
 
-    def __init__(self, channels: int, equivariant: bool, d: int, chiral: bool = False) -> None:
+    def __init__(self, channels: int, equivariant: bool, d: int, chiral: bool = False, global_axes: bool = False) -> None:
         super().__init__()
-        self.equivariant, self.chiral = equivariant, chiral
-        self.size = d * d + d + 1 + (d * (d - 1) // 2 if chiral else 0)
-        self.mix = VNLinear(channels, d) if equivariant else nn.Linear(channels + 3, self.size - 1)
+        self.equivariant, self.chiral, self.global_axes = equivariant, chiral, global_axes
+        n_global = d * d + d if global_axes else 0
+        self.size = d * d + d + 1 + (d * (d - 1) // 2 if chiral else 0) + n_global
+        if equivariant:
+            self.mix = VNLinear(channels, d)
+        else:
+            self.mix = nn.Linear(channels + 3, self.size - 1 - n_global)
+            self.global_mix = nn.Linear(channels + 3, n_global) if global_axes else None
         self.norm = nn.LayerNorm(self.size)
         self.register_buffer("pairs", torch.triu_indices(d, d, offset=1), persistent=False)
 
     def forward(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         radius = p.norm(dim=-1, keepdim=True)
         if not self.equivariant:
-            return self.norm(torch.cat([self.mix(torch.cat([V.transpose(1, 2), p], dim=-1)), radius], dim=-1))
+            x = torch.cat([V.transpose(1, 2), p], dim=-1)
+            parts = [self.mix(x), radius]
+            if self.global_axes:
+                parts.append(self.global_mix(x).mean(dim=1, keepdim=True).expand(-1, p.shape[1], -1))
+            return self.norm(torch.cat(parts, dim=-1))
         U = self.mix(V)  # (B, d, 3, N)
         gram = torch.einsum("bixn,bjxn->bnij", U, U)
         along = torch.einsum("bixn,bnx->bni", U, p)
@@ -166,7 +193,37 @@ class _PointDescriptors(nn.Module):
             p_cross_U = torch.linalg.cross(p.transpose(1, 2)[:, None].expand_as(U), U, dim=2)
             triple = torch.einsum("bixn,bjxn->bnij", p_cross_U, U)
             parts.append(triple[:, :, self.pairs[0], self.pairs[1]])
+        if self.global_axes:
+            axes = U.mean(dim=-1)  # (B, d, 3)
+            parts.append(torch.einsum("bix,bnx->bni", axes, p))
+            axes_gram = torch.einsum("bix,bjx->bij", axes, axes).flatten(1)
+            parts.append(axes_gram[:, None].expand(-1, p.shape[1], -1))
         return self.norm(torch.cat(parts, dim=-1))
+
+
+class _CrossAttention(nn.Module):
+    """Each fixed point reads the moving cloud: multi-head attention from fixed-point
+    descriptors ``q_f (B, N, D)`` over moving-point descriptors ``q_m (B, M, D)``; returns
+    ``(B, N, heads * 16)``. Invariant inputs give invariant outputs."""
+
+    head_dim = 16
+
+    def __init__(self, d_in: int, heads: int) -> None:
+        super().__init__()
+        self.heads = heads
+        self.query = nn.Linear(d_in, heads * self.head_dim)
+        self.key = nn.Linear(d_in, heads * self.head_dim)
+        self.value = nn.Linear(d_in, heads * self.head_dim)
+
+    def _split(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, L, heads * head_dim)`` -> ``(B, heads, L, head_dim)``."""
+        return x.view(x.shape[0], x.shape[1], self.heads, self.head_dim).transpose(1, 2)
+
+    def forward(self, q_f: torch.Tensor, q_m: torch.Tensor) -> torch.Tensor:
+        B, N, _ = q_f.shape
+        out = nn.functional.scaled_dot_product_attention(
+            self._split(self.query(q_f)), self._split(self.key(q_m)), self._split(self.value(q_m)))
+        return out.transpose(1, 2).reshape(B, N, self.heads * self.head_dim)
 
 
 def _point_mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
@@ -185,13 +242,18 @@ class _PointPoseHead(nn.Module):
     would decide every update. So translation trains the encoder; the rotation branch learns
     its own weights on top of it."""
 
-    def __init__(self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, chiral: bool = False) -> None:
+    def __init__(
+        self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, chiral: bool = False,
+        global_axes: bool = False, cross_attention: int = 0,
+    ) -> None:
         super().__init__()
         self.anchors = anchors
-        self.describe = _PointDescriptors(channels, equivariant, d, chiral)
+        self.describe = _PointDescriptors(channels, equivariant, d, chiral, global_axes)
         D = self.describe.size
         self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
-        self.fixed_logits = _point_mlp(D + 2 * hidden, hidden, 2 * anchors)
+        self.cross = _CrossAttention(D, cross_attention) if cross_attention else None
+        D_fixed = D + (cross_attention * _CrossAttention.head_dim if cross_attention else 0)
+        self.fixed_logits = _point_mlp(D_fixed + 2 * hidden, hidden, 2 * anchors)
         self.anchor_logits = nn.Linear(2 * hidden, anchors)
         self.gain = nn.Linear(2 * hidden, anchors)
         # The second direction starts switched off: anchors start inside the fixed part.
@@ -214,7 +276,8 @@ class _PointPoseHead(nn.Module):
         g_f = self.context(torch.cat([q_f.mean(dim=1), q_f.amax(dim=1)], dim=-1))
         g_m = self.context(torch.cat([q_m.mean(dim=1), q_m.amax(dim=1)], dim=-1))
         g = torch.cat([g_f, g_m], dim=-1)
-        points, directions = self._means(self.fixed_logits, q_f, g_f, g_m, p_f).split(self.anchors, dim=1)
+        q_read = q_f if self.cross is None else torch.cat([q_f, self.cross(q_f, q_m)], dim=-1)
+        points, directions = self._means(self.fixed_logits, q_read, g_f, g_m, p_f).split(self.anchors, dim=1)
         anchors = points + self.gain(g)[..., None] * directions  # (B, K, 3)
         v = (self.anchor_logits(g).softmax(dim=-1)[..., None] * anchors).sum(dim=1)
         return self._rotation(q_f.detach(), g_f.detach(), p_f, q_m.detach(), g_m.detach(), p_m), v
@@ -256,7 +319,7 @@ class WarmupPoseModel(nn.Module):
             enc = config.encoder
             self.point_head = _PointPoseHead(
                 enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors,
-                config.chiral,
+                config.chiral, config.global_axes, config.cross_attention,
             )
         else:
             k = config.vectors if config.head == "kabsch" else 2

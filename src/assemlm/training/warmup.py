@@ -226,7 +226,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
         batches = accelerator.skip_first_batches(loader, state.batch_in_epoch) if state.batch_in_epoch else loader
         for batch in batches:
             loss = pose_loss(model(batch["fixed"], batch["moving"]), batch["pose9"],
-                             cfg.translation_loss_weight, cfg.rotation_loss_weight)
+                             cfg.translation_loss_weight, cfg.rotation_loss_weight, translation=cfg.translation_loss)
             accelerator.backward(loss.total)
             if cfg.grad_clip is not None:
                 accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip)
