@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import get_args
 
 import pytest
 import yaml
@@ -12,6 +13,7 @@ from assemlm.config import (
     PROJECT_ROOT,
     Params,
     ParamsError,
+    WarmupConfig,
     available_profiles,
     flatten,
     load_params,
@@ -19,6 +21,7 @@ from assemlm.config import (
     unflatten,
     write_overrides,
 )
+from assemlm.geometry.losses import TRANSLATION_LOSSES
 
 PARAMS = PROJECT_ROOT / "params.yaml"
 
@@ -143,3 +146,7 @@ def test_dvc_args_parse_back_to_the_profile_with_hydra(capsys):
     assert words[::2] == ["-S"] * (len(words) // 2)
     parsed = {o.key_or_group: o.value() for o in OverridesParser.create().parse_overrides(words[1::2])}
     assert parsed == profile_overrides("paper")
+
+
+def test_every_translation_loss_setting_names_a_loss():
+    assert get_args(WarmupConfig.model_fields["translation_loss"].annotation) == tuple(TRANSLATION_LOSSES)

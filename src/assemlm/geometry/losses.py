@@ -19,7 +19,6 @@ from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import geodesic_angle
 
 REDUCTIONS = ("mean", "none")
-TRANSLATION_LOSSES = ("l1", "euclidean")
 
 
 @dataclass(frozen=True)
@@ -52,6 +51,10 @@ def translation_euclidean(t_pred: torch.Tensor, t_true: torch.Tensor, reduction:
     return _reduce(torch.where(squared > 0, safe.sqrt(), torch.zeros_like(squared)), reduction)
 
 
+#: ``warmup.translation_loss`` names -> translation losses.
+TRANSLATION_LOSSES = {"l1": translation_l1, "euclidean": translation_euclidean}
+
+
 def rotation_geodesic(R_pred: torch.Tensor, R_true: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
     """Geodesic distance (radians, in ``[0, pi]``) between rotations ``(..., 3, 3)``; its
     gradient is finite at zero distance."""
@@ -72,10 +75,9 @@ def pose_loss(
     if pred9.shape != true9.shape or pred9.shape[-1:] != (9,):
         raise ValueError(f"pose shapes must match and end in 9, got {tuple(pred9.shape)} and {tuple(true9.shape)}")
     if translation not in TRANSLATION_LOSSES:
-        raise ValueError(f"translation loss must be one of {TRANSLATION_LOSSES}, got {translation!r}")
+        raise ValueError(f"translation loss must be one of {tuple(TRANSLATION_LOSSES)}, got {translation!r}")
     R_pred, t_pred = rt_from_pose9(pred9)
     R_true, t_true = rt_from_pose9(true9)
-    distance = translation_l1 if translation == "l1" else translation_euclidean
-    translation = distance(t_pred, t_true, reduction)
+    t_loss = TRANSLATION_LOSSES[translation](t_pred, t_true, reduction)
     rotation = rotation_geodesic(R_pred, R_true, reduction)
-    return PoseLoss(translation_weight * translation + rotation_weight * rotation, translation, rotation)
+    return PoseLoss(translation_weight * t_loss + rotation_weight * rotation, t_loss, rotation)

@@ -252,8 +252,8 @@ class _PointPoseHead(nn.Module):
         D = self.describe.size
         self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
         self.cross = _CrossAttention(D, cross_attention) if cross_attention else None
-        D_fixed = D + (cross_attention * _CrossAttention.head_dim if cross_attention else 0)
-        self.fixed_logits = _point_mlp(D_fixed + 2 * hidden, hidden, 2 * anchors)
+        D_read = D + cross_attention * _CrossAttention.head_dim
+        self.fixed_logits = _point_mlp(D_read + 2 * hidden, hidden, 2 * anchors)
         self.anchor_logits = nn.Linear(2 * hidden, anchors)
         self.gain = nn.Linear(2 * hidden, anchors)
         # The second direction starts switched off: anchors start inside the fixed part.
