@@ -70,6 +70,7 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   chiral: false             # points head: also mirror-sensitive (triple-product) descriptors
   global_axes: false        # points head: also each point's coordinates along its cloud's mean VN axes
   cross_attention: 0        # points head: attention heads by which fixed points read the moving cloud
+  vector_offsets: false     # points head: anchors also move along the VN vectors where they sit
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   init_from: null           # a warm-up model dir whose weights start the run (longer training)
   epochs: 2
@@ -81,6 +82,8 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   translation_loss: l1      # l1 (the paper's) | euclidean (frame-independent distance)
   translation_loss_weight: 1.0
   rotation_loss_weight: 1.0
+  contact_loss_weight: 0.0  # points head: per-point contact loss (dense supervision); 0: off
+  contact_radius: 0.05      # length scale of the contact targets exp(-d / radius)
   augment: so3              # so3 | yaw | none: random rotation of the input clouds per sample
   val_fraction: 0.1         # train objects held out for validation
   val_every: 100            # optimizer steps

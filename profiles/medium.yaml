@@ -1,7 +1,8 @@
 # The `medium` profile: the small profile's settings with 4x the objects (40 instances per
-# procedural category) and the `points` read-out with its global axes, cross-attention and
-# the Euclidean translation loss (the best geometry-only settings measured; README), for
-# data-scaling checks of the geometry-only model (about 42 min of warm-up on 2 CPU cores).
+# procedural category) and the `points` read-out with its global axes, cross-attention,
+# vector offsets, the Euclidean translation loss and the contact loss (the best geometry-only
+# settings measured; README), for data-scaling checks of the geometry-only model (about
+# 42 min of warm-up on 2 CPU cores).
 # Merged over params.yaml:
 #   dvc exp run $(assemlm params --profile medium --dvc-args)
 assets:
@@ -13,7 +14,9 @@ warmup:
   head: points
   global_axes: true
   cross_attention: 4
+  vector_offsets: true
   translation_loss: euclidean
+  contact_loss_weight: 1.0
   grad_clip: null   # the rotation branch's large gradient would set every step's scale
   epochs: 12
   warmup_steps: 200

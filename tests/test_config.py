@@ -76,6 +76,8 @@ def test_paper_profile_evaluates_every_ablation_it_trains():
         ({"assets.procedural.categories": ["sofa"]}, "assets.procedural.categories", "allowed: ["),
         ({"warmup.lr": "fast"}, "warmup.lr", "valid number"),
         ({"bench.surface_samples": 100}, "bench", "must be >= points"),
+        ({"warmup.contact_loss_weight": 1.0}, "warmup", "needs head: points"),
+        ({"warmup.contact_radius": 0}, "warmup.contact_radius", "greater than 0"),
     ],
 )
 def test_bad_values_name_the_key(override, key, hint):

@@ -225,6 +225,12 @@ class WarmupConfig(_Section):
         description="Points head: attention heads by which each fixed point reads the moving cloud's "
         "point descriptors (0: off; the moving part then enters only through pooled descriptors).",
     )
+    vector_offsets: bool = Field(
+        default=False,
+        description="Points head: each anchor may also move along the encoder's vectors at the "
+        "fixed points it weights (e.g. a surface normal), so a part can sit off the fixed part's "
+        "surface by an amount the moving part's shape sets.",
+    )
     relative_position: bool = Field(
         default=False,
         description="The head also sees the input clouds' centroid offset and corrects it (for the "
@@ -250,6 +256,17 @@ class WarmupConfig(_Section):
     )
     translation_loss_weight: float = Field(default=1.0, ge=0)
     rotation_loss_weight: float = Field(default=1.0, ge=0)
+    contact_loss_weight: float = Field(
+        default=0.0, ge=0,
+        description="Points head: weight of a per-point contact loss (each point of both clouds "
+        "predicts its closeness exp(-d / contact_radius) to the other part in the assembled pose; "
+        "binary cross-entropy), dense supervision beside the pose loss; the fixed points' contact "
+        "logits also feed the translation read-out. 0: off (the paper's warm-up).",
+    )
+    contact_radius: float = Field(
+        default=0.05, gt=0, le=1,
+        description="Length scale of the contact targets (canonical units; about the point spacing).",
+    )
     augment: Literal["so3", "yaw", "none"] = Field(
         default="so3",
         description="Per-sample rotation of the input clouds (label updated exactly): so3: each "
@@ -263,6 +280,12 @@ class WarmupConfig(_Section):
     keep_checkpoints: int = Field(default=2, ge=1, le=1000, description="Newest checkpoints kept.")
     log_every: int = Field(default=10, ge=1, description="Log the training loss every this many steps.")
     num_workers: int = Field(default=0, ge=0, le=64, description="DataLoader worker processes.")
+
+    @model_validator(mode="after")
+    def _contact_needs_points_head(self) -> WarmupConfig:
+        if self.contact_loss_weight > 0 and self.head != "points":
+            raise ValueError(f"contact_loss_weight > 0 needs head: points (head is {self.head!r})")
+        return self
 
 
 #: SFT ablations (the paper's): each trains its own model under models/sft_<name>/.

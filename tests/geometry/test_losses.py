@@ -1,4 +1,5 @@
-"""Warm-up losses: zero at the label, positive elsewhere, the geodesic closed form, gradients."""
+"""Warm-up losses: zero at the label, positive elsewhere, the geodesic closed form, gradients;
+the contact targets and loss by hand."""
 
 from __future__ import annotations
 
@@ -10,8 +11,16 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from assemlm.geometry.losses import pose_loss, rotation_geodesic, translation_euclidean, translation_l1
-from assemlm.geometry.pose import pose9_from_rt
+from assemlm.geometry.losses import (
+    assembled_moving,
+    contact_loss,
+    contact_targets,
+    pose_loss,
+    rotation_geodesic,
+    translation_euclidean,
+    translation_l1,
+)
+from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 
 
@@ -94,3 +103,41 @@ def test_bad_shapes_and_reduction():
         pose_loss(torch.zeros(2, 6), torch.zeros(2, 6))
     with pytest.raises(ValueError, match="reduction"):
         translation_l1(torch.zeros(2, 3), torch.zeros(2, 3), "sum")
+
+
+def test_contact_targets_by_hand():
+    """Points at distance 0, 0.05 and 0.1 from the nearest other point, radius 0.05:
+    exp(0), exp(-1), exp(-2)."""
+    points = torch.tensor([[[0.0, 0, 0], [0.0, 0.05, 0], [0.3, 0, 0]]], dtype=torch.float64)
+    other = torch.tensor([[[0.0, 0, 0], [0.4, 0, 0], [5.0, 5, 5]]], dtype=torch.float64)
+    expected = torch.tensor([[1.0, math.exp(-1), math.exp(-2)]], dtype=torch.float64)
+    torch.testing.assert_close(contact_targets(points, other, 0.05), expected, atol=1e-12, rtol=0)
+    with pytest.raises(ValueError, match="radius must be positive"):
+        contact_targets(points, other, 0.0)
+
+
+def test_contact_loss_by_hand_and_smallest_at_the_targets_logits():
+    targets = torch.tensor([[1.0, math.exp(-1)], [0.5, 0.0]], dtype=torch.float64)
+    logits = torch.tensor([[0.0, 2.0], [-1.0, 3.0]], dtype=torch.float64)
+
+    def bce(x: float, y: float) -> float:
+        p = 1 / (1 + math.exp(-x))
+        return -(y * math.log(p) + (1 - y) * math.log(1 - p))
+
+    per_sample = [(bce(0.0, 1.0) + bce(2.0, math.exp(-1))) / 2, (bce(-1.0, 0.5) + bce(3.0, 0.0)) / 2]
+    torch.testing.assert_close(contact_loss(logits, targets, "none"), torch.tensor(per_sample, dtype=torch.float64))
+    assert contact_loss(logits, targets).item() == pytest.approx(sum(per_sample) / 2, rel=1e-12)
+    inner = torch.tensor([[0.3, 0.7]], dtype=torch.float64)
+    at_target = contact_loss(torch.logit(inner), inner).item()
+    assert contact_loss(torch.logit(inner) + 0.1, inner).item() > at_target
+    assert contact_loss(torch.logit(inner) - 0.1, inner).item() > at_target
+    with pytest.raises(ValueError, match="same shape"):
+        contact_loss(logits, targets[:, :1])
+
+
+def test_assembled_moving_is_the_labels_placement():
+    true9 = _labels(3)
+    R, t = (torch.as_tensor(x) for x in (rt_from_pose9(true9)))
+    moving = torch.randn(3, 7, 3, dtype=torch.float64)
+    expected = torch.einsum("bij,bnj->bni", R, moving) + t[:, None]
+    torch.testing.assert_close(assembled_moving(moving, true9), expected, atol=1e-12, rtol=0)

@@ -55,6 +55,10 @@ EQUIVARIANT_HEADS = [
     {"head": "kabsch"}, {"head": "frames"}, {"head": "points"}, {"head": "points", "chiral": True},
     {"head": "points", "global_axes": True}, {"head": "points", "cross_attention": 2},
     {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2},
+    {"head": "points", "contact": True},
+    {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True},
+    {"head": "points", "vector_offsets": True},
+    {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
 ]
 
 
@@ -75,12 +79,13 @@ def test_equivariant_heads_are_equivariant_to_both_clouds(head_config):
     torch.testing.assert_close(placed2, placed @ Q_f.transpose(1, 2) + s, atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("chiral", [False, True])
-def test_only_the_chiral_points_head_tells_mirror_images_apart(chiral):
+@pytest.mark.parametrize("chiral, vector_offsets", [(False, False), (False, True), (True, False)])
+def test_only_the_chiral_points_head_tells_mirror_images_apart(chiral, vector_offsets):
     """Mirroring the fixed cloud (a reflection M, det -1) mirrors the predicted centroid of
     the placed moving part exactly when the descriptors are reflection invariant (VN features
-    alone); the chiral descriptors change sign under M, so the prediction is not mirrored."""
-    model = _perturbed_model(head="points", chiral=chiral)
+    alone; the VN vectors of ``vector_offsets`` are mirrored with the cloud); the chiral
+    descriptors change sign under M, so the prediction is not mirrored."""
+    model = _perturbed_model(head="points", chiral=chiral, vector_offsets=vector_offsets)
     fixed, moving = _clouds()
     M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)) @ torch.from_numpy(
         random_rotations(np.random.default_rng(3), 1)[0])
@@ -135,7 +140,8 @@ def test_cross_attention_reads_the_moving_points():
 @pytest.mark.parametrize(
     "head_config",
     [{"head": "kabsch"}, {"head": "frames"}, {"head": "mlp"}, {"head": "points"},
-     {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2}],
+     {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2},
+     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True}],
     ids=lambda c: "-".join(f"{k}={v}" for k, v in c.items()),
 )
 def test_save_and_load_give_identical_outputs(head_config, tmp_path):
@@ -147,6 +153,34 @@ def test_save_and_load_give_identical_outputs(head_config, tmp_path):
     assert loaded.config == model.config
     with torch.no_grad():
         torch.testing.assert_close(loaded(fixed, moving), model(fixed, moving), atol=0, rtol=0)
+
+
+def test_contact_logits_are_invariant_and_follow_their_points():
+    """Rotating and moving either cloud leaves every point's contact logit unchanged;
+    permuting a cloud's points permutes its logits."""
+    model = _perturbed_model(head="points", global_axes=True, cross_attention=2, contact=True)
+    fixed, moving = _clouds()
+    rng = np.random.default_rng(5)
+    Q_f, Q_m = (torch.from_numpy(random_rotations(rng, 2)) for _ in range(2))
+    s, u = torch.randn(2, 1, 3, dtype=torch.float64), torch.randn(2, 1, 3, dtype=torch.float64)
+    perm = torch.randperm(fixed.shape[1])
+    with torch.no_grad():
+        pose9, logits_f, logits_m = model(fixed, moving, return_contacts=True)
+        _, moved_f, moved_m = model(fixed @ Q_f.transpose(1, 2) + s, moving @ Q_m.transpose(1, 2) + u, return_contacts=True)
+        _, permuted_f, _ = model(fixed[:, perm], moving, return_contacts=True)
+        torch.testing.assert_close(model(fixed, moving), pose9, atol=0, rtol=0)
+    assert logits_f.shape == fixed.shape[:2] and logits_m.shape == moving.shape[:2]
+    torch.testing.assert_close(moved_f, logits_f, atol=1e-6, rtol=0)
+    torch.testing.assert_close(moved_m, logits_m, atol=1e-6, rtol=0)
+    torch.testing.assert_close(permuted_f, logits_f[:, perm], atol=1e-6, rtol=0)
+
+
+def test_contact_needs_the_points_head_and_return_contacts_needs_contact():
+    with pytest.raises(ValueError, match="contact needs head 'points'"):
+        WarmupPoseConfig(encoder=TINY, head="mlp", contact=True)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head="points", vectors=4, hidden=32))
+    with pytest.raises(ValueError, match="return_contacts needs a model built with contact=True"):
+        model(*(c.float() for c in _clouds()), return_contacts=True)
 
 
 def test_bad_checkpoints_are_clear_errors(tmp_path):
@@ -221,7 +255,11 @@ def test_points_head_starts_inside_the_fixed_part():
     assert (placed >= fixed.amin(dim=1) - 1e-9).all() and (placed <= fixed.amax(dim=1) + 1e-9).all()
 
 
-@pytest.mark.parametrize("options", [{}, {"global_axes": True, "cross_attention": 2}], ids=["plain", "global-cross"])
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"global_axes": True, "cross_attention": 2}, {"contact": True, "vector_offsets": True}],
+    ids=["plain", "global-cross", "contact-vector-offsets"],
+)
 def test_points_head_on_the_plain_dgcnn_encoder_trains_and_reloads(options, tmp_path):
     """The "w/o equivariance" ablation behind the points head (scalar per-point features):
     proper rotations, a lower loss after a few steps, identical outputs after reloading."""

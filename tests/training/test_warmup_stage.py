@@ -96,6 +96,20 @@ def test_the_translation_loss_setting_is_the_loss_trained(trained: Path, bench: 
     assert euclidean["loss_r"] == pytest.approx(l1["loss_r"], rel=1e-6)
 
 
+def test_the_contact_loss_joins_the_total(trained: Path, bench: Path, tmp_path: Path):
+    """With ``warmup.contact_loss_weight`` w every step's loss is the pose loss plus w times a
+    positive contact loss, and the saved model has the contact head; without it (the
+    default) the contact loss is 0."""
+    w = 0.5
+    train_warmup(params(**{"warmup.head": "points", "warmup.contact_loss_weight": w}), bench, tmp_path, progress=False)
+    rows = history(tmp_path)["history"]
+    assert all(r["loss_c"] > 0 for r in rows)
+    for r in rows:
+        assert r["loss"] == pytest.approx(r["loss_t"] + r["loss_r"] + w * r["loss_c"], rel=1e-5)
+    assert all(r["loss_c"] == 0 for r in history(trained)["history"])
+    assert WarmupPoseModel.from_pretrained(tmp_path / "model").config.contact
+
+
 def test_a_broken_checkpoint_is_a_clear_error_and_nothing_is_removed(trained: Path, bench: Path, tmp_path: Path):
     out = tmp_path / "w"
     shutil.copytree(trained, out)

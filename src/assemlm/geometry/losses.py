@@ -7,6 +7,10 @@ depend on the frame the clouds come in and whose minimizer over ambiguous labels
 geometric median) is the one of RMSE(T) averaged over samples.
 Torch only (they are trained through); shapes ``(B, 9)`` -> scalars, or per sample with
 ``reduction="none"``.
+
+The optional contact loss (``warmup.contact_loss_weight``) supervises every point instead of
+the one pose: each point's closeness to the other part in the assembled pose,
+``exp(-distance / radius)``, predicted as a logit and scored by binary cross-entropy.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
+from assemlm.geometry.metrics import place_points
 from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import geodesic_angle
 
@@ -81,3 +86,28 @@ def pose_loss(
     t_loss = TRANSLATION_LOSSES[translation](t_pred, t_true, reduction)
     rotation = rotation_geodesic(R_pred, R_true, reduction)
     return PoseLoss(translation_weight * t_loss + rotation_weight * rotation, t_loss, rotation)
+
+
+def contact_targets(points: torch.Tensor, other: torch.Tensor, radius: float) -> torch.Tensor:
+    """Closeness ``exp(-d / radius)`` in ``(0, 1]`` of each point ``(B, N, 3)`` to the nearest
+    point of ``other (B, M, 3)`` (the other part, in the same frame and assembled), ``d`` and
+    ``radius`` in canonical units: ``(B, N)``, 1 where the parts touch."""
+    if radius <= 0:
+        raise ValueError(f"contact radius must be positive, got {radius}")
+    return torch.exp(-torch.cdist(points, other).amin(dim=-1) / radius)
+
+
+def contact_loss(logits: torch.Tensor, targets: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
+    """Binary cross-entropy of per-point logits ``(B, N)`` against soft targets in ``[0, 1]``
+    (:func:`contact_targets`), averaged over the points: ``(B,)`` or its mean."""
+    if logits.shape != targets.shape:
+        raise ValueError(f"contact logits and targets must have the same shape, got {tuple(logits.shape)} and {tuple(targets.shape)}")
+    per_point = torch.nn.functional.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    return _reduce(per_point.mean(dim=-1), reduction)
+
+
+def assembled_moving(moving: torch.Tensor, pose9: torch.Tensor) -> torch.Tensor:
+    """The moving cloud ``(B, M, 3)`` moved by ``pose9 (B, 9)`` into the fixed frame,
+    ``X_m @ R.T + t`` (DESIGN 3)."""
+    R, t = rt_from_pose9(pose9)
+    return place_points(moving, R, t)

@@ -58,7 +58,7 @@ def chamfer_sq(A: torch.Tensor, B: torch.Tensor, max_pairs: int = MAX_PAIRS_PER_
     return torch.cat(parts).reshape(lead)
 
 
-def _place(X: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+def place_points(X: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """``X @ R.T + t`` with batch dims: ``(..., N, 3)``, ``(..., 3, 3)``, ``(..., 3)``."""
     return X @ R.transpose(-1, -2) + t[..., None, :]
 
@@ -69,7 +69,7 @@ def scd(
 ) -> torch.Tensor:
     """SCD: :func:`chamfer_sq` between the moving cloud placed by the prediction,
     ``S_hat = X_m @ R_hat.T + t_hat``, and by the label, ``S = X_m @ R.T + t``. -> ``(...)``."""
-    return chamfer_sq(_place(X_m, R_hat, t_hat), _place(X_m, R, t))
+    return chamfer_sq(place_points(X_m, R_hat, t_hat), place_points(X_m, R, t))
 
 
 @torch_or_numpy
@@ -78,7 +78,7 @@ def scd_rotation(
 ) -> torch.Tensor:
     """SCD(R): like :func:`scd` with the label's translation, ``S_hat_R = X_m @ R_hat.T + t``
     (rotation error only). -> ``(...)``."""
-    return chamfer_sq(_place(X_m, R_hat, t), _place(X_m, R, t))
+    return chamfer_sq(place_points(X_m, R_hat, t), place_points(X_m, R, t))
 
 
 @torch_or_numpy
@@ -92,7 +92,7 @@ def scd_shape(
 ) -> torch.Tensor:
     """SCD-shape (secondary column): :func:`chamfer_sq` of ``X_f`` joined with ``S_hat`` against
     ``X_f`` joined with ``S`` (the whole assembled shape). ``X_f`` ``(..., K, 3)``. -> ``(...)``."""
-    S_hat, S = _place(X_m, R_hat, t_hat), _place(X_m, R, t)
+    S_hat, S = place_points(X_m, R_hat, t_hat), place_points(X_m, R, t)
     lead = torch.broadcast_shapes(X_f.shape[:-2], S.shape[:-2])
     X_f = X_f.expand(*lead, *X_f.shape[-2:])
     S_hat = S_hat.expand(*lead, *S_hat.shape[-2:])

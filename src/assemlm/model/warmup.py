@@ -34,7 +34,12 @@ Heads (``WarmupPoseConfig.head``, ``params.warmup.head``):
   them (SFT does). Options: ``global_axes`` adds each point's coordinates along the cloud's
   mean VN combinations (where the point lies in the whole part, not only around it);
   ``cross_attention`` lets each fixed point attend over the moving cloud's point descriptors
-  before its weights are computed (otherwise the moving part enters only pooled).
+  before its weights are computed (otherwise the moving part enters only pooled);
+  ``contact`` adds a per-point contact logit on both clouds (trained by the stage's contact
+  loss, :func:`assemlm.geometry.losses.contact_loss`), and the fixed points' logits join
+  their descriptors for the translation weights: dense supervision of where the parts touch;
+  ``vector_offsets`` lets each anchor move along the VN vectors of the points it weights
+  (directions such as the surface normal there, which a mean of points cannot give).
 
 With ``kabsch``, ``frames`` and ``points``, rotating or moving either input cloud transforms
 the predicted pose exactly as it transforms the label (VN-DGCNN encoder). The ``points``
@@ -56,7 +61,7 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import nn
 
 from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
@@ -93,12 +98,30 @@ class WarmupPoseConfig(BaseModel):
         description="Points head: heads of an attention by which each fixed point reads the moving "
         "cloud's point descriptors (invariant); 0: off.",
     )
+    contact: bool = Field(
+        default=False,
+        description="Points head: a contact logit per point of each cloud (invariant), returned by "
+        "forward(..., return_contacts=True) for the contact loss; the fixed points' logits also "
+        "feed the translation weights.",
+    )
+    vector_offsets: bool = Field(
+        default=False,
+        description="Points head: each anchor also moves along a learned combination of the d "
+        "vectors U of the fixed points it weights (equivariant; local directions such as a surface "
+        "normal), the coefficients from both clouds' contexts.",
+    )
     relative_position: bool = Field(
         default=False,
         description="The head also sees d = c_m - c_f (the input clouds' centroid offset) and predicts "
         "v = d + a correction. Meaningful when both clouds share a frame (the `local` policy); breaks "
         "the exact equivariance to independent motions of the two clouds.",
     )
+
+    @model_validator(mode="after")
+    def _contact_needs_points_head(self) -> WarmupPoseConfig:
+        if self.contact and self.head != "points":
+            raise ValueError(f"contact needs head 'points', got head {self.head!r}")
+        return self
 
     @classmethod
     def from_params(cls, params: Any, encoder_kind: str | None = None) -> WarmupPoseConfig:
@@ -110,7 +133,8 @@ class WarmupPoseConfig(BaseModel):
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
                    point_descriptors=w.point_descriptors, chiral=w.chiral, global_axes=w.global_axes,
-                   cross_attention=w.cross_attention, relative_position=w.relative_position)
+                   cross_attention=w.cross_attention, contact=w.contact_loss_weight > 0,
+                   vector_offsets=w.vector_offsets, relative_position=w.relative_position)
 
 
 class _GatedVectors(nn.Module):
@@ -161,11 +185,15 @@ class _PointDescriptors(nn.Module):
     over the cloud: the point's coordinates along axes of the whole part. Scalar features
     ``V (B, c, N)`` (DGCNN): a linear map of ``[V, p]`` to ``D - 1`` numbers (with
     ``global_axes``, ``d + d^2`` of them are the cloud's mean of such a map) and ``|p|`` (not
-    invariant). Layer-normed."""
+    invariant). Layer-normed. With ``vectors``, :meth:`vectors` gives each point's ``d``
+    vectors: ``U`` (equivariant) or, from scalar features, a linear map to ``3 d`` numbers."""
 
-    def __init__(self, channels: int, equivariant: bool, d: int, chiral: bool = False, global_axes: bool = False) -> None:
+    def __init__(
+        self, channels: int, equivariant: bool, d: int, chiral: bool = False, global_axes: bool = False,
+        vectors: bool = False,
+    ) -> None:
         super().__init__()
-        self.equivariant, self.chiral, self.global_axes = equivariant, chiral, global_axes
+        self.equivariant, self.chiral, self.global_axes, self.d = equivariant, chiral, global_axes, d
         n_global = d * d + d if global_axes else 0
         self.size = d * d + d + 1 + (d * (d - 1) // 2 if chiral else 0) + n_global
         if equivariant:
@@ -175,6 +203,16 @@ class _PointDescriptors(nn.Module):
             self.global_mix = nn.Linear(channels + 3, n_global) if global_axes else None
         self.norm = nn.LayerNorm(self.size)
         self.register_buffer("pairs", torch.triu_indices(d, d, offset=1), persistent=False)
+        if vectors and not equivariant:
+            self.vector_mix = nn.Linear(channels + 3, 3 * d)
+
+    def vectors(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        """Each point's ``d`` vectors ``(B, N, d, 3)``: its VN combinations ``U`` (they rotate
+        with the cloud) or, from scalar features ``V (B, c, N)``, a linear map of ``[V, p]``."""
+        if self.equivariant:
+            return self.mix(V).permute(0, 3, 1, 2)
+        x = torch.cat([V.transpose(1, 2), p], dim=-1)
+        return self.vector_mix(x).view(*p.shape[:2], self.d, 3)
 
     def forward(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         radius = p.norm(dim=-1, keepdim=True)
@@ -244,16 +282,20 @@ class _PointPoseHead(nn.Module):
 
     def __init__(
         self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, chiral: bool = False,
-        global_axes: bool = False, cross_attention: int = 0,
+        global_axes: bool = False, cross_attention: int = 0, contact: bool = False, vector_offsets: bool = False,
     ) -> None:
         super().__init__()
         self.anchors = anchors
-        self.describe = _PointDescriptors(channels, equivariant, d, chiral, global_axes)
+        self.describe = _PointDescriptors(channels, equivariant, d, chiral, global_axes, vector_offsets)
         D = self.describe.size
         self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
         self.cross = _CrossAttention(D, cross_attention) if cross_attention else None
         D_read = D + cross_attention * _CrossAttention.head_dim
-        self.fixed_logits = _point_mlp(D_read + 2 * hidden, hidden, 2 * anchors)
+        if contact:
+            self.fixed_contact = _point_mlp(D_read + 2 * hidden, hidden, 1)
+            self.moving_contact = _point_mlp(D + 2 * hidden, hidden, 1)
+        self.contact = contact
+        self.fixed_logits = _point_mlp(D_read + int(contact) + 2 * hidden, hidden, 2 * anchors)
         self.anchor_logits = nn.Linear(2 * hidden, anchors)
         self.gain = nn.Linear(2 * hidden, anchors)
         # The second direction starts switched off: anchors start inside the fixed part.
@@ -262,25 +304,54 @@ class _PointPoseHead(nn.Module):
         self.rotation_moving_logits = _point_mlp(D + 2 * hidden, hidden, anchors)
         self.rotation_fixed_logits = _point_mlp(D + 2 * hidden, hidden, anchors)
         self.rotation_weight_logits = nn.Linear(2 * hidden, anchors)
+        self.offset_coefficients = None
+        if vector_offsets:
+            # Zero at the start: the anchors start as without the option.
+            self.offset_coefficients = nn.Linear(2 * hidden, anchors * d)
+            nn.init.zeros_(self.offset_coefficients.weight)
+            nn.init.zeros_(self.offset_coefficients.bias)
 
     @staticmethod
-    def _means(logits: nn.Module, q: torch.Tensor, own: torch.Tensor, other: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-        """Weighted means ``(B, out, 3)`` of the points ``p (B, N, 3)``, with softmax weights
-        over the points from ``logits([q, own context, other context])``."""
+    def _with_context(q: torch.Tensor, own: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+        """Per-point descriptors ``q (B, N, D)`` with both clouds' contexts ``(B, h)`` appended."""
         n = q.shape[1]
-        x = torch.cat([q, own[:, None].expand(-1, n, -1), other[:, None].expand(-1, n, -1)], dim=-1)
-        return (_SOFTMAX_SCALE * logits(x)).softmax(dim=1).transpose(1, 2) @ p
+        return torch.cat([q, own[:, None].expand(-1, n, -1), other[:, None].expand(-1, n, -1)], dim=-1)
 
-    def forward(self, V_f: torch.Tensor, p_f: torch.Tensor, V_m: torch.Tensor, p_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    @classmethod
+    def _weights(cls, logits: nn.Module, q: torch.Tensor, own: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+        """Softmax weights ``(B, out, N)`` over the points from ``logits([q, own context, other context])``."""
+        return (_SOFTMAX_SCALE * logits(cls._with_context(q, own, other))).softmax(dim=1).transpose(1, 2)
+
+    @classmethod
+    def _means(cls, logits: nn.Module, q: torch.Tensor, own: torch.Tensor, other: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        """Weighted means ``(B, out, 3)`` of the points ``p (B, N, 3)`` (weights: :meth:`_weights`)."""
+        return cls._weights(logits, q, own, other) @ p
+
+    def forward(
+        self, V_f: torch.Tensor, p_f: torch.Tensor, V_m: torch.Tensor, p_m: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
+        """``R (B, 3, 3)``, ``v (B, 3)`` and, with ``contact``, the contact logits of the fixed
+        and the moving points ``((B, N), (B, M))`` (else None)."""
         q_f, q_m = self.describe(V_f, p_f), self.describe(V_m, p_m)
         g_f = self.context(torch.cat([q_f.mean(dim=1), q_f.amax(dim=1)], dim=-1))
         g_m = self.context(torch.cat([q_m.mean(dim=1), q_m.amax(dim=1)], dim=-1))
         g = torch.cat([g_f, g_m], dim=-1)
         q_read = q_f if self.cross is None else torch.cat([q_f, self.cross(q_f, q_m)], dim=-1)
-        points, directions = self._means(self.fixed_logits, q_read, g_f, g_m, p_f).split(self.anchors, dim=1)
+        contacts = None
+        if self.contact:
+            contact_f = self.fixed_contact(self._with_context(q_read, g_f, g_m))  # (B, N, 1)
+            contact_m = self.moving_contact(self._with_context(q_m, g_m, g_f))
+            contacts = (contact_f[..., 0], contact_m[..., 0])
+            q_read = torch.cat([q_read, contact_f], dim=-1)
+        weights = self._weights(self.fixed_logits, q_read, g_f, g_m)  # (B, 2K, N)
+        points, directions = (weights @ p_f).split(self.anchors, dim=1)
         anchors = points + self.gain(g)[..., None] * directions  # (B, K, 3)
+        if self.offset_coefficients is not None:
+            B, K = anchors.shape[:2]
+            local = (weights[:, :K] @ self.describe.vectors(V_f, p_f).flatten(2)).view(B, K, -1, 3)
+            anchors = anchors + (self.offset_coefficients(g).view(B, K, -1, 1) * local).sum(dim=2)
         v = (self.anchor_logits(g).softmax(dim=-1)[..., None] * anchors).sum(dim=1)
-        return self._rotation(q_f.detach(), g_f.detach(), p_f, q_m.detach(), g_m.detach(), p_m), v
+        return self._rotation(q_f.detach(), g_f.detach(), p_f, q_m.detach(), g_m.detach(), p_m), v, contacts
 
     def _rotation(
         self, q_f: torch.Tensor, g_f: torch.Tensor, p_f: torch.Tensor, q_m: torch.Tensor, g_m: torch.Tensor, p_m: torch.Tensor
@@ -319,7 +390,7 @@ class WarmupPoseModel(nn.Module):
             enc = config.encoder
             self.point_head = _PointPoseHead(
                 enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors,
-                config.chiral, config.global_axes, config.cross_attention,
+                config.chiral, config.global_axes, config.cross_attention, config.contact, config.vector_offsets,
             )
         else:
             k = config.vectors if config.head == "kabsch" else 2
@@ -328,13 +399,20 @@ class WarmupPoseModel(nn.Module):
             self.fixed_vectors = _GatedVectors(4 * f, f, k, h)
             self.offset = _GatedVectors(4 * f, 2 * f, 1, h)
 
-    def forward(self, fixed: torch.Tensor, moving: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, fixed: torch.Tensor, moving: torch.Tensor, return_contacts: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``pose9 (B, 9)``; with ``return_contacts`` (a ``contact`` head) also the contact
+        logits of the fixed and the moving points, ``(B, N)`` and ``(B, M)``."""
+        if return_contacts and not self.config.contact:
+            raise ValueError("return_contacts needs a model built with contact=True (warmup.contact_loss_weight > 0)")
         c_f, c_m = fixed.mean(dim=1), moving.mean(dim=1)
         d = c_m - c_f if self.config.relative_position else torch.zeros_like(c_f)
         if self.config.head == "points":
             _, _, V_f, _, _, V_m = encode_pair_points(self.encoder, fixed, moving)
-            R, v = self.point_head(V_f, centre(fixed), V_m, centre(moving))
-            return self._pose(R, d + v, c_f, c_m)
+            R, v, contacts = self.point_head(V_f, centre(fixed), V_m, centre(moving))
+            pose9 = self._pose(R, d + v, c_f, c_m)
+            return (pose9, *contacts) if return_contacts else pose9
         F_f, G_f, F_m, G_m = encode_pair(self.encoder, fixed, moving)
         C = correlation(G_f, F_m)
         if self.config.head == "mlp":

@@ -34,11 +34,11 @@ from torch.utils.data import DataLoader, Dataset
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import required_split_shards
 from assemlm.bench.shards import read_pose_arrays
-from assemlm.config import Params, params_hash
+from assemlm.config import Params, WarmupConfig, params_hash
 from assemlm.eval.methods import StepBatch
 from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry import metrics as gm
-from assemlm.geometry.losses import pose_loss
+from assemlm.geometry.losses import assembled_moving, contact_loss, contact_targets, pose_loss
 from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
@@ -125,6 +125,37 @@ class PoseDataset(Dataset):
 
 
 # ----------------------------------------------------------------------------- loop helpers
+@dataclass(frozen=True)
+class WarmupLoss:
+    """One batch's loss: ``total`` = the pose loss's total + ``contact_loss_weight * contact``
+    (scalars; ``contact`` is 0 without the contact loss)."""
+
+    total: torch.Tensor
+    translation: torch.Tensor
+    rotation: torch.Tensor
+    contact: torch.Tensor
+
+
+def training_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], cfg: WarmupConfig) -> WarmupLoss:
+    """The warm-up loss of ``model`` on one batch of :class:`PoseDataset` items: the pose loss
+    (``warmup.translation_loss``, weights) and, with ``warmup.contact_loss_weight``, the
+    contact loss of both clouds' points against their closeness to the other part in the
+    labelled assembled pose (fixed frame)."""
+    fixed, moving, label9 = batch["fixed"], batch["moving"], batch["pose9"]
+    if cfg.contact_loss_weight == 0:
+        pose = pose_loss(model(fixed, moving), label9, cfg.translation_loss_weight, cfg.rotation_loss_weight,
+                         translation=cfg.translation_loss)
+        return WarmupLoss(pose.total, pose.translation, pose.rotation, torch.zeros_like(pose.total))
+    pred9, logits_f, logits_m = model(fixed, moving, return_contacts=True)
+    pose = pose_loss(pred9, label9, cfg.translation_loss_weight, cfg.rotation_loss_weight, translation=cfg.translation_loss)
+    with torch.no_grad():
+        placed = assembled_moving(moving, label9)
+        target_f = contact_targets(fixed, placed, cfg.contact_radius)
+        target_m = contact_targets(placed, fixed, cfg.contact_radius)
+    contact = (contact_loss(logits_f, target_f) + contact_loss(logits_m, target_m)) / 2
+    return WarmupLoss(pose.total + cfg.contact_loss_weight * contact, pose.translation, pose.rotation, contact)
+
+
 def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float) -> dict[str, float]:
     """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share)."""
     R_hat, t_hat = model.predict(batch.fixed_cloud, batch.moving_cloud)
@@ -225,8 +256,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
         train_set.set_epoch(epoch)
         batches = accelerator.skip_first_batches(loader, state.batch_in_epoch) if state.batch_in_epoch else loader
         for batch in batches:
-            loss = pose_loss(model(batch["fixed"], batch["moving"]), batch["pose9"],
-                             cfg.translation_loss_weight, cfg.rotation_loss_weight, translation=cfg.translation_loss)
+            loss = training_loss(model, batch, cfg)
             accelerator.backward(loss.total)
             if cfg.grad_clip is not None:
                 accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -235,9 +265,9 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
             optimizer.zero_grad(set_to_none=True)
             state.step += 1
             state.batch_in_epoch += 1
-            parts = accelerator.reduce(torch.stack([loss.total, loss.translation, loss.rotation]).detach(), "mean")
+            parts = accelerator.reduce(torch.stack([loss.total, loss.translation, loss.rotation, loss.contact]).detach(), "mean")
             row = {"step": state.step, "loss": float(parts[0]), "loss_t": float(parts[1]),
-                   "loss_r": float(parts[2]), "lr": float(scheduler.get_last_lr()[0])}
+                   "loss_r": float(parts[2]), "loss_c": float(parts[3]), "lr": float(scheduler.get_last_lr()[0])}
             state.history.append(row)
             if accelerator.is_main_process and state.step % cfg.log_every == 0:
                 log_metrics({f"train/{k}": v for k, v in row.items() if k != "step"}, state.step)
