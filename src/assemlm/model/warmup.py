@@ -185,8 +185,9 @@ class _PointDescriptors(nn.Module):
     over the cloud: the point's coordinates along axes of the whole part. Scalar features
     ``V (B, c, N)`` (DGCNN): a linear map of ``[V, p]`` to ``D - 1`` numbers (with
     ``global_axes``, ``d + d^2`` of them are the cloud's mean of such a map) and ``|p|`` (not
-    invariant). Layer-normed. With ``vectors``, :meth:`vectors` gives each point's ``d``
-    vectors: ``U`` (equivariant) or, from scalar features, a linear map to ``3 d`` numbers."""
+    invariant). Layer-normed. :meth:`with_vectors` also gives each point's ``d`` vectors:
+    ``U`` (equivariant) or, from scalar features with ``vectors``, a linear map to ``3 d``
+    numbers."""
 
     def __init__(
         self, channels: int, equivariant: bool, d: int, chiral: bool = False, global_axes: bool = False,
@@ -203,25 +204,23 @@ class _PointDescriptors(nn.Module):
             self.global_mix = nn.Linear(channels + 3, n_global) if global_axes else None
         self.norm = nn.LayerNorm(self.size)
         self.register_buffer("pairs", torch.triu_indices(d, d, offset=1), persistent=False)
-        if vectors and not equivariant:
-            self.vector_mix = nn.Linear(channels + 3, 3 * d)
-
-    def vectors(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-        """Each point's ``d`` vectors ``(B, N, d, 3)``: its VN combinations ``U`` (they rotate
-        with the cloud) or, from scalar features ``V (B, c, N)``, a linear map of ``[V, p]``."""
-        if self.equivariant:
-            return self.mix(V).permute(0, 3, 1, 2)
-        x = torch.cat([V.transpose(1, 2), p], dim=-1)
-        return self.vector_mix(x).view(*p.shape[:2], self.d, 3)
+        self.vector_mix = nn.Linear(channels + 3, 3 * d) if vectors and not equivariant else None
 
     def forward(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        return self.with_vectors(V, p)[0]
+
+    def with_vectors(self, V: torch.Tensor, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The descriptors ``(B, N, D)`` and each point's ``d`` vectors ``(B, N, d, 3)``: its
+        VN combinations ``U`` (they rotate with the cloud) or, from scalar features
+        ``V (B, c, N)`` built with ``vectors``, a linear map of ``[V, p]`` (else None)."""
         radius = p.norm(dim=-1, keepdim=True)
         if not self.equivariant:
             x = torch.cat([V.transpose(1, 2), p], dim=-1)
             parts = [self.mix(x), radius]
             if self.global_axes:
                 parts.append(self.global_mix(x).mean(dim=1, keepdim=True).expand(-1, p.shape[1], -1))
-            return self.norm(torch.cat(parts, dim=-1))
+            vectors = None if self.vector_mix is None else self.vector_mix(x).view(*p.shape[:2], self.d, 3)
+            return self.norm(torch.cat(parts, dim=-1)), vectors
         U = self.mix(V)  # (B, d, 3, N)
         gram = torch.einsum("bixn,bjxn->bnij", U, U)
         along = torch.einsum("bixn,bnx->bni", U, p)
@@ -236,7 +235,7 @@ class _PointDescriptors(nn.Module):
             parts.append(torch.einsum("bix,bnx->bni", axes, p))
             axes_gram = torch.einsum("bix,bjx->bij", axes, axes).flatten(1)
             parts.append(axes_gram[:, None].expand(-1, p.shape[1], -1))
-        return self.norm(torch.cat(parts, dim=-1))
+        return self.norm(torch.cat(parts, dim=-1)), U.permute(0, 3, 1, 2)
 
 
 class _CrossAttention(nn.Module):
@@ -332,7 +331,7 @@ class _PointPoseHead(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
         """``R (B, 3, 3)``, ``v (B, 3)`` and, with ``contact``, the contact logits of the fixed
         and the moving points ``((B, N), (B, M))`` (else None)."""
-        q_f, q_m = self.describe(V_f, p_f), self.describe(V_m, p_m)
+        (q_f, vectors_f), q_m = self.describe.with_vectors(V_f, p_f), self.describe(V_m, p_m)
         g_f = self.context(torch.cat([q_f.mean(dim=1), q_f.amax(dim=1)], dim=-1))
         g_m = self.context(torch.cat([q_m.mean(dim=1), q_m.amax(dim=1)], dim=-1))
         g = torch.cat([g_f, g_m], dim=-1)
@@ -348,7 +347,7 @@ class _PointPoseHead(nn.Module):
         anchors = points + self.gain(g)[..., None] * directions  # (B, K, 3)
         if self.offset_coefficients is not None:
             B, K = anchors.shape[:2]
-            local = (weights[:, :K] @ self.describe.vectors(V_f, p_f).flatten(2)).view(B, K, -1, 3)
+            local = (weights[:, :K] @ vectors_f.flatten(2)).view(B, K, -1, 3)
             anchors = anchors + (self.offset_coefficients(g).view(B, K, -1, 1) * local).sum(dim=2)
         v = (self.anchor_logits(g).softmax(dim=-1)[..., None] * anchors).sum(dim=1)
         return self._rotation(q_f.detach(), g_f.detach(), p_f, q_m.detach(), g_m.detach(), p_m), v, contacts

@@ -142,12 +142,13 @@ def training_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], cfg: W
     contact loss of both clouds' points against their closeness to the other part in the
     labelled assembled pose (fixed frame)."""
     fixed, moving, label9 = batch["fixed"], batch["moving"], batch["pose9"]
-    if cfg.contact_loss_weight == 0:
-        pose = pose_loss(model(fixed, moving), label9, cfg.translation_loss_weight, cfg.rotation_loss_weight,
-                         translation=cfg.translation_loss)
-        return WarmupLoss(pose.total, pose.translation, pose.rotation, torch.zeros_like(pose.total))
-    pred9, logits_f, logits_m = model(fixed, moving, return_contacts=True)
+    with_contact = cfg.contact_loss_weight > 0
+    out = model(fixed, moving, return_contacts=with_contact)
+    pred9 = out[0] if with_contact else out
     pose = pose_loss(pred9, label9, cfg.translation_loss_weight, cfg.rotation_loss_weight, translation=cfg.translation_loss)
+    if not with_contact:
+        return WarmupLoss(pose.total, pose.translation, pose.rotation, torch.zeros_like(pose.total))
+    _, logits_f, logits_m = out
     with torch.no_grad():
         placed = assembled_moving(moving, label9)
         target_f = contact_targets(fixed, placed, cfg.contact_radius)
