@@ -85,6 +85,7 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   contact_loss_weight: 0.0  # points head: per-point contact loss (dense supervision); 0: off
   contact_radius: 0.05      # length scale of the contact targets exp(-d / radius)
   augment: so3              # so3 | yaw | none: random rotation of the input clouds per sample
+  stretch: 0.0              # largest log-scale of a per-sample anisotropic stretch of the assembly (0: off)
   val_fraction: 0.1         # train objects held out for validation
   val_every: 100            # optimizer steps
   checkpoint_every: 100

@@ -272,6 +272,12 @@ class WarmupConfig(_Section):
         description="Per-sample rotation of the input clouds (label updated exactly): so3: each "
         "cloud its own uniform rotation; yaw: one rotation about z for both (keeps up; `local`).",
     )
+    stretch: float = Field(
+        default=0.0, ge=0, le=1,
+        description="Per-sample anisotropic stretch of the whole assembly before the rotation (both "
+        "clouds, label exact): scale factors exp(u), u uniform in [-stretch, stretch], along random "
+        "orthogonal axes; new shapes for an equivariant model, which rotations alone do not give. 0: off.",
+    )
     val_fraction: float = Field(
         default=0.1, ge=0, lt=1, description="Share of train objects (stable id hash) held out for validation."
     )

@@ -96,6 +96,15 @@ def test_the_translation_loss_setting_is_the_loss_trained(trained: Path, bench: 
     assert euclidean["loss_r"] == pytest.approx(l1["loss_r"], rel=1e-6)
 
 
+def test_the_stretch_setting_reaches_the_training_items(trained: Path, bench: Path, tmp_path: Path):
+    """Same seed, weights and batches: a stretched run's first loss differs from the plain
+    run's (the items are deformed), and it is still finite."""
+    train_warmup(params(**{"warmup.stretch": 0.3}), bench, tmp_path, progress=False)
+    plain, stretched = history(trained)["history"][0], history(tmp_path)["history"][0]
+    assert np.isfinite(stretched["loss"])
+    assert abs(stretched["loss_t"] - plain["loss_t"]) > 1e-6 * plain["loss_t"]
+
+
 def test_the_contact_loss_joins_the_total(trained: Path, bench: Path, tmp_path: Path):
     """With ``warmup.contact_loss_weight`` w every step's loss is the pose loss plus w times a
     positive contact loss, and the saved model has the contact head; without it (the

@@ -39,7 +39,7 @@ from assemlm.eval.methods import StepBatch
 from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.losses import assembled_moving, contact_loss, contact_targets, pose_loss
-from assemlm.geometry.perturb import rotate_inputs
+from assemlm.geometry.perturb import random_stretch, rotate_inputs, stretch_inputs
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 from assemlm.model.encoders import save_encoder
@@ -102,10 +102,11 @@ def augmentation_rotations(augment: str, rng: np.random.Generator) -> tuple[np.n
 class PoseDataset(Dataset):
     """Training items ``{"fixed", "moving", "pose9"}`` (float32) with the augmentation of
     ``(seed, epoch, index)``: the same item in the same epoch is the same tensor on every
-    run, resumed or not."""
+    run, resumed or not. With ``stretch > 0`` each item's assembly is first deformed by
+    :func:`random_stretch` (``stretch``: the largest log-scale factor), then rotated."""
 
-    def __init__(self, pairs: PosePairs, augment: str, seed: int) -> None:
-        self.pairs, self.augment, self.seed, self.epoch = pairs, augment, seed, 0
+    def __init__(self, pairs: PosePairs, augment: str, seed: int, stretch: float = 0.0) -> None:
+        self.pairs, self.augment, self.seed, self.stretch, self.epoch = pairs, augment, seed, stretch, 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -115,8 +116,12 @@ class PoseDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         p = self.pairs
-        A, B = augmentation_rotations(self.augment, np.random.default_rng([self.seed, self.epoch, i]))
-        X_f, X_m, R, t = rotate_inputs(p.fixed[i], p.moving[i], p.R[i], p.t[i], A, B)
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        A, B = augmentation_rotations(self.augment, rng)
+        X_f, X_m, R, t = p.fixed[i], p.moving[i], p.R[i], p.t[i]
+        if self.stretch > 0:
+            X_f, X_m, R, t = stretch_inputs(X_f, X_m, R, t, random_stretch(rng, self.stretch))
+        X_f, X_m, R, t = rotate_inputs(X_f, X_m, R, t, A, B)
         return {
             "fixed": torch.from_numpy(X_f.astype(np.float32)),
             "moving": torch.from_numpy(X_m.astype(np.float32)),
@@ -210,7 +215,7 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     model_config = WarmupPoseConfig.from_params(params, encoder_kind)
     pairs = PosePairs.read(bench_dir, "train")
     train_index, val_index = split_train_val(pairs.object_ids, cfg.val_fraction, params.seed)
-    train_set = PoseDataset(pairs.subset(train_index), cfg.augment, params.seed)
+    train_set = PoseDataset(pairs.subset(train_index), cfg.augment, params.seed, cfg.stretch)
     val = pairs.subset(val_index).step_batch()
     per_step = cfg.batch_size * accelerator.num_processes
     if len(train_set) < per_step:
