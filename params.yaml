@@ -70,6 +70,7 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   chiral: false             # points head: also mirror-sensitive (triple-product) descriptors
   global_axes: false        # points head: also each point's coordinates along its cloud's mean VN axes
   cross_attention: 0        # points head: attention heads by which fixed points read the moving cloud
+  self_attention: 0         # points head: attention heads by which fixed points read all fixed points
   vector_offsets: false     # points head: anchors also move along the VN vectors where they sit
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   init_from: null           # a warm-up model dir whose weights start the run (longer training)

@@ -225,6 +225,11 @@ class WarmupConfig(_Section):
         description="Points head: attention heads by which each fixed point reads the moving cloud's "
         "point descriptors (0: off; the moving part then enters only through pooled descriptors).",
     )
+    self_attention: int = Field(
+        default=0, ge=0, le=64,
+        description="Points head: attention heads by which each fixed point reads all the fixed points "
+        "(after the cross-attention): where the other parts already sit. 0: off.",
+    )
     vector_offsets: bool = Field(
         default=False,
         description="Points head: each anchor may also move along the encoder's vectors at the "

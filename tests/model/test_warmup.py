@@ -59,6 +59,8 @@ EQUIVARIANT_HEADS = [
     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True},
     {"head": "points", "vector_offsets": True},
     {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
+    {"head": "points", "self_attention": 2},
+    {"head": "points", "global_axes": True, "cross_attention": 2, "self_attention": 2, "contact": True, "vector_offsets": True},
 ]
 
 
@@ -122,6 +124,19 @@ def test_global_axes_are_each_points_coordinates_along_the_clouds_mean_combinati
     assert isinstance(describe.mix, VNLinear)
 
 
+def test_self_attention_reads_the_fixed_points_into_the_prediction():
+    """The fixed points' self-attention (points head) is part of the prediction and of the
+    contact logits: changing its value weights changes both."""
+    model = _perturbed_model(head="points", contact=True, self_attention=2)
+    fixed, moving = _clouds()
+    with torch.no_grad():
+        pose9, logits_f, _ = model(fixed, moving, return_contacts=True)
+        model.point_head.own.value.weight.mul_(2.0)
+        pose9_2, logits_f2, _ = model(fixed, moving, return_contacts=True)
+    assert (pose9_2 - pose9).abs().max() > 1e-6 and (logits_f2 - logits_f).abs().max() > 1e-6
+    assert _perturbed_model(head="points").point_head.own is None
+
+
 def test_cross_attention_reads_the_moving_points():
     """With one moving point every fixed point reads exactly its value; the read-out does
     not depend on the order of the moving points."""
@@ -141,7 +156,8 @@ def test_cross_attention_reads_the_moving_points():
     "head_config",
     [{"head": "kabsch"}, {"head": "frames"}, {"head": "mlp"}, {"head": "points"},
      {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2},
-     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True}],
+     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
+     {"head": "points", "global_axes": True, "cross_attention": 2, "self_attention": 2, "contact": True}],
     ids=lambda c: "-".join(f"{k}={v}" for k, v in c.items()),
 )
 def test_save_and_load_give_identical_outputs(head_config, tmp_path):
@@ -155,10 +171,12 @@ def test_save_and_load_give_identical_outputs(head_config, tmp_path):
         torch.testing.assert_close(loaded(fixed, moving), model(fixed, moving), atol=0, rtol=0)
 
 
-def test_contact_logits_are_invariant_and_follow_their_points():
+@pytest.mark.parametrize("self_attention", [0, 2])
+def test_contact_logits_are_invariant_and_follow_their_points(self_attention):
     """Rotating and moving either cloud leaves every point's contact logit unchanged;
     permuting a cloud's points permutes its logits."""
-    model = _perturbed_model(head="points", global_axes=True, cross_attention=2, contact=True)
+    model = _perturbed_model(head="points", global_axes=True, cross_attention=2, contact=True,
+                             self_attention=self_attention)
     fixed, moving = _clouds()
     rng = np.random.default_rng(5)
     Q_f, Q_m = (torch.from_numpy(random_rotations(rng, 2)) for _ in range(2))

@@ -35,6 +35,8 @@ Heads (``WarmupPoseConfig.head``, ``params.warmup.head``):
   mean VN combinations (where the point lies in the whole part, not only around it);
   ``cross_attention`` lets each fixed point attend over the moving cloud's point descriptors
   before its weights are computed (otherwise the moving part enters only pooled);
+  ``self_attention`` then lets each fixed point attend over all the fixed points' descriptors
+  (so a point can tell, e.g., whether another part already sits near it);
   ``contact`` adds a per-point contact logit on both clouds (trained by the stage's contact
   loss, :func:`assemlm.geometry.losses.contact_loss`), and the fixed points' logits join
   their descriptors for the translation weights: dense supervision of where the parts touch;
@@ -98,6 +100,11 @@ class WarmupPoseConfig(BaseModel):
         description="Points head: heads of an attention by which each fixed point reads the moving "
         "cloud's point descriptors (invariant); 0: off.",
     )
+    self_attention: int = Field(
+        default=0, ge=0, le=64,
+        description="Points head: heads of an attention by which each fixed point reads all the fixed "
+        "points' descriptors (after the cross-attention; invariant); 0: off.",
+    )
     contact: bool = Field(
         default=False,
         description="Points head: a contact logit per point of each cloud (invariant), returned by "
@@ -133,7 +140,8 @@ class WarmupPoseConfig(BaseModel):
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
                    point_descriptors=w.point_descriptors, chiral=w.chiral, global_axes=w.global_axes,
-                   cross_attention=w.cross_attention, contact=w.contact_loss_weight > 0,
+                   cross_attention=w.cross_attention, self_attention=w.self_attention,
+                   contact=w.contact_loss_weight > 0,
                    vector_offsets=w.vector_offsets, relative_position=w.relative_position)
 
 
@@ -239,9 +247,10 @@ class _PointDescriptors(nn.Module):
 
 
 class _CrossAttention(nn.Module):
-    """Each fixed point reads the moving cloud: multi-head attention from fixed-point
-    descriptors ``q_f (B, N, D)`` over moving-point descriptors ``q_m (B, M, D)``; returns
-    ``(B, N, heads * 16)``. Invariant inputs give invariant outputs."""
+    """Each fixed point reads a set of points: multi-head attention from fixed-point
+    descriptors ``q_f (B, N, D)`` over point descriptors ``q_m (B, M, D)`` (the moving cloud's,
+    or the fixed cloud's own for self-attention); returns ``(B, N, heads * 16)``. Invariant
+    inputs give invariant outputs."""
 
     head_dim = 16
 
@@ -282,6 +291,7 @@ class _PointPoseHead(nn.Module):
     def __init__(
         self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, chiral: bool = False,
         global_axes: bool = False, cross_attention: int = 0, contact: bool = False, vector_offsets: bool = False,
+        self_attention: int = 0,
     ) -> None:
         super().__init__()
         self.anchors = anchors
@@ -290,6 +300,8 @@ class _PointPoseHead(nn.Module):
         self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
         self.cross = _CrossAttention(D, cross_attention) if cross_attention else None
         D_read = D + cross_attention * _CrossAttention.head_dim
+        self.own = _CrossAttention(D_read, self_attention) if self_attention else None
+        D_read += self_attention * _CrossAttention.head_dim
         if contact:
             self.fixed_contact = _point_mlp(D_read + 2 * hidden, hidden, 1)
             self.moving_contact = _point_mlp(D + 2 * hidden, hidden, 1)
@@ -336,6 +348,8 @@ class _PointPoseHead(nn.Module):
         g_m = self.context(torch.cat([q_m.mean(dim=1), q_m.amax(dim=1)], dim=-1))
         g = torch.cat([g_f, g_m], dim=-1)
         q_read = q_f if self.cross is None else torch.cat([q_f, self.cross(q_f, q_m)], dim=-1)
+        if self.own is not None:
+            q_read = torch.cat([q_read, self.own(q_read, q_read)], dim=-1)
         contacts = None
         if self.contact:
             contact_f = self.fixed_contact(self._with_context(q_read, g_f, g_m))  # (B, N, 1)
@@ -390,6 +404,7 @@ class WarmupPoseModel(nn.Module):
             self.point_head = _PointPoseHead(
                 enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors,
                 config.chiral, config.global_axes, config.cross_attention, config.contact, config.vector_offsets,
+                config.self_attention,
             )
         else:
             k = config.vectors if config.head == "kabsch" else 2
