@@ -18,7 +18,7 @@ def pairs(seed: int = 0, steps: int = 3) -> PosePairs:
     fixed[:ASSEMBLED]``."""
     rng = np.random.default_rng(seed)
     fixed = rng.normal(size=(steps, 30, 3))
-    R = np.stack([random_rotations(rng) for _ in range(steps)])
+    R = random_rotations(rng, steps)
     t = rng.normal(size=(steps, 3))
     moving = np.einsum("bnx,bxy->bny", fixed[:, :ASSEMBLED] - t[:, None], R)
     return PosePairs(np.array([f"o{i}" for i in range(steps)]), fixed.astype(np.float32),
