@@ -156,12 +156,16 @@ def stage_env(root: Path) -> dict[str, str]:
 
 def test_kill_and_resume_continue_the_same_loss_curve(bench: Path, tmp_path: Path):
     """A real SIGKILL of the stage after its second checkpoint; the rerun resumes from the
-    newest checkpoint and ends with the loss curve of an uninterrupted run."""
+    newest checkpoint and ends with the loss curve of an uninterrupted run of the same command
+    (same environment and thread count: float32 sums split over other thread counts round
+    differently, and such differences grow over the steps)."""
     long = {"warmup.epochs": 12, "warmup.checkpoint_every": 4, "warmup.keep_checkpoints": 5}
-    whole = tmp_path / "whole"
-    train_warmup(params(**long), bench, whole, progress=False)
-    ws = stage_workspace(tmp_path / "ws", bench, **long)
     cmd = [sys.executable, "-m", "assemlm.cli", "warmup"]
+    whole_ws = stage_workspace(tmp_path / "whole", bench, **long)
+    uninterrupted = subprocess.run(cmd, cwd=whole_ws, env=stage_env(whole_ws), capture_output=True, text=True)
+    assert uninterrupted.returncode == 0, uninterrupted.stdout + uninterrupted.stderr
+    whole = whole_ws / OUT_DIR
+    ws = stage_workspace(tmp_path / "ws", bench, **long)
     proc = subprocess.Popen(cmd, cwd=ws, env=stage_env(ws), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     checkpoints = ws / OUT_DIR / "checkpoints"
