@@ -171,6 +171,21 @@ def test_save_and_load_give_identical_outputs(head_config, tmp_path):
         torch.testing.assert_close(loaded(fixed, moving), model(fixed, moving), atol=0, rtol=0)
 
 
+def test_float16_weights_load_back_as_the_rounded_float32_ones(tmp_path):
+    torch.manual_seed(0)
+    model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, hidden=32, head="points", contact=True))
+    model.save_pretrained(tmp_path / "fp32")
+    model.save_pretrained(tmp_path / "fp16", weights_dtype=torch.float16)
+    size = {name: (tmp_path / name / "model.safetensors").stat().st_size for name in ("fp32", "fp16")}
+    assert size["fp16"] < 0.6 * size["fp32"]
+    loaded = WarmupPoseModel.from_pretrained(tmp_path / "fp16")
+    for (name, stored), original in zip(loaded.state_dict().items(), model.state_dict().values()):
+        assert stored.dtype == original.dtype, name
+        expected = original.half().to(original.dtype) if original.is_floating_point() else original
+        torch.testing.assert_close(stored, expected, atol=0, rtol=0, msg=name)
+    assert any(not (a == b).all() for a, b in zip(loaded.parameters(), model.parameters()))
+
+
 @pytest.mark.parametrize("self_attention", [0, 2])
 def test_contact_logits_are_invariant_and_follow_their_points(self_attention):
     """Rotating and moving either cloud leaves every point's contact logit unchanged;

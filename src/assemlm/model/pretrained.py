@@ -20,18 +20,26 @@ WEIGHTS_FILE = "model.safetensors"
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
 
 
-def save_pretrained(module: nn.Module, config: BaseModel, directory: str | Path) -> Path:
+def save_pretrained(module: nn.Module, config: BaseModel, directory: str | Path,
+                    weights_dtype: torch.dtype | None = None) -> Path:
     """Write ``config.json`` and ``model.safetensors`` into ``directory`` (created). The
-    weights are written to a temporary name first, so a kill never leaves a torn file."""
+    weights are written to a temporary name first, so a kill never leaves a torn file.
+    ``weights_dtype`` (e.g. ``torch.float16``: half the file of float32) stores the floating
+    tensors in that dtype; :func:`load_weights` casts them back to the module's dtype."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     tmp = directory / f".{WEIGHTS_FILE}.tmp"
-    save_file({k: v.detach().contiguous().cpu() for k, v in module.state_dict().items()}, str(tmp))
+    save_file({k: _stored(v, weights_dtype) for k, v in module.state_dict().items()}, str(tmp))
     tmp.replace(directory / WEIGHTS_FILE)
     tmp = directory / f".{CONFIG_FILE}.tmp"
     tmp.write_text(json.dumps(config.model_dump(mode="json"), indent=2) + "\n")
     tmp.replace(directory / CONFIG_FILE)
     return directory
+
+
+def _stored(tensor: torch.Tensor, weights_dtype: torch.dtype | None) -> torch.Tensor:
+    tensor = tensor.detach().contiguous().cpu()
+    return tensor.to(weights_dtype) if weights_dtype is not None and tensor.is_floating_point() else tensor
 
 
 def load_config(config_class: type[ConfigT], directory: str | Path, what: str) -> ConfigT:
@@ -49,8 +57,9 @@ def load_config(config_class: type[ConfigT], directory: str | Path, what: str) -
 
 
 def load_weights(module: nn.Module, directory: str | Path, map_location: str | torch.device = "cpu") -> nn.Module:
-    """Load ``model.safetensors`` of ``directory`` into ``module`` (strict); a truncated,
-    corrupt or mismatched file is a ``ValueError`` naming it."""
+    """Load ``model.safetensors`` of ``directory`` into ``module`` (strict; tensors stored in
+    another floating dtype are cast to the module's); a truncated, corrupt or mismatched
+    file is a ``ValueError`` naming it."""
     path = Path(directory) / WEIGHTS_FILE
     try:
         module.load_state_dict(load_file(str(path), device=str(map_location)))

@@ -462,9 +462,10 @@ class WarmupPoseModel(nn.Module):
         R, t = rt_from_pose9(torch.cat(poses) if poses else torch.zeros(0, 9, dtype=torch.float64))
         return R.numpy(), t.numpy()
 
-    def save_pretrained(self, directory: str | Path) -> Path:
-        """Write ``config.json`` and ``model.safetensors`` into ``directory`` (created)."""
-        return save_pretrained(self, self.config, directory)
+    def save_pretrained(self, directory: str | Path, weights_dtype: torch.dtype | None = None) -> Path:
+        """Write ``config.json`` and ``model.safetensors`` into ``directory`` (created);
+        ``weights_dtype`` stores the floating weights in that dtype (a smaller release)."""
+        return save_pretrained(self, self.config, directory, weights_dtype)
 
     @classmethod
     def from_pretrained(cls, directory: str | Path, map_location: str | torch.device = "cpu") -> WarmupPoseModel:
