@@ -174,6 +174,31 @@ stages:
     plots:
     - reports/plots:
         cache: false
+  verify:
+    desc: 'Physical verification (DESIGN 12): every evaluated pose checked in pybullet; physics SR beside
+      geometric SR.'
+    cmd: assemlm verify
+    params:
+    - sim
+    deps:
+    - reports/eval
+    - data/bench
+    - data/assets
+    - src/assemlm/sim
+    - src/assemlm/geometry
+    - src/assemlm/bench/shards.py
+    - src/assemlm/assets/store.py
+    outs:
+    - reports/verify:
+        persist: true
+    - data/sim:
+        persist: true
+    metrics:
+    - metrics/verify.json:
+        cache: false
+    plots:
+    - reports/verify_plots:
+        cache: false
 plots:
 - reports/plots/rmse_t:
     x: rmse_t
@@ -185,3 +210,13 @@ plots:
     y: category
     template: bar_horizontal
     title: SCD per category
+- reports/verify_plots/sr:
+    x: sr
+    y: category
+    template: bar_horizontal
+    title: Geometric SR per category (verify)
+- reports/verify_plots/physics_sr:
+    x: physics_sr
+    y: category
+    template: bar_horizontal
+    title: Physics SR per category (verify)

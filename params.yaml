@@ -128,10 +128,45 @@ eval:                       # `assemlm evaluate`
   success_threshold: 0.02   # SR counts SCD below this
   rotated_test: true        # also `test_so3`: test inputs rotated uniformly (equivariance check)
 
-sim:                        # pybullet verification and real-task twin (not built yet)
+sim:                        # `assemlm verify` (DESIGN 12) and the real-task twin
   trials: 30
   clearance_m: 0.001
   tasks: [insert_plug, store_cans, insert_flower, build_blocks]
+  splits: [test, zeroshot]  # evaluated splits whose predictions are checked (test_so3 too if listed)
+  methods: null             # null: every evaluated method (the label and identity are always added)
+  unitless_scale_m: 1.0     # object size (m) for sources without a unit (IKEA-Manual)
+  density_kg_m3: 700.0      # moving part's mass from its hulls' volume
+  friction: 0.8
+  time_step_s: 0.004166666666666667  # 1/240 s
+  solver_iterations: 50
+  collision_margin_m: 0.0001
+  contact_slop_m: 0.0005    # overlap the solver leaves unresolved (zero-clearance parts slide past each other)
+  static_shapes: convex     # convex: assembled parts above exact_static_faces triangles as convex pieces | mesh
+  exact_static_faces: 5000  # assembled parts up to this many triangles keep their exact surface
+  # tolerances: a share of the object's size (scale_m) with a floor in metres
+  penetration_share: 0.01   # largest overlap with the ground or an assembled part
+  penetration_floor_m: 0.001
+  contact_share: 0.01       # largest gap to the assembled parts (the part must touch them)
+  contact_floor_m: 0.001
+  settle_time_s: 0.15       # released with gravity along minus the approach direction
+  drift_share: 0.02         # centre of mass drift while settling
+  drift_floor_m: 0.002
+  max_tilt_deg: 5.0
+  approach_share: 0.1       # approach offset of the insertion test
+  insertion_time_s: 0.15    # dragged from the offset to the pose (frictionless), then held
+  hold_time_s: 0.05
+  insertion_force_n: 20.0   # force limit: the larger of this and insertion_force_weights part weights
+  insertion_force_weights: 3.0
+  reach_share: 0.01         # the insertion must end this close (and within reach_deg)
+  reach_floor_m: 0.001
+  reach_deg: 3.0
+  decomposition:            # moving parts: their hull if convex, else convex pieces (cached in data/sim)
+    method: vhacd           # vhacd (vhacdx) | coacd
+    threshold: 0.05         # CoACD concavity threshold
+    max_hulls: 16
+    convex_ratio: 0.999     # volume / hull volume above which the part is its hull
+  pictures: 4               # steps pictured per split (settled scenes, reports/verify)
+  workers: 2                # processes checking objects in parallel
 
 logs:                       # robot-log replay (not built yet)
   dir: real_logs

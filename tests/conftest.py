@@ -29,6 +29,8 @@ FAST_SETTINGS = {
     "model.tokens_per_cloud": 2,
     "sft.epochs": 1,
     "sft.val_samples": 4,
+    "sim.methods": ["identity", "oracle-quantized"],
+    "sim.pictures": 1,
 }
 
 

@@ -99,7 +99,7 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     parents = [r for r in runs if r.data.tags["stage"] == "pipeline"]
     assert parents and parents[-1].data.params["eval.success_threshold"] == "0.05"
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
-    assert {r.data.tags["stage"] for r in children} == {"evaluate"}  # only evaluate was out of date
+    assert {r.data.tags["stage"] for r in children} == {"evaluate", "verify"}  # only these were out of date
     shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
     assert "flow-exp" in shown
 

@@ -357,12 +357,61 @@ class EvalConfig(_Section):
         return _registered(names, METHODS, "methods")
 
 
+class DecompositionConfig(_Section):
+    """Convex decomposition of moving parts (:mod:`assemlm.sim.convex`)."""
+
+    method: Literal["coacd", "vhacd"] = Field(default="vhacd", description="CoACD or V-HACD (vhacdx).")
+    threshold: float = Field(default=0.05, gt=0, le=1, description="CoACD concavity threshold.")
+    max_hulls: int = Field(default=16, ge=1, le=256)
+    convex_ratio: float = Field(default=0.999, gt=0, le=1,
+                                description="A part filling this share of its hull is its hull.")
+
+
 class SimConfig(_Section):
+    """Physical verification (DESIGN 12) and the real-task twin. Tolerances are a share of the
+    object's size (scale_m) with a floor in metres."""
+
     trials: int = Field(default=30, ge=1, le=10_000, description="Seeds 0..trials-1.")
     clearance_m: float = Field(default=0.001, ge=0, le=0.05)
     tasks: list[Literal["insert_plug", "store_cans", "insert_flower", "build_blocks"]] = Field(
         default=["insert_plug", "store_cans", "insert_flower", "build_blocks"]
     )
+    splits: list[Literal["test", "test_so3", "zeroshot"]] = Field(
+        default=["test", "zeroshot"], min_length=1, description="Evaluated splits whose predictions are verified.")
+    methods: list[str] | None = Field(default=None, description="Methods verified; null: every evaluated one.")
+    unitless_scale_m: float = Field(default=1.0, gt=0, le=100,
+                                    description="Object size (m) used for sources without a unit (scale_m null).")
+    density_kg_m3: float = Field(default=700.0, gt=0, le=50_000)
+    friction: float = Field(default=0.8, ge=0, le=10)
+    time_step_s: float = Field(default=1 / 240, gt=0, le=0.05)
+    solver_iterations: int = Field(default=50, ge=1, le=1000)
+    collision_margin_m: float = Field(default=0.0001, ge=0, le=0.01)
+    contact_slop_m: float = Field(default=0.0005, ge=0, le=0.01,
+                                  description="Overlap the solver leaves unresolved (parts meeting at zero clearance).")
+    static_shapes: Literal["convex", "mesh"] = Field(
+        default="convex", description="convex: assembled parts above exact_static_faces triangles as convex pieces; "
+                                      "mesh: all as exact (concave) triangle meshes.")
+    exact_static_faces: int = Field(default=5000, ge=0, le=10_000_000)
+    penetration_share: float = Field(default=0.01, ge=0, le=1)
+    penetration_floor_m: float = Field(default=0.001, ge=0, le=1)
+    contact_share: float = Field(default=0.01, ge=0, le=1)
+    contact_floor_m: float = Field(default=0.001, ge=0, le=1)
+    settle_time_s: float = Field(default=0.15, gt=0, le=60)
+    drift_share: float = Field(default=0.02, ge=0, le=1)
+    drift_floor_m: float = Field(default=0.002, ge=0, le=1)
+    max_tilt_deg: float = Field(default=5.0, gt=0, le=180)
+    approach_share: float = Field(default=0.1, gt=0, le=10, description="Approach offset, share of the size.")
+    insertion_time_s: float = Field(default=0.15, gt=0, le=60)
+    hold_time_s: float = Field(default=0.05, ge=0, le=60)
+    insertion_force_n: float = Field(default=20.0, gt=0, le=1e6)
+    insertion_force_weights: float = Field(default=3.0, ge=0, le=1e3,
+                                           description="The force limit is at least this many part weights.")
+    reach_share: float = Field(default=0.01, ge=0, le=1)
+    reach_floor_m: float = Field(default=0.001, ge=0, le=1)
+    reach_deg: float = Field(default=3.0, gt=0, le=180)
+    decomposition: DecompositionConfig = DecompositionConfig()
+    pictures: int = Field(default=4, ge=0, le=100, description="Steps pictured per split (settled scenes).")
+    workers: int = Field(default=2, ge=1, le=512, description="Processes verifying steps in parallel.")
 
 
 class LogsConfig(_Section):

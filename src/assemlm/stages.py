@@ -152,6 +152,20 @@ STAGES: tuple[Stage, ...] = (
         metrics="metrics/eval.json",
         plots=("reports/plots",),
     ),
+    Stage(
+        name="verify",
+        function="assemlm.sim.verify:run_stage",
+        description="Physical verification (DESIGN 12): every evaluated pose checked in pybullet; physics SR "
+                    "beside geometric SR.",
+        params=("sim",),
+        deps=("reports/eval", "data/bench", "data/assets", "src/assemlm/sim", "src/assemlm/geometry",
+              "src/assemlm/bench/shards.py", "src/assemlm/assets/store.py"),
+        # The decomposition cache (data/sim) is kept between runs; verify rewrites its reports.
+        outs=("reports/verify", "data/sim"),
+        metrics="metrics/verify.json",
+        plots=("reports/verify_plots",),
+        persist=True,
+    ),
 )
 
 STAGE_BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
@@ -186,6 +200,10 @@ PLOT_DEFINITIONS = [
     {f"reports/plots/{metric}": {"x": metric, "y": "category", "template": "bar_horizontal",
                                  "title": f"{title} per category"}}
     for metric, title in (("rmse_t", "RMSE(T)"), ("scd", "SCD"))
+] + [
+    {f"reports/verify_plots/{metric}": {"x": metric, "y": "category", "template": "bar_horizontal",
+                                        "title": f"{title} per category (verify)"}}
+    for metric, title in (("sr", "Geometric SR"), ("physics_sr", "Physics SR"))
 ]
 
 

@@ -5,8 +5,10 @@ split when present), as tables in the paper's layout. With ``eval.rotated_test``
 non-equivariant one on inputs in arbitrary orientations.
 
 Outputs: ``reports/eval/tables.json`` (every row), ``reports/eval/tables.md`` (methods side by
-side), ``reports/eval/per_sample.csv``; the stage's metrics JSON holds the "All" and macro
-rows, for ``dvc metrics show``; ``reports/plots/`` the plots (:mod:`assemlm.eval.plots`).
+side), ``reports/eval/per_sample.csv``, ``reports/eval/predictions.parquet`` (every method's
+pose per step, with the input frames it is expressed in: :data:`PREDICTION_SCHEMA`); the
+stage's metrics JSON holds the "All" and macro rows, for ``dvc metrics show``;
+``reports/plots/`` the plots (:mod:`assemlm.eval.plots`).
 """
 
 from __future__ import annotations
@@ -17,9 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 from assemlm.bench.generate import BENCH_DIR
-from assemlm.bench.shards import read_pose_arrays
+from assemlm.bench.shards import read_pose_arrays, write_table_atomic
 from assemlm.config import Params
 from assemlm.eval import plots
 from assemlm.eval.methods import METHODS, StepBatch, StepSource
@@ -34,12 +37,27 @@ REPORT_DIR = "reports/eval"
 #: Splits evaluated, with the "All" weighting of their tables (DESIGN 6).
 EVAL_SPLITS = {"test": "weighted", "test_so3": "weighted", "zeroshot": "unweighted"}
 ROTATED_SPLIT = "test_so3"
+#: The per-sample metrics of the evaluation's tables (keys of :data:`~assemlm.eval.tables.METRICS`).
+EVAL_COLUMNS = ("rmse_t", "scd", "sr", "scd_r", "geodesic_deg", "scd_shape", "parse_failure")
 _ID_COLUMNS = ("sample_id", "category", "macro_category", "source")
+#: The perturbation terms of the inputs (DESIGN 3.5), carried so predictions map back to the
+#: canonical frame (physics needs it).
+FRAME_COLUMNS = ("A_f", "b_f", "A_m", "b_m")
+PREDICTIONS_FILE = "predictions.parquet"
+#: One row per split, step and method: the predicted pose ``(R row-major, t)`` in the fixed
+#: input frame, and the frames ``(A_f, b_f, A_m, b_m)`` of the inputs the method saw.
+PREDICTION_SCHEMA = pa.schema([
+    ("split", pa.string()), ("sample_id", pa.string()), ("method", pa.string()),
+    ("R", pa.list_(pa.float64(), 9)), ("t", pa.list_(pa.float64(), 3)), ("parsed", pa.bool_()),
+    ("A_f", pa.list_(pa.float64(), 9)), ("b_f", pa.list_(pa.float64(), 3)),
+    ("A_m", pa.list_(pa.float64(), 9)), ("b_m", pa.list_(pa.float64(), 3)),
+])
 
 
 def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.ndarray]]:
-    """The split's steps as a :class:`StepBatch`, plus their ids and categories."""
-    arrays = read_pose_arrays(bench_dir, split, _ID_COLUMNS)
+    """The split's steps as a :class:`StepBatch`, plus their ids, categories and input frames
+    (``A_f`` (B, 3, 3), ``b_f`` (B, 3), ...)."""
+    arrays = read_pose_arrays(bench_dir, split, _ID_COLUMNS + FRAME_COLUMNS)
     batch = StepBatch(
         fixed_cloud=arrays["fixed_cloud"].astype(np.float64),
         moving_cloud=arrays["moving_cloud"].astype(np.float64),
@@ -47,18 +65,34 @@ def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.nda
         label_t=arrays["label_t"],
         source=StepSource(bench_dir, split, arrays["sample_id"]),
     )
-    return batch, {c: arrays[c] for c in _ID_COLUMNS}
+    frames = {c: arrays[c].reshape(len(arrays[c]), *((3, 3) if c.startswith("A") else (3,))) for c in FRAME_COLUMNS}
+    return batch, {c: arrays[c] for c in _ID_COLUMNS} | frames
+
+
+def input_rotations(sample_ids: np.ndarray, seed: int) -> np.ndarray:
+    """(B, 2, 3, 3): the uniform rotations of each step's fixed and moving input clouds in
+    ``test_so3``, drawn from ``(seed, sample_id)``."""
+    return np.stack([random_rotations(np.random.default_rng(stable_seed(seed, ROTATED_SPLIT, s)), 2)
+                     for s in sample_ids]) if len(sample_ids) else np.zeros((0, 2, 3, 3))
 
 
 def rotated_batch(batch: StepBatch, sample_ids: np.ndarray, seed: int) -> StepBatch:
     """``batch`` with each step's fixed and moving clouds rotated by their own uniform
-    rotations (drawn from ``(seed, sample_id)``), labels carried by
+    rotations (:func:`input_rotations`), labels carried by
     :func:`~assemlm.geometry.perturb.rotate_inputs`."""
-    rotations = np.stack([random_rotations(np.random.default_rng(stable_seed(seed, ROTATED_SPLIT, s)), 2)
-                          for s in sample_ids]) if len(sample_ids) else np.zeros((0, 2, 3, 3))
+    rotations = input_rotations(sample_ids, seed)
     X_f, X_m, R, t = rotate_inputs(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t,
                                    rotations[:, 0], rotations[:, 1])
     return StepBatch(X_f, X_m, R, t, batch.source)
+
+
+def rotated_frames(ids: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
+    """``ids`` with the input frames of ``test_so3``: a cloud rotated by ``Q`` about the origin
+    has the frame ``(Q A, Q b)``."""
+    rotations = input_rotations(ids["sample_id"], seed)
+    Q_f, Q_m = rotations[:, 0], rotations[:, 1]
+    return ids | {"A_f": Q_f @ ids["A_f"], "b_f": np.einsum("bij,bj->bi", Q_f, ids["b_f"]),
+                  "A_m": Q_m @ ids["A_m"], "b_m": np.einsum("bij,bj->bi", Q_m, ids["b_m"])}
 
 
 def split_batches(params: Params, bench_dir: Path):
@@ -69,6 +103,7 @@ def split_batches(params: Params, bench_dir: Path):
                 continue
             batch, ids = load_batch(bench_dir, "test")
             batch = rotated_batch(batch, ids["sample_id"], params.seed)
+            ids = rotated_frames(ids, params.seed)
         else:
             batch, ids = load_batch(bench_dir, split)
         if len(batch.label_t):
@@ -90,6 +125,7 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
     tables: dict[str, dict[str, Any]] = {}
     per_sample: list[dict[str, Any]] = []
+    poses: list[pa.Table] = []
     for split, weighting, batch, ids in split_batches(params, bench_dir):
         tables[split] = {}
         picked = plots.prediction_sample(ids["sample_id"])
@@ -97,8 +133,10 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
         for name in params.eval.methods:
             R_hat, t_hat, *parsed = METHODS[name].predict(batch, params, workdir)
             predictions[name] = (R_hat[picked], t_hat[picked])
+            parsed_ok = np.asarray(parsed[0] if parsed else np.ones(len(t_hat)), dtype=bool)
+            poses.append(prediction_table(split, name, ids, R_hat, t_hat, parsed_ok))
             values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold)
-            values["parse_failure"] = 1.0 - (parsed[0] if parsed else np.ones(len(t_hat), dtype=bool))
+            values["parse_failure"] = 1.0 - parsed_ok
             tables[split][name] = table_rows(
                 SampleMetrics(ids["category"], ids["macro_category"], values, ids["source"]), weighting
             )
@@ -113,10 +151,26 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
     if not tables:
         raise ValueError(f"{bench_dir}: the test split has no steps to evaluate")
     write_reports(tables, per_sample, report_dir)
+    write_table_atomic(pa.concat_tables(poses), report_dir / PREDICTIONS_FILE)
     if plots_dir is not None:
         plots.write_plot_csvs(tables, plots_dir)
         plots.write_bar_pngs(tables, plots_dir)
     return tables
+
+
+def prediction_table(split: str, method: str, ids: dict[str, np.ndarray], R: np.ndarray, t: np.ndarray,
+                     parsed: np.ndarray) -> pa.Table:
+    """One method's poses on one split as rows of :data:`PREDICTION_SCHEMA`."""
+    n = len(t)
+
+    def flat(a: np.ndarray, width: int) -> pa.Array:
+        values = pa.array(np.asarray(a, dtype=np.float64).reshape(n * width))
+        return pa.FixedSizeListArray.from_arrays(values, width)
+
+    columns = {"split": pa.array([split] * n), "sample_id": pa.array(list(ids["sample_id"])),
+               "method": pa.array([method] * n), "R": flat(R, 9), "t": flat(t, 3), "parsed": pa.array(parsed)}
+    columns |= {c: flat(ids[c], 9 if c.startswith("A") else 3) for c in FRAME_COLUMNS}
+    return pa.table(columns, schema=PREDICTION_SCHEMA)
 
 
 def write_reports(tables: dict[str, Any], per_sample: list[dict[str, Any]], report_dir: Path) -> None:
@@ -137,7 +191,7 @@ def tables_markdown(tables: dict[str, Any]) -> str:
         parts.append(f"## {split} split\n\n" + markdown_table(by_method))
         parts.append(f"### {split}: secondary columns\n\n"
                      + markdown_table(by_method, ("scd_r", "geodesic_deg", "scd_shape", "parse_failure")))
-    legend = ", ".join(f"{v} = {k}" for k, v in METRICS.items())
+    legend = ", ".join(f"{METRICS[k]} = {k}" for k in EVAL_COLUMNS)
     return "# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent.\n"
 
 

@@ -67,7 +67,7 @@ def write_plot_csvs(tables: dict[str, dict[str, Any]], plots_dir: Path) -> list[
     return written
 
 
-def _save(fig: Figure, path: Path) -> None:
+def save_figure(fig: Figure, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_sibling(path)
     FigureCanvasAgg(fig)
@@ -110,7 +110,7 @@ def write_bar_pngs(tables: dict[str, dict[str, Any]], plots_dir: Path) -> list[P
     for split, by_method in tables.items():
         for metric in BAR_METRICS:
             path = plots_dir / f"{split}-{metric}.png"
-            _save(bar_figure(by_method, metric, f"{METRICS[metric]} per category, {split} split"), path)
+            save_figure(bar_figure(by_method, metric, f"{METRICS[metric]} per category, {split} split"), path)
             written.append(path)
     return written
 
@@ -158,5 +158,5 @@ def prediction_figure(
 
 
 def write_prediction_png(path: Path, fixed, moving, labels, predictions, sample_ids) -> Path:
-    _save(prediction_figure(fixed, moving, labels, predictions, sample_ids), path)
+    save_figure(prediction_figure(fixed, moving, labels, predictions, sample_ids), path)
     return path

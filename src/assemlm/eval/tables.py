@@ -23,9 +23,11 @@ METRICS = {
     "geodesic_deg": "Rot. err (deg)",
     "scd_shape": "SCD-shape",
     "parse_failure": "Parse fail.",
+    "physics_sr": "Phys. SR",
+    "checks_pass": "Checks pass",
 }
 #: Metrics shown in percent.
-PERCENT_METRICS = ("sr", "parse_failure")
+PERCENT_METRICS = ("sr", "parse_failure", "physics_sr", "checks_pass")
 Weighting = Literal["weighted", "unweighted"]
 PROCEDURAL = "procedural"
 

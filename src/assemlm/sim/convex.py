@@ -1,0 +1,193 @@
+"""Convex decompositions of part meshes for pybullet's dynamic bodies, cached by content.
+
+A dynamic pybullet body must be convex (or a compound of convex pieces). Each connected
+component of a part whose volume fills at least ``convex_ratio`` of its convex hull, or that
+is an open surface (no volume to decompose), is taken as its hull; any other is split by
+V-HACD (``vhacdx``; the default: a few seconds at most) or CoACD (Wei et al. 2022; finer
+pieces, but minutes on some real CAD parts). The hulls are written as one Wavefront OBJ
+with an ``o`` group per hull, which pybullet loads as a compound of convex hulls. The cache
+lives under ``data/sim/convex/``: a file's name is the sha256 of the mesh's vertices and
+faces, of the decomposition settings and of :data:`ALGORITHM_VERSION`, so an unchanged part
+is never decomposed twice and a changed one (or changed settings) never reads a stale file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial import QhullError
+
+from assemlm.fileio import temporary_sibling
+
+CACHE_DIR = "data/sim/convex"
+#: Part of every cache key: bump it when :func:`split_convex` changes what it returns.
+ALGORITHM_VERSION = 3
+METHODS = ("coacd", "vhacd")
+
+
+@dataclass(frozen=True)
+class DecompositionSettings:
+    """How a concave part is split (``sim.decomposition`` params)."""
+
+    method: str = "vhacd"
+    threshold: float = 0.05  # CoACD concavity threshold (share of the part's size)
+    max_hulls: int = 16
+    convex_ratio: float = 0.999  # volume / hull volume above which the hull is the part
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"unknown convex decomposition {self.method!r}: one of {METHODS}")
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """A part's hulls: ``hulls[k]`` is a (V_k, 3) float64 vertex array in canonical units;
+    ``volume`` (canonical units cubed; 0 for a flat part) and ``centroid`` (3,) (the body's
+    centre of mass: volume-weighted over the hulls, the mean vertex of a flat part)."""
+
+    hulls: tuple[np.ndarray, ...]
+    path: Path  # the cached OBJ
+    cached: bool  # read from the cache (no decomposition ran)
+    seconds: float  # time spent decomposing (0 when cached)
+    volume: float = field(init=False)
+    centroid: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        meshes = [_hull(h) for h in self.hulls]
+        with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of flat hulls
+            volumes = np.array([m.volume for m in meshes])
+            solid = volumes > 1e-12
+            centroids = np.array([m.center_mass if v else np.zeros(3) for m, v in zip(meshes, solid)])
+        if solid.any():
+            centroid = (volumes[solid, None] * centroids[solid]).sum(0) / volumes[solid].sum()
+        else:
+            centroid = np.concatenate(self.hulls).mean(axis=0)
+        object.__setattr__(self, "volume", float(volumes[solid].sum()))
+        object.__setattr__(self, "centroid", centroid)
+
+
+def _hull(vertices: np.ndarray) -> trimesh.Trimesh:
+    return trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
+
+
+def mesh_key(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> str:
+    """sha256 of the mesh's vertices (float64) and faces (int64), the settings and
+    :data:`ALGORITHM_VERSION`."""
+    h = hashlib.sha256(f"assemlm-convex-v{ALGORITHM_VERSION}".encode())
+    h.update(np.ascontiguousarray(mesh.vertices, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype="<i8").tobytes())
+    h.update(json.dumps(asdict(settings), sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def split_convex(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> list[np.ndarray]:
+    """The part as convex pieces: each connected component is its hull when it is convex
+    enough, else its decomposition."""
+    components = mesh.split(only_watertight=False) if len(mesh.faces) else []
+    hulls: list[np.ndarray] = []
+    for component in components if len(components) > 1 else [mesh]:
+        hulls += _component_hulls(component, settings)
+    return hulls or [np.asarray(mesh.vertices, dtype=np.float64)]  # a flat part: pybullet hulls it
+
+
+def _component_hulls(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> list[np.ndarray]:
+    try:
+        hull = mesh.convex_hull
+    except QhullError:
+        return []  # flat or degenerate: no volume to collide with
+    if not mesh.is_volume or mesh.volume >= settings.convex_ratio * hull.volume:
+        # convex, or an open surface (low-poly scans, IKEA-Manual pieces): voxel-based
+        # decomposition cannot fill what is not closed, so the hull stands for it
+        return [np.asarray(hull.vertices, dtype=np.float64)]
+    if settings.method == "coacd":
+        import coacd
+
+        coacd.set_log_level("error")
+        parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+                                threshold=settings.threshold, max_convex_hull=settings.max_hulls, seed=0)
+    else:
+        import vhacdx
+
+        parts = vhacdx.compute_vhacd(np.asarray(mesh.vertices, dtype=np.float64), mesh.faces.astype(np.uint32),
+                                     maxConvexHulls=settings.max_hulls, asyncACD=False)
+    return solid_hulls([np.asarray(v, dtype=np.float64) for v, _ in parts]) or [np.asarray(hull.vertices)]
+
+
+def solid_hulls(pieces: list[np.ndarray]) -> list[np.ndarray]:
+    """The hull vertices of each piece that spans a volume (flat or degenerate pieces, which
+    decompositions sometimes return, are dropped)."""
+    out = []
+    for vertices in pieces:
+        if len(vertices) < 4:
+            continue
+        try:
+            hull = _hull(vertices)
+        except QhullError:
+            continue
+        if hull.volume > 1e-12:
+            out.append(np.asarray(hull.vertices, dtype=np.float64))
+    return out
+
+
+def obj_text(hulls: list[np.ndarray]) -> str:
+    """One OBJ ``o`` group per hull (its convex-hull triangles), vertices at full precision."""
+    lines, offset = [], 1
+    for k, vertices in enumerate(hulls):
+        hull = _hull(vertices)
+        lines.append(f"o hull_{k}")
+        lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in hull.vertices.tolist()]
+        lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in hull.faces.tolist()]
+        offset += len(hull.vertices)
+    return "\n".join(lines) + "\n"
+
+
+def read_obj_hulls(path: Path) -> tuple[np.ndarray, ...]:
+    """The hull vertex arrays of an OBJ written by :func:`obj_text`."""
+    hulls: list[list[list[float]]] = []
+    for line in Path(path).read_text().splitlines():
+        if line.startswith("o "):
+            hulls.append([])
+        elif line.startswith("v "):
+            if not hulls:
+                raise ValueError(f"{path}: vertex before the first 'o' group")
+            hulls[-1].append([float(v) for v in line.split()[1:4]])
+    if not hulls:
+        raise ValueError(f"{path}: no hulls")
+    return tuple(np.array(h, dtype=np.float64) for h in hulls)
+
+
+class ConvexCache:
+    """Decompositions stored as ``<root>/<key[:2]>/<key>.obj`` (written atomically, so pool
+    workers may share one cache). Counts its hits, misses and seconds spent decomposing."""
+
+    def __init__(self, root: Path, settings: DecompositionSettings):
+        self.root = Path(root)
+        self.settings = settings
+        self.hits = self.misses = 0
+        self.seconds = 0.0
+
+    def path(self, key: str) -> Path:
+        return self.root / key[:2] / f"{key}.obj"
+
+    def get(self, mesh: trimesh.Trimesh) -> Decomposition:
+        """The part's decomposition: from the cache, or computed and stored."""
+        path = self.path(mesh_key(mesh, self.settings))
+        if path.is_file():
+            self.hits += 1
+            return Decomposition(read_obj_hulls(path), path, cached=True, seconds=0.0)
+        start = time.perf_counter()
+        hulls = split_convex(mesh, self.settings)
+        seconds = time.perf_counter() - start
+        self.misses += 1
+        self.seconds += seconds
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = temporary_sibling(path)
+        tmp.write_text(obj_text(hulls))
+        tmp.replace(path)
+        return Decomposition(read_obj_hulls(path), path, cached=False, seconds=seconds)
