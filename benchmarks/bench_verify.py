@@ -5,9 +5,10 @@ Run: ``.venv/bin/python benchmarks/bench_verify.py`` (a few minutes on 2 idle co
 profile's ``data/bench`` test split and ``data/assets``: run ``dvc repro generate`` first) or
 ``--quick`` (12 steps). ``--json OUT`` also writes every figure to ``OUT``.
 
-Each step is checked at ``--placements`` poses (default 4: the label, identity and two label
-poses moved by 2% and 10% of the object's size, so the checks see passing, penetrating and
-floating parts as a method's predictions do). Rows:
+Each step is checked at ``--placements`` poses (default 4: the label, identity (the inputs
+left where they are, taken back to the canonical frame) and two label poses moved by 2% and
+10% of the object's size, so the checks see passing, penetrating and floating parts as a
+method's predictions do). Rows:
 
 - ``decompose (cold)``: every moving and assembled part of the steps decomposed into a fresh
   cache (:mod:`assemlm.sim.convex`): seconds per part (median, max) and hulls per part;
@@ -43,11 +44,12 @@ sys.path.insert(0, str(ROOT / "src"))
 from assemlm.assets.store import object_dir, read_object  # noqa: E402
 from assemlm.bench.shards import read_split  # noqa: E402
 from assemlm.config import load_params  # noqa: E402
-from assemlm.sim.convex import ConvexCache, DecompositionSettings  # noqa: E402
+from assemlm.sim.convex import ConvexCache  # noqa: E402
 from assemlm.sim.runner import Placement, StepJob, run_checks  # noqa: E402
+from assemlm.sim.scene import canonical_placement  # noqa: E402
 
 COLUMNS = ["sample_id", "object_id", "source", "category", "macro_category", "moving_part", "fixed_parts",
-           "fixed_part_names"]
+           "fixed_part_names", "A_f", "b_f", "A_m", "b_m"]
 
 
 def steps(count: int, placements: int) -> list[StepJob]:
@@ -59,21 +61,18 @@ def steps(count: int, placements: int) -> list[StepJob]:
     for r in picked:
         job = StepJob("test", r["sample_id"], r["source"], r["object_id"], r["category"], r["macro_category"],
                       r["moving_part"], list(r["fixed_parts"]), list(r["fixed_part_names"]))
-        poses = [("label", np.zeros(3)), ("identity", None), ("off-2%", 0.02), ("off-10%", 0.1)][:placements]
-        for name, shift in poses:
-            if shift is None:  # identity: the moving cloud left where the fixed cloud's centre is
-                c = -np.array([0.0, 0.0, 0.3])
-            elif np.isscalar(shift):
-                c = shift * rng.normal(size=3) / np.sqrt(3)
-            else:
-                c = shift
-            job.placements.append(Placement(name, np.eye(3), np.asarray(c, dtype=float), name == "label"))
+        frames = [np.asarray(r[k], dtype=np.float64).reshape((3, 3) if k[0] == "A" else 3)
+                  for k in ("A_f", "b_f", "A_m", "b_m")]
+        poses = [("label", np.eye(3), np.zeros(3)), ("identity", *canonical_placement(np.eye(3), np.zeros(3), *frames))]
+        poses += [(f"off-{share:.0%}", np.eye(3), share * rng.normal(size=3) / np.sqrt(3)) for share in (0.02, 0.1)]
+        for name, Q, c in poses[:placements]:
+            job.placements.append(Placement(name, Q, c, name == "label"))
         jobs.append(job)
     return jobs
 
 
 def decompose_all(jobs, cfg, cache_dir: Path) -> dict:
-    cache = ConvexCache(cache_dir, DecompositionSettings(**cfg.decomposition.model_dump()))
+    cache = ConvexCache(cache_dir, cfg.decomposition)
     seconds, hulls, seen = [], [], set()
     for job in jobs:
         _, meshes = read_object(object_dir(ROOT / "data/assets", job.source, job.object_id))

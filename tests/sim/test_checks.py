@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from assemlm.config import Params
+from assemlm.config import DecompositionConfig, Params
 from assemlm.geometry.perturb import apply_rigid, to_canonical
 from assemlm.geometry.rotations import random_rotations
 from assemlm.sim.checks import APPROACHES, Tolerances, check_placement
-from assemlm.sim.convex import ConvexCache, DecompositionSettings
+from assemlm.sim.convex import ConvexCache
 from assemlm.sim.scene import StepScene, canonical_placement
 
 SCALE_M = 0.2
@@ -30,7 +30,7 @@ BLOCK = box((0.3, 0.3, 0.3), (0.0, 0.0, 0.35))
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory) -> ConvexCache:
-    return ConvexCache(tmp_path_factory.mktemp("convex"), DecompositionSettings())
+    return ConvexCache(tmp_path_factory.mktemp("convex"), DecompositionConfig())
 
 
 def check(cache, fixed, moving, Q=None, c=(0.0, 0.0, 0.0)):

@@ -189,14 +189,14 @@ def _sweep_overlap(scene: StepScene, position, quaternion, u: np.ndarray, tol: T
     return worst
 
 
-def approach(scene: StepScene, position, quaternion, tol: Tolerances) -> tuple[str, np.ndarray, float, bool]:
+def approach(scene: StepScene, position, quaternion, tol: Tolerances, penetration: float,
+             normal: np.ndarray | None) -> tuple[str, np.ndarray, float, bool]:
     """The approach direction: ``(name, unit vector, worst overlap along it, free)``; when
-    none is free, the least bad one with ``free`` False. A path is free when it overlaps
-    nothing more than the pose itself does (or the penetration floor): a path the drive would
-    have to force is not free."""
-    scene.put(position, quaternion)
-    free_m = min(max(overlap(scene, tol.penetration_m)[0], tol.penetration_floor_m), tol.penetration_m)
-    normal = scene.contact_normal(tol.contact_m)
+    none is free, the least bad one with ``free`` False. ``penetration`` and ``normal`` are
+    the pose's own overlap and mean contact normal. A path is free when it overlaps nothing
+    more than the pose itself does (or the penetration floor): a path the drive would have to
+    force is not free."""
+    free_m = min(max(penetration, tol.penetration_floor_m), tol.penetration_m)
     candidates = list(APPROACHES)
     out = outward(scene, np.asarray(position))
     if out is not None:
@@ -261,9 +261,8 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
             approach="", approach_overlap_m=nan, insertion="not_run", insertion_error_m=nan,
             insertion_error_deg=nan, jammed_against=(), reasons=static_failures,
         )
-    name, u, worst, free = approach(scene, position, quaternion, tol)
-    scene.put(position, quaternion)
     normal = scene.contact_normal(tol.contact_m)
+    name, u, worst, free = approach(scene, position, quaternion, tol, penetration, normal)
     downs = [DOWN] + ([-normal] if normal is not None else []) + [-u]
     drift, tilt, down = steadiest(scene, position, quaternion, downs, tol, cfg)
     if free:

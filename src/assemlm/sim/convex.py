@@ -16,33 +16,19 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import trimesh
 from scipy.spatial import QhullError
 
+from assemlm.config import DecompositionConfig
 from assemlm.fileio import temporary_sibling
 
 CACHE_DIR = "data/sim/convex"
 #: Part of every cache key: bump it when :func:`split_convex` changes what it returns.
 ALGORITHM_VERSION = 3
-METHODS = ("coacd", "vhacd")
-
-
-@dataclass(frozen=True)
-class DecompositionSettings:
-    """How a concave part is split (``sim.decomposition`` params)."""
-
-    method: str = "vhacd"
-    threshold: float = 0.05  # CoACD concavity threshold (share of the part's size)
-    max_hulls: int = 16
-    convex_ratio: float = 0.999  # volume / hull volume above which the hull is the part
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"unknown convex decomposition {self.method!r}: one of {METHODS}")
 
 
 @dataclass(frozen=True)
@@ -76,17 +62,17 @@ def _hull(vertices: np.ndarray) -> trimesh.Trimesh:
     return trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
 
 
-def mesh_key(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> str:
+def mesh_key(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> str:
     """sha256 of the mesh's vertices (float64) and faces (int64), the settings and
     :data:`ALGORITHM_VERSION`."""
     h = hashlib.sha256(f"assemlm-convex-v{ALGORITHM_VERSION}".encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype="<f8").tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype="<i8").tobytes())
-    h.update(json.dumps(asdict(settings), sort_keys=True).encode())
+    h.update(json.dumps(settings.model_dump(), sort_keys=True).encode())
     return h.hexdigest()
 
 
-def split_convex(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> list[np.ndarray]:
+def split_convex(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> list[np.ndarray]:
     """The part as convex pieces: each connected component is its hull when it is convex
     enough, else its decomposition."""
     components = mesh.split(only_watertight=False) if len(mesh.faces) else []
@@ -96,7 +82,7 @@ def split_convex(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> list
     return hulls or [np.asarray(mesh.vertices, dtype=np.float64)]  # a flat part: pybullet hulls it
 
 
-def _component_hulls(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> list[np.ndarray]:
+def _component_hulls(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> list[np.ndarray]:
     try:
         hull = mesh.convex_hull
     except QhullError:
@@ -164,12 +150,11 @@ def read_obj_hulls(path: Path) -> tuple[np.ndarray, ...]:
 
 class ConvexCache:
     """Decompositions stored as ``<root>/<key[:2]>/<key>.obj`` (written atomically, so pool
-    workers may share one cache). Counts its hits, misses and seconds spent decomposing."""
+    workers may share one cache). ``seconds``: the time it has spent decomposing."""
 
-    def __init__(self, root: Path, settings: DecompositionSettings):
+    def __init__(self, root: Path, settings: DecompositionConfig):
         self.root = Path(root)
         self.settings = settings
-        self.hits = self.misses = 0
         self.seconds = 0.0
 
     def path(self, key: str) -> Path:
@@ -179,12 +164,10 @@ class ConvexCache:
         """The part's decomposition: from the cache, or computed and stored."""
         path = self.path(mesh_key(mesh, self.settings))
         if path.is_file():
-            self.hits += 1
             return Decomposition(read_obj_hulls(path), path, cached=True, seconds=0.0)
         start = time.perf_counter()
         hulls = split_convex(mesh, self.settings)
         seconds = time.perf_counter() - start
-        self.misses += 1
         self.seconds += seconds
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = temporary_sibling(path)

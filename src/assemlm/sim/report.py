@@ -24,7 +24,7 @@ from assemlm.eval.plots import category_values, method_colors, prediction_sample
 from assemlm.eval.tables import SampleMetrics, markdown_table, table_rows
 from assemlm.fileio import write_json_atomic, write_text_atomic
 from assemlm.sim.checks import REASONS, settle
-from assemlm.sim.convex import ConvexCache, DecompositionSettings
+from assemlm.sim.convex import ConvexCache
 from assemlm.sim.scene import StepScene, object_scale
 
 COLUMNS = ("sr", "physics_sr", "checks_pass")
@@ -167,17 +167,17 @@ def render(scene: StepScene, size_m: float) -> np.ndarray:
     return np.asarray(rgba, dtype=np.uint8).reshape(IMAGE_PX, IMAGE_PX, 4)[..., :3]
 
 
-def settled_image(job, placement, row, meshes, cache: ConvexCache, scale: float, cfg: SimConfig) -> np.ndarray:
-    colour = PASS_RGBA if row["passed"] else FAIL_RGBA
-    with StepScene([meshes[i] for i in job.fixed_parts], meshes[job.moving_part], cache, scale, cfg, visuals=True,
-                   moving_rgba=colour) as scene:
-        position, quaternion = scene.placement(placement.Q, placement.c)
-        down = np.asarray(row["settle_gravity"], dtype=float)
-        if np.isfinite(down).all():
-            settle(scene, position, quaternion, down, cfg)
-        else:  # the dynamic checks did not run (it penetrates or floats): shown where placed
-            scene.put(position, quaternion)
-        return render(scene, scale)
+def settled_image(scene: StepScene, placement, row, scale: float, cfg: SimConfig) -> np.ndarray:
+    """The scene after the placement's settling (as placed when the dynamic checks did not
+    run), the moving part coloured by its result."""
+    scene.call(pb.changeVisualShape, scene.moving, -1, rgbaColor=list(PASS_RGBA if row["passed"] else FAIL_RGBA))
+    position, quaternion = scene.placement(placement.Q, placement.c)
+    down = np.asarray(row["settle_gravity"], dtype=float)
+    if np.isfinite(down).all():
+        settle(scene, position, quaternion, down, cfg)
+    else:  # it penetrates or floats: shown where placed
+        scene.put(position, quaternion)
+    return render(scene, scale)
 
 
 def write_scene_pictures(jobs, rows, cfg: SimConfig, asset_dir: Path, cache_dir: Path, report_dir: Path) -> None:
@@ -186,27 +186,31 @@ def write_scene_pictures(jobs, rows, cfg: SimConfig, asset_dir: Path, cache_dir:
     passes every check, red (with its reasons) when not."""
     if cfg.pictures == 0:
         return
-    cache = ConvexCache(cache_dir, DecompositionSettings(**cfg.decomposition.model_dump()))
+    cache = ConvexCache(cache_dir, cfg.decomposition)
     result = {(r["split"], r["sample_id"], r["method"]): r for r in rows}
-    for split, split_jobs in _by([j.__dict__ | {"job": j} for j in jobs], "split").items():
-        picked = [split_jobs[i]["job"] for i in prediction_sample(np.array([j["sample_id"] for j in split_jobs]),
-                                                                   cfg.pictures)]
+    by_split: dict[str, list] = {}
+    for job in jobs:
+        by_split.setdefault(job.split, []).append(job)
+    for split, split_jobs in by_split.items():
+        picked = [split_jobs[i] for i in prediction_sample(np.array([j.sample_id for j in split_jobs]), cfg.pictures)]
         methods = [p.method for p in picked[0].placements]
         fig = Figure(figsize=(2.0 * len(methods), 2.25 * len(picked)), layout="constrained")
         for i, job in enumerate(picked):
             record, meshes = read_object(object_dir(asset_dir, job.source, job.object_id))
             scale = object_scale(record.scale_m, cfg)
-            for j, placement in enumerate(job.placements):
-                row = result[(split, job.sample_id, placement.method)]
-                ax = fig.add_subplot(len(picked), len(methods), i * len(methods) + j + 1)
-                ax.imshow(settled_image(job, placement, row, meshes, cache, scale, cfg))
-                ax.set_xticks([])
-                ax.set_yticks([])
-                ax.set_xlabel(row["reasons"] or "passes", fontsize=6)
-                if i == 0:
-                    ax.set_title(placement.method, fontsize=8)
-                if j == 0:
-                    ax.set_ylabel(f"{job.category}\n{job.sample_id.split('/')[-1]}", fontsize=7)
+            with StepScene([meshes[k] for k in job.fixed_parts], meshes[job.moving_part], cache, scale, cfg,
+                           visuals=True) as scene:
+                for j, placement in enumerate(job.placements):
+                    row = result[(split, job.sample_id, placement.method)]
+                    ax = fig.add_subplot(len(picked), len(methods), i * len(methods) + j + 1)
+                    ax.imshow(settled_image(scene, placement, row, scale, cfg))
+                    ax.set_xticks([])
+                    ax.set_yticks([])
+                    ax.set_xlabel(row["reasons"] or "passes", fontsize=6)
+                    if i == 0:
+                        ax.set_title(placement.method, fontsize=8)
+                    if j == 0:
+                        ax.set_ylabel(f"{job.category}\n{job.sample_id.split('/')[-1]}", fontsize=7)
         fig.suptitle(f"Settled scenes, {split} split: moving part green = every check passes, red = fails",
                      fontsize=10)
         save_figure(fig, report_dir / f"scenes-{split}.png")

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from assemlm.assets.store import object_dir, read_object
 from assemlm.config import SimConfig
 from assemlm.sim.checks import Tolerances, check_placement
-from assemlm.sim.convex import ConvexCache, DecompositionSettings
+from assemlm.sim.convex import ConvexCache
 from assemlm.sim.scene import StepScene, object_scale
 
 
@@ -54,7 +54,7 @@ def verify_object(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_di
     record, meshes = read_object(object_dir(asset_dir, jobs[0].source, jobs[0].object_id))
     scale = object_scale(record.scale_m, cfg)
     tol = Tolerances.for_object(cfg, scale)
-    cache = ConvexCache(cache_dir, DecompositionSettings(**cfg.decomposition.model_dump()))
+    cache = ConvexCache(cache_dir, cfg.decomposition)
     rows = []
     for job in jobs:
         start, decomposing = time.perf_counter(), cache.seconds

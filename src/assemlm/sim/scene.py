@@ -27,6 +27,7 @@ from assemlm.config import SimConfig
 from assemlm.sim.convex import ConvexCache
 
 GREY = (0.62, 0.62, 0.62, 1.0)
+BLUE = (0.2, 0.5, 0.9, 1.0)
 #: The mean contact normal names a direction only when at least this long (unit normals).
 CONSISTENT_NORMALS = 0.3
 
@@ -63,16 +64,16 @@ class StepScene:
     """A pybullet world of one step; a context manager that disconnects on exit.
 
     ``fixed`` are the assembled parts' meshes, ``moving`` the moving part's (canonical units);
-    decompositions come from ``cache``. With ``visuals`` the meshes are drawn (grey, and
-    ``moving_rgba``) for pictures."""
+    decompositions come from ``cache``. With ``visuals`` the meshes are drawn for pictures
+    (grey; the moving part blue until recoloured)."""
 
     def __init__(self, fixed: Sequence[trimesh.Trimesh], moving: trimesh.Trimesh, cache: ConvexCache, scale_m: float,
-                 cfg: SimConfig, visuals: bool = False, moving_rgba=(0.2, 0.5, 0.9, 1)):
+                 cfg: SimConfig, visuals: bool = False):
         self.cfg = cfg
         self.scale = float(scale_m)
         self.client = pb.connect(pb.DIRECT)
         try:
-            self._build(fixed, moving, cache, visuals, moving_rgba)
+            self._build(fixed, moving, cache, visuals)
         except BaseException:
             pb.disconnect(self.client)
             raise
@@ -81,7 +82,7 @@ class StepScene:
         """``fn(*args, **kwargs)`` of pybullet on this scene's client."""
         return fn(*args, **kwargs, physicsClientId=self.client)
 
-    def _build(self, fixed, moving, cache, visuals, moving_rgba) -> None:
+    def _build(self, fixed, moving, cache, visuals) -> None:
         cfg, s = self.cfg, self.scale
         self.call(pb.setGravity, 0.0, 0.0, -9.81)
         self.call(pb.setPhysicsEngineParameter, fixedTimeStep=cfg.time_step_s,
@@ -101,13 +102,12 @@ class StepScene:
                                   flags=pb.GEOM_FORCE_CONCAVE_TRIMESH)
             self.static.append(self.call(pb.createMultiBody, 0, shape, self._visual(mesh, GREY) if visuals else -1))
         decomposition = cache.get(moving)
-        self.decomposition = decomposition
         self.com = decomposition.centroid  # canonical units
         self.mass = max(decomposition.volume * s**3 * cfg.density_kg_m3, 1e-6)
         offset = (-self.com * s).tolist()
         shape = self.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=str(decomposition.path), meshScale=[s] * 3,
                           collisionFramePosition=offset)
-        visual = self._visual(moving, moving_rgba, offset) if visuals else -1
+        visual = self._visual(moving, BLUE, offset) if visuals else -1
         self.moving = self.call(pb.createMultiBody, self.mass, shape, visual)
         for body in (self.ground, *self.static, self.moving):
             self.call(pb.changeDynamics, body, -1, lateralFriction=cfg.friction, collisionMargin=cfg.collision_margin_m)

@@ -70,8 +70,13 @@ def read_predictions(eval_dir: Path) -> pa.Table:
         raise ValueError(f"{path}: not a readable Parquet file: {exc}") from None
 
 
-def _matrix(values, shape) -> np.ndarray:
-    return np.asarray(values, dtype=np.float64).reshape(shape)
+def _placement(R, t, frames: dict) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`canonical_placement` of a pose given row-major, in a predictions row's frames."""
+    def m(values, shape):
+        return np.asarray(values, dtype=np.float64).reshape(shape)
+
+    return canonical_placement(m(R, (3, 3)), m(t, 3), m(frames["A_f"], (3, 3)), m(frames["b_f"], 3),
+                               m(frames["A_m"], (3, 3)), m(frames["b_m"], 3))
 
 
 def step_jobs(cfg: SimConfig, bench_dir: Path, eval_dir: Path) -> list[StepJob]:
@@ -96,15 +101,11 @@ def step_jobs(cfg: SimConfig, bench_dir: Path, eval_dir: Path) -> list[StepJob]:
                           list(step["fixed_part_names"]))
             job.placements.append(Placement(LABEL, np.eye(3), np.zeros(3), True))
             for row in rows:
-                Q, c = canonical_placement(_matrix(row["R"], (3, 3)), _matrix(row["t"], 3), _matrix(row["A_f"], (3, 3)),
-                                           _matrix(row["b_f"], 3), _matrix(row["A_m"], (3, 3)), _matrix(row["b_m"], 3))
+                Q, c = _placement(row["R"], row["t"], row)
                 job.placements.append(Placement(row["method"], Q, c,
                                                 success.get((split, row["method"], step["sample_id"]), False)))
             if IDENTITY not in {p.method for p in job.placements} and rows:
-                Q, c = canonical_placement(np.eye(3), np.zeros(3), _matrix(rows[0]["A_f"], (3, 3)),
-                                           _matrix(rows[0]["b_f"], 3), _matrix(rows[0]["A_m"], (3, 3)),
-                                           _matrix(rows[0]["b_m"], 3))
-                job.placements.append(Placement(IDENTITY, Q, c, False))
+                job.placements.append(Placement(IDENTITY, *_placement(np.eye(3), np.zeros(3), rows[0]), False))
             jobs.append(job)
     return jobs
 
