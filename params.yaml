@@ -161,9 +161,10 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
   reach_floor_m: 0.001
   reach_deg: 3.0
   decomposition:            # moving parts: their hull if convex, else convex pieces (cached in data/sim)
-    method: vhacd           # vhacd (vhacdx) | coacd
+    method: auto            # auto: exact prisms for axis-layered solids, else coacd up to coacd_max_faces triangles, vhacd above | coacd | vhacd
     threshold: 0.05         # CoACD concavity threshold
-    max_hulls: 16
+    max_hulls: 32
+    coacd_max_faces: 4000   # CoACD takes minutes on real CAD parts of 10^4 triangles
     convex_ratio: 0.999     # volume / hull volume above which the part is its hull
   pictures: 4               # steps pictured per split (settled scenes, reports/verify)
   workers: 2                # processes checking objects in parallel

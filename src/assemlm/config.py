@@ -360,9 +360,13 @@ class EvalConfig(_Section):
 class DecompositionConfig(_Section):
     """Convex decomposition of moving parts (:mod:`assemlm.sim.convex`)."""
 
-    method: Literal["coacd", "vhacd"] = Field(default="vhacd", description="CoACD or V-HACD (vhacdx).")
+    method: Literal["auto", "coacd", "vhacd"] = Field(
+        default="auto", description="CoACD, V-HACD (vhacdx), or auto: axis-layered solids cut exactly into prisms, "
+                                    "else CoACD up to coacd_max_faces triangles, V-HACD above.")
     threshold: float = Field(default=0.05, gt=0, le=1, description="CoACD concavity threshold.")
-    max_hulls: int = Field(default=16, ge=1, le=256)
+    max_hulls: int = Field(default=32, ge=1, le=256)
+    coacd_max_faces: int = Field(default=4000, ge=0, le=10_000_000,
+                                 description="auto: larger concave components go to V-HACD (CoACD takes minutes).")
     convex_ratio: float = Field(default=0.999, gt=0, le=1,
                                 description="A part filling this share of its hull is its hull.")
 

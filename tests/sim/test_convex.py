@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import Delaunay
 
 from assemlm.config import DecompositionConfig
-from assemlm.sim.convex import ConvexCache, mesh_key, read_obj_hulls
+from assemlm.sim.convex import ConvexCache, decomposer, mesh_key, read_obj_hulls, vtk_faces
 
 
 def l_shape() -> trimesh.Trimesh:
@@ -24,14 +25,25 @@ def test_convex_part_is_one_hull(tmp_path):
     np.testing.assert_allclose(got.centroid, 0.0, atol=1e-12)
 
 
+def covered(hulls, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: the point lies in one of the hulls."""
+    inside = np.zeros(len(points), dtype=bool)
+    for vertices in hulls:
+        inside |= Delaunay(vertices).find_simplex(points) >= 0
+    return inside
+
+
 @pytest.mark.parametrize("method", ["vhacd", "coacd"])
-def test_concave_part_becomes_pieces(tmp_path, method):
+def test_concave_part_becomes_pieces_that_fill_it_and_leave_the_notch_empty(tmp_path, method):
     mesh = l_shape()
     got = ConvexCache(tmp_path, DecompositionConfig(method=method, max_hulls=8)).get(mesh)
     assert len(got.hulls) >= 2
-    assert got.volume == pytest.approx(mesh.volume, rel=0.35)
-    hull_volume = mesh.convex_hull.volume
-    assert got.volume < 0.8 * hull_volume  # the notch stays empty
+    assert got.volume == pytest.approx(mesh.volume, rel=0.05)
+    points = np.random.default_rng(0).uniform((0.0, 0.0, 0.0), (1.0, 1.2, 0.2), (4000, 3))
+    in_part = ((points[:, 0] <= 1.0) & (points[:, 1] <= 0.2)) | ((points[:, 0] <= 0.2) & (points[:, 1] <= 1.2))
+    inside = covered(got.hulls, points)
+    assert inside[in_part].mean() > 0.97  # pieces of the volume, not slivers of the surface
+    assert inside[~in_part].mean() < 0.05  # the notch stays empty
 
 
 def test_cache_is_reused_and_keyed_by_content(tmp_path):
@@ -54,8 +66,18 @@ def test_obj_round_trip(tmp_path):
     assert all(np.array_equal(a, b) for a, b in zip(read_obj_hulls(got.path), got.hulls))
 
 
+def test_auto_takes_coacd_for_small_parts_and_vhacd_for_large_ones():
+    auto = DecompositionConfig(method="auto", coacd_max_faces=100)
+    assert [decomposer(n, auto) for n in (12, 100, 101)] == ["coacd", "coacd", "vhacd"]
+    assert decomposer(12, DecompositionConfig(method="vhacd")) == "vhacd"
+
+
+def test_vtk_faces_is_the_flat_polygon_layout():
+    assert vtk_faces(np.array([[0, 1, 2], [2, 1, 3]])).tolist() == [3, 0, 1, 2, 3, 2, 1, 3]
+
+
 def test_unknown_method_is_refused():
-    with pytest.raises(ValueError, match="'coacd' or 'vhacd'"):  # pydantic names the choices
+    with pytest.raises(ValueError, match="'auto', 'coacd' or 'vhacd'"):  # pydantic names the choices
         DecompositionConfig(method="qhull")
 
 

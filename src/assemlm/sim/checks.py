@@ -7,8 +7,8 @@ thresholded.
   ``no_contact``;
 - **approach**: a direction chosen from the placement and the scene alone (never the label):
   the mean normal of the part's contacts when they agree and the part can be moved out along it, else the
-  free direction of :data:`APPROACHES` (and "outward", from the assembled parts' centre) that
-  is closest to that normal. Free: moved out along it, the part overlaps nothing (checked at
+  free direction of the 26 of :data:`APPROACHES` (and "outward", from the assembled parts'
+  centre) that is closest to that normal. Free: moved out along it, the part overlaps nothing (checked at
   every tenth of the approach offset). No free direction fails ``approach_blocked``;
 - **settling**: the part released at the pose for ``sim.settle_time_s`` with friction
   ``sim.friction``, with gravity down, and where it slides or tips, with the workpiece turned
@@ -52,16 +52,18 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-#: Approach directions tried in order (world = canonical axes, z up); "outward" (from the
-#: assembled parts' centre to the placed part's) is inserted second.
-_SIGNS = (("+", 1), ("-", -1))
-APPROACHES: tuple[tuple[str, np.ndarray], ...] = (
-    ("+z", _unit([0, 0, 1])),
-    *((f"{s}x", _unit([f, 0, 0])) for s, f in _SIGNS),
-    *((f"{s}y", _unit([0, f, 0])) for s, f in _SIGNS),
-    *((f"{sx}x{sy}y+z", _unit([fx, fy, 1])) for sx, fx in _SIGNS for sy, fy in _SIGNS),
-    *((f"{sx}x{sy}y", _unit([fx, fy, 0])) for sx, fx in _SIGNS for sy, fy in _SIGNS),
-    ("-z", _unit([0, 0, -1])),
+def _direction_name(v: tuple[int, int, int]) -> str:
+    return "".join(f"{'+' if c > 0 else '-'}{axis}" for axis, c in zip("xyz", v) if c)
+
+
+#: Approach directions tried in order: the 26 directions of the cube's faces, edges and
+#: corners (world = canonical axes, z up), upward ones first (+z, then tilted), then the
+#: horizontal, then the downward ones (-z first); "outward" (from the assembled parts'
+#: centre to the placed part's) is inserted second.
+APPROACHES: tuple[tuple[str, np.ndarray], ...] = tuple(
+    (_direction_name(v), _unit(v))
+    for v in sorted(((x, y, z) for z in (1, 0, -1) for x in (0, 1, -1) for y in (0, 1, -1) if (x, y, z) != (0, 0, 0)),
+                    key=lambda v: (-v[2], abs(v[0]) + abs(v[1])))
 )
 
 

@@ -3,8 +3,10 @@
 A dynamic pybullet body must be convex (or a compound of convex pieces). Each connected
 component of a part whose volume fills at least ``convex_ratio`` of its convex hull, or that
 is an open surface (no volume to decompose), is taken as its hull; any other is split by
-V-HACD (``vhacdx``; the default: a few seconds at most) or CoACD (Wei et al. 2022; finer
-pieces, but minutes on some real CAD parts). The hulls are written as one Wavefront OBJ
+CoACD (Wei et al. 2022: pieces that follow the surface, but minutes on some real CAD parts)
+or V-HACD (``vhacdx``: voxel-based, seconds). ``auto``, the default, cuts an axis-layered
+solid exactly into prisms (:mod:`assemlm.sim.prisms`) and picks between the two by size
+otherwise (:func:`decomposer`). The hulls are written as one Wavefront OBJ
 with an ``o`` group per hull, which pybullet loads as a compound of convex hulls. The cache
 lives under ``data/sim/convex/``: a file's name is the sha256 of the mesh's vertices and
 faces, of the decomposition settings and of :data:`ALGORITHM_VERSION`, so an unchanged part
@@ -25,10 +27,11 @@ from scipy.spatial import QhullError
 
 from assemlm.config import DecompositionConfig
 from assemlm.fileio import temporary_sibling
+from assemlm.sim.prisms import layered_prisms
 
 CACHE_DIR = "data/sim/convex"
 #: Part of every cache key: bump it when :func:`split_convex` changes what it returns.
-ALGORITHM_VERSION = 3
+ALGORITHM_VERSION = 5
 
 
 @dataclass(frozen=True)
@@ -91,7 +94,9 @@ def _component_hulls(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> li
         # convex, or an open surface (low-poly scans, IKEA-Manual pieces): voxel-based
         # decomposition cannot fill what is not closed, so the hull stands for it
         return [np.asarray(hull.vertices, dtype=np.float64)]
-    if settings.method == "coacd":
+    if settings.method == "auto" and (prisms := layered_prisms(mesh)):
+        return solid_hulls(prisms)
+    if decomposer(len(mesh.faces), settings) == "coacd":
         import coacd
 
         coacd.set_log_level("error")
@@ -100,9 +105,28 @@ def _component_hulls(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> li
     else:
         import vhacdx
 
-        parts = vhacdx.compute_vhacd(np.asarray(mesh.vertices, dtype=np.float64), mesh.faces.astype(np.uint32),
+        parts = vhacdx.compute_vhacd(np.asarray(mesh.vertices, dtype=np.float64), vtk_faces(mesh.faces),
                                      maxConvexHulls=settings.max_hulls, asyncACD=False)
     return solid_hulls([np.asarray(v, dtype=np.float64) for v, _ in parts]) or [np.asarray(hull.vertices)]
+
+
+def decomposer(faces: int, settings: DecompositionConfig) -> str:
+    """The approximate decomposition a concave component of ``faces`` triangles gets (``auto``:
+    where it is not axis-layered): CoACD, whose pieces follow the surface (fracture faces,
+    holes), up to ``coacd_max_faces``, and V-HACD above (CoACD takes minutes on real CAD parts
+    of 10^4 triangles). Decided by size, not by a time limit, so that a decomposition does not
+    depend on the machine's speed."""
+    if settings.method != "auto":
+        return settings.method
+    return "coacd" if faces <= settings.coacd_max_faces else "vhacd"
+
+
+def vtk_faces(faces: np.ndarray) -> np.ndarray:
+    """Triangles (M, 3) in the flat VTK polygon layout ``[3, a, b, c, 3, ...]`` (M * 4,) that
+    V-HACD reads: given (M, 3) it reads the index lists as polygons of the wrong sizes and
+    returns slivers of the surface, not pieces of the volume."""
+    faces = np.asarray(faces)
+    return np.column_stack((np.full(len(faces), 3), faces)).ravel().astype(np.uint32)
 
 
 def solid_hulls(pieces: list[np.ndarray]) -> list[np.ndarray]:
