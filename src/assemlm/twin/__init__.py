@@ -1,0 +1,1 @@
+"""The simulated twin of the paper's four real tasks (DESIGN 8, 9, 12): the Rizon 4s arm."""
