@@ -166,6 +166,15 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
     max_hulls: 32
     coacd_max_faces: 4000   # CoACD takes minutes on real CAD parts of 10^4 triangles
     convex_ratio: 0.999     # volume / hull volume above which the part is its hull
+  twin:                     # the real-task twin's trials (DESIGN 9)
+    max_trans: 0.1          # the held part's seeded shift from its assembled pose (canonical units) ...
+    max_rot_deg: 10.0       # ... and rotation about its centroid (the paper's perturbation)
+    lift_m: 0.03            # held this far above every standing part
+    approach_m: 0.02        # the descent along z starts this far above them
+    speed: 0.5              # free moves: share of the joint velocity limits
+    descent_speed_m_s: 0.02
+    grasp_force_n: 30.0     # the grasp's hold while descending: a part pressed harder slips in the hand
+    settle_s: 0.5           # simulated after release and retreat, before the criterion
   pictures: 4               # steps pictured per split (settled scenes, reports/verify)
   workers: 2                # processes checking objects in parallel
 

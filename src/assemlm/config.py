@@ -371,6 +371,23 @@ class DecompositionConfig(_Section):
                                 description="A part filling this share of its hull is its hull.")
 
 
+class TwinConfig(_Section):
+    """The real-task twin's trials (:mod:`assemlm.twin`, DESIGN 9): the seeded perturbation of
+    the part in the gripper and how the arm moves it."""
+
+    max_trans: float = Field(default=0.1, ge=0, le=1, description="Horizontal shift (canonical units).")
+    max_rot_deg: float = Field(default=10.0, ge=0, le=180)
+    lift_m: float = Field(default=0.03, ge=0, le=1,
+                          description="The held part's lowest point is this far above every standing part.")
+    approach_m: float = Field(default=0.02, gt=0, le=1,
+                              description="The descent to the predicted pose starts this far above the standing parts.")
+    speed: float = Field(default=0.5, gt=0, le=1, description="Free moves: share of the joint velocity limits.")
+    descent_speed_m_s: float = Field(default=0.02, gt=0, le=1)
+    grasp_force_n: float = Field(default=30.0, gt=0, le=1e4,
+                                 description="The grasp's hold: a part pressed harder slips in the hand.")
+    settle_s: float = Field(default=0.5, ge=0, le=60, description="Simulated after release and retreat.")
+
+
 class SimConfig(_Section):
     """Physical verification (DESIGN 12) and the real-task twin. Tolerances are a share of the
     object's size (scale_m) with a floor in metres."""
@@ -414,6 +431,7 @@ class SimConfig(_Section):
     reach_floor_m: float = Field(default=0.001, ge=0, le=1)
     reach_deg: float = Field(default=3.0, gt=0, le=180)
     decomposition: DecompositionConfig = DecompositionConfig()
+    twin: TwinConfig = TwinConfig()
     pictures: int = Field(default=4, ge=0, le=100, description="Steps pictured per split (settled scenes).")
     workers: int = Field(default=2, ge=1, le=512, description="Processes verifying steps in parallel.")
 

@@ -34,12 +34,15 @@ class Arm:
 
     def __init__(self, client: int, urdf: Path, base_position=(0.0, 0.0, 0.0)):
         self.client = client
+        self.base = np.eye(4)
+        self.base[:3, 3] = base_position
         self.body = self.call(pb.loadURDF, str(urdf), basePosition=list(base_position), useFixedBase=True,
                               flags=pb.URDF_USE_INERTIA_FROM_FILE)
         links = {self.call(pb.getJointInfo, self.body, i)[12].decode(): i
                  for i in range(self.call(pb.getNumJoints, self.body))}
         self.joints = [links[f"link{k}"] for k in range(1, 8)]
         self.fingers = [links["finger_left"], links["finger_right"]]
+        self.gripper_links = [links["gripper_body"], *self.fingers]
         self.tcp_link = links["tcp"]
         self.efforts = [j.effort for j in JOINTS]
         self.grasp_constraint: int | None = None
@@ -56,6 +59,10 @@ class Arm:
             self.call(pb.resetJointState, self.body, finger, float(width))
         self.command(q)
         self.command_gripper(width)
+
+    def local(self, T: np.ndarray) -> np.ndarray:
+        """(4, 4) world pose ``T`` in the arm's base frame (the frame of :mod:`.rizon`'s kinematics)."""
+        return np.linalg.inv(self.base) @ T
 
     def q(self) -> np.ndarray:
         return np.array([s[0] for s in self.call(pb.getJointStates, self.body, self.joints)])
@@ -105,6 +112,11 @@ class Arm:
         self.grasp_constraint = self.call(pb.createConstraint, self.body, self.tcp_link, part, -1, pb.JOINT_FIXED,
                                           [0, 0, 0], local_position, [0, 0, 0], local_quaternion)
         self.call(pb.changeConstraint, self.grasp_constraint, maxForce=500.0)
+
+    def limit_grasp(self, force_n: float) -> None:
+        """The grasp holds with at most ``force_n``: a part pressed harder slips in the hand."""
+        if self.grasp_constraint is not None:
+            self.call(pb.changeConstraint, self.grasp_constraint, maxForce=force_n)
 
     def release(self) -> None:
         if self.grasp_constraint is not None:

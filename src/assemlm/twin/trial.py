@@ -1,0 +1,173 @@
+"""One trial of a real task on the twin (DESIGN 9): per step, the moving part is in the gripper
+at its seeded displacement from the assembled pose (the ``local`` policy of DESIGN 3.4: a
+rotation of up to ``sim.twin.max_rot_deg`` about its centroid and a horizontal shift of up to
+``sim.twin.max_trans`` canonical units), held ``sim.twin.lift_m`` above it; a method predicts
+the correction; the arm carries the part above the predicted pose, descends along z, lets go
+and retreats; the task's criterion judges the settled scene. A trial fails at its first failed
+step.
+
+A method sees the step (the task, the parts standing, the part's displaced pose as the model's
+input cloud would show it; the lift is the arm's own known motion and is taken off) and
+returns the correction ``C`` (4, 4): the part is to go to ``C @ displaced``. ``oracle`` is the
+label (the pose assembled on the base part as it stands now); ``identity`` leaves the part
+where it was displaced to.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from assemlm.config import SimConfig
+from assemlm.geometry.perturb import sample_local_perturbation
+from assemlm.twin.rizon import FINGER_STROKE, solve_ik
+from assemlm.twin.tasks import Outcome, Task
+from assemlm.twin.trajectory import joint_move, line_waypoints, through
+from assemlm.twin.world import TwinWorld
+
+
+@dataclass(frozen=True)
+class StepView:
+    """What a method is given at one step."""
+
+    task: Task
+    step: int  # 0-based
+    part: int  # the moving part's index
+    displaced: np.ndarray  # (4, 4) the part's pose as observed (the lift taken off)
+    base_pose: np.ndarray  # (4, 4) the base part's pose now
+    world: TwinWorld
+
+
+#: ``method(view) -> C`` (4, 4): the part goes to ``C @ view.displaced``.
+Method = Callable[[StepView], np.ndarray]
+
+
+def oracle(view: StepView) -> np.ndarray:
+    return view.base_pose @ np.linalg.inv(view.displaced)
+
+
+def identity(view: StepView) -> np.ndarray:
+    return np.eye(4)
+
+
+METHODS: dict[str, Method] = {"oracle": oracle, "identity": identity}
+
+
+@dataclass
+class StepResult:
+    part: int
+    outcome: Outcome
+    target: np.ndarray  # (4, 4) the pose the arm was sent to put the part at
+    reason_override: str = ""  # the arm could not execute (unreachable)
+
+    @property
+    def success(self) -> bool:
+        return self.outcome.success and not self.reason_override
+
+    @property
+    def reason(self) -> str:
+        return self.reason_override or self.outcome.reason
+
+
+@dataclass
+class TrialResult:
+    task: str
+    seed: int
+    method: str
+    expected_steps: tuple[int, ...]
+    steps: list[StepResult] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return len(self.steps) == len(self.expected_steps) and all(s.success for s in self.steps)
+
+
+def displacement(task: Task, part: int, rng: np.random.Generator, cfg: SimConfig) -> np.ndarray:
+    """(4, 4) the seeded ``local`` displacement of part ``part`` from its assembled pose."""
+    mesh = task.parts[part][1]
+    p = sample_local_perturbation(np.asarray([mesh.centroid]), rng, cfg.twin.max_rot_deg,
+                                  cfg.twin.max_trans * task.size_m)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = p.A_m, p.b_m
+    return T
+
+
+def _lifted(T: np.ndarray, height: float) -> np.ndarray:
+    out = T.copy()
+    out[2, 3] += height
+    return out
+
+
+def clearance_lift(world: TwinWorld, part: int, mesh, T: np.ndarray, margin_m: float) -> float:
+    """How far (m) to raise part ``part`` (assembled ``mesh``) at pose ``T`` so that its lowest
+    point is ``margin_m`` above every other part in ``world``."""
+    top = max(world.call(pb.getAABB, body)[1][2] for k, body in world.bodies.items() if k != part)
+    bottom = float(np.min(np.asarray(mesh.vertices) @ T[:3, :3].T[:, 2] + T[2, 3]))
+    return max(top - bottom, 0.0) + margin_m
+
+
+def run_trial(task: Task, seed: int, method_name: str, method: Method, world: TwinWorld, cfg: SimConfig,
+              on_step: Callable[[], None] | None = None) -> TrialResult:
+    """The trial of ``seed`` in ``world`` (the task's base part not yet added)."""
+    twin, dt = cfg.twin, cfg.time_step_s
+    rng = np.random.default_rng(seed)
+    result = TrialResult(task.name, seed, method_name, task.steps)
+    world.add(0)
+    world.step(round(0.2 / dt))  # the base settles on the table
+    arm = world.arm
+    for step, part in enumerate(task.steps):
+        displaced = displacement(task, part, rng, cfg)
+        mesh = task.parts[part][1]
+        held = _lifted(displaced, clearance_lift(world, part, mesh, displaced, twin.lift_m))
+        grasp = task.grasps[part]
+        q_start = solve_ik(arm.local(held @ grasp), q0=arm.q())
+        if q_start is None:
+            raise ValueError(f"{task.name}: seed {seed}, step {step}: the start pose is out of the arm's reach")
+        if step == 0:
+            arm.reset(q_start, FINGER_STROKE)
+        else:
+            arm.follow(joint_move(arm.q(), q_start, dt, twin.speed), on_step, settle_steps=round(0.2 / dt))
+        world.add(part, held)
+        world.hold(part, True)
+        arm.command_gripper(task.hold_widths[part])
+        arm.grasp(world.bodies[part])
+        view = StepView(task, step, part, displaced, world.pose(0), world)
+        target = method(view) @ displaced
+        above = clearance_lift(world, part, mesh, target, twin.approach_m)
+        reached = _execute(world, part, target @ grasp, above, on_step, cfg)
+        world.step(round(twin.settle_s / dt))
+        base = world.pose(0)
+        outcome = task.criteria[part](np.linalg.inv(base) @ world.pose(part), base, task.parts[part][1])
+        result.steps.append(StepResult(part, outcome, target, "" if reached else "unreachable"))
+        if not result.steps[-1].success:
+            break
+    return result
+
+
+def _execute(world: TwinWorld, part: int, tcp_target: np.ndarray, height: float, on_step, cfg: SimConfig) -> bool:
+    """Carry the held part ``height`` m above ``tcp_target``'s pose, descend to it, release,
+    retreat; False (the part let go where it is) when a pose is out of reach."""
+    twin, dt, arm = cfg.twin, cfg.time_step_s, world.arm
+    target = arm.local(tcp_target)
+    above = _lifted(target, height)  # the base frame's z is the world's
+    q_above = solve_ik(above, q0=arm.q())
+    descent = None if q_above is None else line_waypoints(q_above, above, target)
+    if descent is not None:
+        arm.follow(joint_move(arm.q(), q_above, dt, twin.speed), on_step, settle_steps=round(0.1 / dt))
+        arm.limit_grasp(twin.grasp_force_n)
+        steps_per_leg = max(1, round(height / len(descent) / twin.descent_speed_m_s / dt))
+        legs = [np.linspace(a, b, steps_per_leg, endpoint=False) for a, b in zip(descent[:-1], descent[1:])]
+        arm.follow(np.concatenate([*legs, descent[-1:]]), on_step, settle_steps=round(0.1 / dt))
+    arm.release()
+    arm.command_gripper(FINGER_STROKE)
+    arm.follow(np.array([arm.q()]), on_step, settle_steps=round(0.1 / dt))
+    if descent is not None:
+        tcp = arm.local(arm.tcp())
+        back = line_waypoints(arm.q(), tcp, _lifted(tcp, height))
+        if back is not None:
+            arm.follow(through(back, dt, twin.speed), on_step)
+    world.hold(part, False)
+    return descent is not None
