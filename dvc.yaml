@@ -179,7 +179,36 @@ stages:
       geometric SR.'
     cmd: assemlm verify
     params:
-    - sim
+    - sim.density_kg_m3
+    - sim.friction
+    - sim.time_step_s
+    - sim.solver_iterations
+    - sim.collision_margin_m
+    - sim.contact_slop_m
+    - sim.decomposition
+    - sim.splits
+    - sim.methods
+    - sim.unitless_scale_m
+    - sim.static_shapes
+    - sim.exact_static_faces
+    - sim.penetration_share
+    - sim.penetration_floor_m
+    - sim.contact_share
+    - sim.contact_floor_m
+    - sim.settle_time_s
+    - sim.drift_share
+    - sim.drift_floor_m
+    - sim.max_tilt_deg
+    - sim.approach_share
+    - sim.insertion_time_s
+    - sim.hold_time_s
+    - sim.insertion_force_n
+    - sim.insertion_force_weights
+    - sim.reach_share
+    - sim.reach_floor_m
+    - sim.reach_deg
+    - sim.pictures
+    - sim.workers
     deps:
     - reports/eval
     - data/bench
@@ -198,6 +227,36 @@ stages:
         cache: false
     plots:
     - reports/verify_plots:
+        cache: false
+  twin:
+    desc: 'The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the
+      paper''s figures.'
+    cmd: assemlm twin
+    params:
+    - sim.density_kg_m3
+    - sim.friction
+    - sim.time_step_s
+    - sim.solver_iterations
+    - sim.collision_margin_m
+    - sim.contact_slop_m
+    - sim.decomposition
+    - sim.trials
+    - sim.tasks
+    - sim.twin
+    deps:
+    - src/assemlm/twin
+    - src/assemlm/sim
+    - src/assemlm/geometry
+    - src/assemlm/assets/procedural
+    outs:
+    - reports/sim:
+        persist: true
+    - data/twin:
+        persist: true
+    - real_logs/sim:
+        persist: true
+    metrics:
+    - metrics/twin.json:
         cache: false
 plots:
 - reports/plots/rmse_t:

@@ -129,8 +129,7 @@ eval:                       # `assemlm evaluate`
   rotated_test: true        # also `test_so3`: test inputs rotated uniformly (equivariance check)
 
 sim:                        # `assemlm verify` (DESIGN 12) and the real-task twin
-  trials: 30
-  clearance_m: 0.001
+  trials: 3                 # twin seeds 0..trials-1 per task and method (small, medium, paper: 30)
   tasks: [insert_plug, store_cans, insert_flower, build_blocks]
   splits: [test, zeroshot]  # evaluated splits whose predictions are checked (test_so3 too if listed)
   methods: null             # null: every evaluated method (the label and identity are always added)
@@ -175,6 +174,7 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
     descent_speed_m_s: 0.02
     grasp_force_n: 30.0     # the grasp's hold while descending: a part pressed harder slips in the hand
     settle_s: 0.5           # simulated after release and retreat, before the criterion
+    methods: [identity, oracle]
   pictures: 4               # steps pictured per split (settled scenes, reports/verify)
   workers: 2                # processes checking objects in parallel
 

@@ -27,3 +27,11 @@ deployments:
       profile: paper
     work_pool:
       name: assemlm-process
+  - name: twin
+    description: The real-task twin alone (sim.twin.methods on every task, 30 seeds); pass profile and overrides, e.g. {"sim.twin.methods": ["oracle"]}.
+    entrypoint: flows/pipeline.py:pipeline
+    parameters:
+      profile: small
+      stages: [twin]
+    work_pool:
+      name: assemlm-process

@@ -79,8 +79,10 @@ def pipeline(
     overrides: dict[str, Any] | None = None,
     workdir: str | None = None,
     experiment_name: str | None = None,
+    stages: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Run every registered stage through DVC; returns ``{stage: metrics}``.
+    """Run every registered stage (or only ``stages``, in pipeline order, over the outputs
+    already there: the twin reads only code) through DVC; returns ``{stage: metrics}``.
 
     ``profile``: ``tiny`` (params.yaml as it is) or a file in ``profiles/``;
     ``overrides``: dotted settings applied on top (e.g. ``{"sft.lr": 1e-4}``);
@@ -89,13 +91,16 @@ def pipeline(
     root = Path(workdir or os.environ.get("ASSEMLM_ROOT") or DEFAULT_WORKDIR).resolve()
     changes = profile_overrides(profile, root) | (overrides or {})
     params = load_params(root / "params.yaml", overrides=changes)  # fails before anything runs
+    unknown = sorted(set(stages or ()) - set(STAGE_BY_NAME))
+    if unknown:
+        raise ValueError(f"stages: no stage {unknown} (registered: {stage_order()})")
     if changes:
         write_overrides(root / "params.yaml", changes)
     with tracking.tracked_run("pipeline", params, root) as parent:
         run_id = parent.info.run_id
         results: dict[str, Any] = {}
         previous = None
-        for name in stage_order():
+        for name in (n for n in stage_order() if stages is None or n in stages):
             future = run_stage.with_options(
                 retries=params.orchestration.retries,
                 retry_delay_seconds=params.orchestration.retry_delay_s,
@@ -116,11 +121,12 @@ def main() -> None:
     parser.add_argument("-S", "--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--workdir")
     parser.add_argument("--experiment-name")
+    parser.add_argument("--stage", action="append", dest="stages", help="run only this stage (repeatable)")
     args = parser.parse_args()
     from assemlm.cli import parse_override
 
     overrides = dict(parse_override(o) for o in args.set)
-    pipeline(args.profile, overrides or None, args.workdir, args.experiment_name)
+    pipeline(args.profile, overrides or None, args.workdir, args.experiment_name, args.stages)
 
 
 if __name__ == "__main__":

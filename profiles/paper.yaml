@@ -45,3 +45,5 @@ eval:
   # (diagnostics for the small profiles; add them back with -S where wanted).
   methods: [identity, oracle-quantized, geometry-only, geometry-only-dgcnn, assemlm, assemlm-expected, assemlm-free,
             assemlm-no-manual, assemlm-no-instruction, assemlm-no-deepstack, assemlm-dgcnn, assemlm-no-warmup]
+sim:
+  trials: 30                      # the paper's 30 seeds per real task on the twin

@@ -17,3 +17,5 @@ sft:
   val_every: 200
   checkpoint_every: 200
   log_every: 20
+sim:
+  trials: 30                      # the paper's 30 seeds per real task on the twin

@@ -31,6 +31,8 @@ FAST_SETTINGS = {
     "sft.val_samples": 4,
     "sim.methods": ["identity", "oracle-quantized"],
     "sim.pictures": 1,
+    "sim.trials": 1,
+    "sim.tasks": ["insert_plug"],
 }
 
 

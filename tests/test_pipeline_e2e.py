@@ -104,6 +104,17 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     assert "flow-exp" in shown
 
 
+def test_the_flow_runs_the_twin_alone(reproduced: Path, prefect_harness):
+    sys.path.insert(0, str(reproduced / "flows"))
+    try:
+        from pipeline import pipeline
+    finally:
+        sys.path.pop(0)
+    assert list(pipeline(workdir=str(reproduced), stages=["twin"])) == ["twin"]
+    with pytest.raises(ValueError, match="no stage"):
+        pipeline(workdir=str(reproduced), stages=["twins"])
+
+
 def test_dvc_plots_show_draws_the_per_category_bars(reproduced: Path, tmp_path: Path):
     """``dvc plots show`` renders the per-category RMSE(T) and SCD CSVs (a series per method)
     and the bar and prediction PNGs of the evaluate stage."""

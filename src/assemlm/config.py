@@ -386,6 +386,7 @@ class TwinConfig(_Section):
     grasp_force_n: float = Field(default=30.0, gt=0, le=1e4,
                                  description="The grasp's hold: a part pressed harder slips in the hand.")
     settle_s: float = Field(default=0.5, ge=0, le=60, description="Simulated after release and retreat.")
+    methods: list[str] = Field(default=["identity", "oracle"], min_length=1, description="Twin methods run.")
 
 
 class SimConfig(_Section):
@@ -393,7 +394,6 @@ class SimConfig(_Section):
     object's size (scale_m) with a floor in metres."""
 
     trials: int = Field(default=30, ge=1, le=10_000, description="Seeds 0..trials-1.")
-    clearance_m: float = Field(default=0.001, ge=0, le=0.05)
     tasks: list[Literal["insert_plug", "store_cans", "insert_flower", "build_blocks"]] = Field(
         default=["insert_plug", "store_cans", "insert_flower", "build_blocks"]
     )
@@ -434,6 +434,19 @@ class SimConfig(_Section):
     twin: TwinConfig = TwinConfig()
     pictures: int = Field(default=4, ge=0, le=100, description="Steps pictured per split (settled scenes).")
     workers: int = Field(default=2, ge=1, le=512, description="Processes verifying steps in parallel.")
+
+
+#: The ``sim`` settings each stage reads (its DVC params; the twin's are also the fingerprint of
+#: its finished trials): the physics both share, then each one's own.
+_PHYSICS_SETTINGS = ("sim.density_kg_m3", "sim.friction", "sim.time_step_s", "sim.solver_iterations",
+                     "sim.collision_margin_m", "sim.contact_slop_m", "sim.decomposition")
+VERIFY_SETTINGS = (*_PHYSICS_SETTINGS, "sim.splits", "sim.methods", "sim.unitless_scale_m", "sim.static_shapes",
+                   "sim.exact_static_faces", "sim.penetration_share", "sim.penetration_floor_m", "sim.contact_share",
+                   "sim.contact_floor_m", "sim.settle_time_s", "sim.drift_share", "sim.drift_floor_m",
+                   "sim.max_tilt_deg", "sim.approach_share", "sim.insertion_time_s", "sim.hold_time_s",
+                   "sim.insertion_force_n", "sim.insertion_force_weights", "sim.reach_share", "sim.reach_floor_m",
+                   "sim.reach_deg", "sim.pictures", "sim.workers")
+TWIN_SETTINGS = (*_PHYSICS_SETTINGS, "sim.trials", "sim.tasks", "sim.twin")
 
 
 class LogsConfig(_Section):

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from assemlm.config import Params
+from assemlm.config import TWIN_SETTINGS, VERIFY_SETTINGS, Params
 from assemlm.fileio import write_json_atomic
 
 #: ``run(params, workdir) -> metrics``: writes the stage's outs under ``workdir``; the returned
@@ -157,13 +157,26 @@ STAGES: tuple[Stage, ...] = (
         function="assemlm.sim.verify:run_stage",
         description="Physical verification (DESIGN 12): every evaluated pose checked in pybullet; physics SR "
                     "beside geometric SR.",
-        params=("sim",),
+        params=VERIFY_SETTINGS,
         deps=("reports/eval", "data/bench", "data/assets", "src/assemlm/sim", "src/assemlm/geometry",
               "src/assemlm/bench/shards.py", "src/assemlm/assets/store.py"),
         # The decomposition cache (data/sim) is kept between runs; verify rewrites its reports.
         outs=("reports/verify", "data/sim"),
         metrics="metrics/verify.json",
         plots=("reports/verify_plots",),
+        persist=True,
+    ),
+    Stage(
+        name="twin",
+        function="assemlm.twin.stage:run_stage",
+        description="The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the "
+                    "paper's figures.",
+        params=TWIN_SETTINGS,
+        deps=("src/assemlm/twin", "src/assemlm/sim", "src/assemlm/geometry", "src/assemlm/assets/procedural"),
+        # finished trials are kept (trials.jsonl) so that a killed run resumes; the stage
+        # starts over itself when the settings that decide outcomes change
+        outs=("reports/sim", "data/twin", "real_logs/sim"),
+        metrics="metrics/twin.json",
         persist=True,
     ),
 )

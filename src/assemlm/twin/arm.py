@@ -43,6 +43,7 @@ class Arm:
         self.joints = [links[f"link{k}"] for k in range(1, 8)]
         self.fingers = [links["finger_left"], links["finger_right"]]
         self.gripper_links = [links["gripper_body"], *self.fingers]
+        self.call(pb.enableJointForceTorqueSensor, self.body, links["gripper_body"], True)
         self.tcp_link = links["tcp"]
         self.efforts = [j.effort for j in JOINTS]
         self.grasp_constraint: int | None = None
@@ -75,6 +76,16 @@ class Arm:
     def width(self) -> float:
         """The fingers' mean opening (m, each finger's travel from closed)."""
         return float(np.mean([s[0] for s in self.call(pb.getJointStates, self.body, self.fingers)]))
+
+    def flange_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """(force N (3,), torque Nm (3,)): the reaction the gripper puts on the flange (its own
+        weight and what it holds or pushes included), in the flange's frame."""
+        reaction = np.asarray(self.call(pb.getJointState, self.body, self.gripper_links[0])[2])
+        return reaction[:3], reaction[3:]
+
+    def gripper_force(self) -> float:
+        """The fingers' mean motor force (N)."""
+        return float(np.mean([abs(s[3]) for s in self.call(pb.getJointStates, self.body, self.fingers)]))
 
     def tcp(self) -> np.ndarray:
         """(4, 4) world pose of the TCP."""

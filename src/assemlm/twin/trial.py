@@ -15,11 +15,13 @@ where it was displaced to.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as pb
+import trimesh
 
 from assemlm.config import SimConfig
 from assemlm.geometry.perturb import sample_local_perturbation
@@ -43,6 +45,23 @@ class StepView:
 
 #: ``method(view) -> C`` (4, 4): the part goes to ``C @ view.displaced``.
 Method = Callable[[StepView], np.ndarray]
+#: The phases of a step an :class:`Observer` is told of, in order.
+PHASES = ("start", "above", "inserted", "final")
+
+
+class Observer:
+    """Told of every simulation step, each phase of each step, and the trial's events
+    (``{"event": "trial_start" | "step_start" | "prediction" | "step_end" | "trial_end", ...}``,
+    the episode events of DESIGN 8): recording, pictures."""
+
+    def on_step(self) -> None:
+        pass
+
+    def on_phase(self, phase: str, step: int, part: int) -> None:
+        pass
+
+    def on_event(self, event: dict) -> None:
+        pass
 
 
 def oracle(view: StepView) -> np.ndarray:
@@ -79,6 +98,7 @@ class TrialResult:
     method: str
     expected_steps: tuple[int, ...]
     steps: list[StepResult] = field(default_factory=list)
+    inference_s: float = 0.0  # spent in the method
 
     @property
     def success(self) -> bool:
@@ -93,6 +113,19 @@ def displacement(task: Task, part: int, rng: np.random.Generator, cfg: SimConfig
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = p.A_m, p.b_m
     return T
+
+
+def input_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, points: int,
+                 seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The model's inputs in the task frame (m), sampled from the meshes: ``(fixed (points, 3),
+    moving (points, 3))``, the parts standing where they are and the moving part displaced."""
+    def posed(index: int, T: np.ndarray) -> trimesh.Trimesh:
+        return task.parts[index][1].copy().apply_transform(T)
+
+    standing = trimesh.util.concatenate([posed(k, world.pose(k)) for k in world.bodies if k != part])
+    fixed, _ = trimesh.sample.sample_surface(standing, points, seed=seed)
+    moving, _ = trimesh.sample.sample_surface(posed(part, displaced), points, seed=seed + 1)
+    return np.asarray(fixed), np.asarray(moving)
 
 
 def _lifted(T: np.ndarray, height: float) -> np.ndarray:
@@ -110,14 +143,17 @@ def clearance_lift(world: TwinWorld, part: int, mesh, T: np.ndarray, margin_m: f
 
 
 def run_trial(task: Task, seed: int, method_name: str, method: Method, world: TwinWorld, cfg: SimConfig,
-              on_step: Callable[[], None] | None = None) -> TrialResult:
+              observer: Observer | None = None) -> TrialResult:
     """The trial of ``seed`` in ``world`` (the task's base part not yet added)."""
     twin, dt = cfg.twin, cfg.time_step_s
+    observer = observer or Observer()
+    observer.on_event({"event": "trial_start", "task": task.name, "seed": seed, "method": method_name,
+                       "steps": len(task.steps), "simulated": True})
     rng = np.random.default_rng(seed)
     result = TrialResult(task.name, seed, method_name, task.steps)
     world.add(0)
-    world.step(round(0.2 / dt))  # the base settles on the table
     arm = world.arm
+    arm.follow(arm.q()[None], observer.on_step, settle_steps=round(0.2 / dt))  # the base settles on the table
     for step, part in enumerate(task.steps):
         displaced = displacement(task, part, rng, cfg)
         mesh = task.parts[part][1]
@@ -129,25 +165,40 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
         if step == 0:
             arm.reset(q_start, FINGER_STROKE)
         else:
-            arm.follow(joint_move(arm.q(), q_start, dt, twin.speed), on_step, settle_steps=round(0.2 / dt))
+            arm.follow(joint_move(arm.q(), q_start, dt, twin.speed), observer.on_step, settle_steps=round(0.2 / dt))
         world.add(part, held)
         world.hold(part, True)
         arm.command_gripper(task.hold_widths[part])
         arm.grasp(world.bodies[part])
+        observer.on_phase("start", step, part)
+        observer.on_event({"event": "step_start", "step": step, "part": task.parts[part][0],
+                           "perturbation": displaced.round(9).tolist()})
         view = StepView(task, step, part, displaced, world.pose(0), world)
-        target = method(view) @ displaced
+        started = time.perf_counter()
+        correction = method(view)
+        result.inference_s += time.perf_counter() - started
+        observer.on_event({"event": "prediction", "step": step, "pose": correction})
+        target = correction @ displaced
         above = clearance_lift(world, part, mesh, target, twin.approach_m)
-        reached = _execute(world, part, target @ grasp, above, on_step, cfg)
-        world.step(round(twin.settle_s / dt))
+        reached = _execute(world, part, target @ grasp, above, cfg, lambda phase: observer.on_phase(phase, step, part),
+                           observer.on_step)
+        arm.follow(arm.q()[None], observer.on_step, settle_steps=round(twin.settle_s / dt))
+        observer.on_phase("final", step, part)
         base = world.pose(0)
         outcome = task.criteria[part](np.linalg.inv(base) @ world.pose(part), base, task.parts[part][1])
         result.steps.append(StepResult(part, outcome, target, "" if reached else "unreachable"))
-        if not result.steps[-1].success:
+        done = result.steps[-1]
+        observer.on_event({"event": "step_end", "step": step, "part": task.parts[part][0], "success": done.success,
+                           "reason": done.reason, "errors": outcome.errors})
+        if not done.success:
             break
+    observer.on_event({"event": "trial_end", "success": result.success,
+                       "steps_done": sum(s.success for s in result.steps)})
     return result
 
 
-def _execute(world: TwinWorld, part: int, tcp_target: np.ndarray, height: float, on_step, cfg: SimConfig) -> bool:
+def _execute(world: TwinWorld, part: int, tcp_target: np.ndarray, height: float, cfg: SimConfig,
+             on_phase: Callable[[str], None], on_step: Callable[[], None]) -> bool:
     """Carry the held part ``height`` m above ``tcp_target``'s pose, descend to it, release,
     retreat; False (the part let go where it is) when a pose is out of reach."""
     twin, dt, arm = cfg.twin, cfg.time_step_s, world.arm
@@ -157,10 +208,12 @@ def _execute(world: TwinWorld, part: int, tcp_target: np.ndarray, height: float,
     descent = None if q_above is None else line_waypoints(q_above, above, target)
     if descent is not None:
         arm.follow(joint_move(arm.q(), q_above, dt, twin.speed), on_step, settle_steps=round(0.1 / dt))
+        on_phase("above")
         arm.limit_grasp(twin.grasp_force_n)
         steps_per_leg = max(1, round(height / len(descent) / twin.descent_speed_m_s / dt))
         legs = [np.linspace(a, b, steps_per_leg, endpoint=False) for a, b in zip(descent[:-1], descent[1:])]
         arm.follow(np.concatenate([*legs, descent[-1:]]), on_step, settle_steps=round(0.1 / dt))
+        on_phase("inserted")
     arm.release()
     arm.command_gripper(FINGER_STROKE)
     arm.follow(np.array([arm.q()]), on_step, settle_steps=round(0.1 / dt))

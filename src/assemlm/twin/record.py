@@ -1,0 +1,92 @@
+"""Every twin trial recorded in the log schema of DESIGN 8 (:mod:`assemlm.logs.writer`), under
+``real_logs/sim/<task>/<method>/seed_<NN>/`` (a rosbag2 directory, MCAP storage), marked
+simulated in its episode events, so that offline replay recomputes the twin's tables.
+
+The robot's state is written every ``1 / record_hz`` s of simulated time: joint states, the
+TCP pose in the base frame, the wrench the gripper puts on the flange moved to the TCP (as
+pybullet reports the joint's reaction: the gripper's weight included; a simulated stand-in for
+the driver's external wrench), the fingers' opening and force. Per step: the model's input
+clouds and the predicted pose.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from assemlm.logs.writer import RobotLogWriter
+from assemlm.twin.rizon import TCP_OFFSET
+from assemlm.twin.tasks import Task
+from assemlm.twin.trial import Observer, input_clouds
+from assemlm.twin.world import TwinWorld
+
+LOG_DIR = "real_logs/sim"
+#: The simulated robot's serial number (its topics are ``/Rizon4s_SIM0001/...``).
+SERIAL = "Rizon4s-SIM0001"
+RECORD_HZ = 60.0
+CLOUD_POINTS = 1024
+
+
+def trial_log_path(root: Path, task: str, method: str, seed: int) -> Path:
+    return root / LOG_DIR / task / method / f"seed_{seed:02d}"
+
+
+class Recorder(Observer):
+    """Writes one trial to ``path`` (replaced if there)."""
+
+    def __init__(self, path: Path, world: TwinWorld, task: Task, time_step_s: float, seed: int):
+        if path.exists():
+            shutil.rmtree(path)  # a trial cut off by a kill
+        self.writer = RobotLogWriter(path, SERIAL)
+        self.world, self.task, self.dt, self.seed = world, task, time_step_s, seed
+        self.every = max(1, round(1.0 / (RECORD_HZ * time_step_s)))
+        self.steps = 0
+        self.seconds = 0.0  # spent recording
+
+    def __enter__(self) -> Recorder:
+        self.writer.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.writer.__exit__(*exc)
+
+    @property
+    def stamp_ns(self) -> int:
+        return round(self.steps * self.dt * 1e9)
+
+    def on_step(self) -> None:
+        self.steps += 1
+        if self.steps % self.every:
+            return
+        started = time.perf_counter()
+        self._robot_state()
+        self.seconds += time.perf_counter() - started
+
+    def _robot_state(self) -> None:
+        arm, t = self.world.arm, self.stamp_ns
+        self.writer.joint_states(t, *arm.joint_states())
+        self.writer.tcp_pose(t, arm.local(arm.tcp()))
+        force, torque = arm.flange_wrench()
+        self.writer.wrench_in_tcp(t, force, torque + np.cross([0.0, 0.0, -TCP_OFFSET], force))
+        self.writer.gripper(t, 2 * arm.width(), arm.gripper_force())
+
+    def on_event(self, event: dict) -> None:
+        started = time.perf_counter()
+        self._event(event)
+        self.seconds += time.perf_counter() - started
+
+    def _event(self, event: dict) -> None:
+        t = self.stamp_ns
+        if event["event"] == "prediction":
+            self.writer.predicted_pose(t, event["pose"], "fixed_input")
+            return
+        self.writer.episode(t, event)
+        if event["event"] == "step_start":
+            part = self.task.steps[event["step"]]
+            fixed, moving = input_clouds(self.world, self.task, part, np.asarray(event["perturbation"]), CLOUD_POINTS,
+                                         self.seed * 100 + event["step"])
+            self.writer.cloud(t, "fixed", fixed, "world")
+            self.writer.cloud(t, "moving", moving, "world")
