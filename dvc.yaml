@@ -244,10 +244,12 @@ stages:
     - sim.tasks
     - sim.twin
     deps:
+    - models/warmup
     - src/assemlm/twin
     - src/assemlm/sim
     - src/assemlm/geometry
     - src/assemlm/assets/procedural
+    - src/assemlm/model
     outs:
     - reports/sim:
         persist: true

@@ -174,7 +174,7 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
     descent_speed_m_s: 0.02
     grasp_force_n: 30.0     # the grasp's hold while descending: a part pressed harder slips in the hand
     settle_s: 0.5           # simulated after release and retreat, before the criterion
-    methods: [identity, oracle]
+    methods: [identity, oracle, geometry-only]   # geometry-only: models/warmup
   pictures: 4               # steps pictured per split (settled scenes, reports/verify)
   workers: 2                # processes checking objects in parallel
 

@@ -4,7 +4,8 @@
 
 Run: ``.venv/bin/python benchmarks/bench_twin.py`` (about 15 minutes for the oracle on an idle
 2-core machine) or ``--quick`` (3 seeds). The trials run as the ``twin`` stage runs them
-(``assemlm.twin.stage.run_trials``, recording included) in a temporary workspace. The in-run
+(``assemlm.twin.stage.run_trials``, recording included) in a temporary workspace, after the
+tasks' parts are decomposed into its empty cache (timed apart). The in-run
 baseline: the first ``--baseline-seeds`` seeds of every task again without a recorder; the
 ratio printed is the recorded trials' mean time over the baseline's, on the same seeds.
 ``--json OUT`` also writes every figure to ``OUT``.
@@ -64,12 +65,19 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
         start = time.perf_counter()
+        cache = ConvexCache(workdir / CACHE_DIR, params.sim.decomposition)
+        for name in params.sim.tasks:  # decomposed once, before either timing
+            for _, mesh in TASKS[name]().parts:
+                cache.get(mesh)
+        decomposition = time.perf_counter() - start
+        start = time.perf_counter()
         rows = run_trials(params, workdir)
         total = time.perf_counter() - start
         baseline = unrecorded(params, workdir, args.method, min(args.baseline_seeds, seeds))
-    print(f"{args.method}: {len(params.sim.tasks)} tasks x {seeds} seeds, recorded, 1 process\n")
+    print(f"{args.method}: {len(params.sim.tasks)} tasks x {seeds} seeds, recorded, 1 process "
+          f"(the tasks' parts decomposed first: {decomposition:.1f} s, cold cache)\n")
     print(f"{'task':14s} {'successes':>9s} {'wall s':>8s} {'sim s':>8s} {'infer s':>8s} {'record s':>8s}")
-    figures: dict = {"total_s": total, "tasks": {}}
+    figures: dict = {"total_s": total, "decomposition_s": decomposition, "tasks": {}}
     for name in params.sim.tasks:
         mine = [r for r in rows if r["task"] == name]
         sums = {k: sum(r[k] for r in mine) for k in ("wall_s", "sim_s", "inference_s", "record_s")}

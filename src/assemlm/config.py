@@ -386,7 +386,8 @@ class TwinConfig(_Section):
     grasp_force_n: float = Field(default=30.0, gt=0, le=1e4,
                                  description="The grasp's hold: a part pressed harder slips in the hand.")
     settle_s: float = Field(default=0.5, ge=0, le=60, description="Simulated after release and retreat.")
-    methods: list[str] = Field(default=["identity", "oracle"], min_length=1, description="Twin methods run.")
+    methods: list[str] = Field(default=["identity", "oracle", "geometry-only"], min_length=1,
+                               description="Twin methods run (identity, oracle, geometry-only).")
 
 
 class SimConfig(_Section):

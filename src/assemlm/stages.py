@@ -172,7 +172,8 @@ STAGES: tuple[Stage, ...] = (
         description="The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the "
                     "paper's figures.",
         params=TWIN_SETTINGS,
-        deps=("src/assemlm/twin", "src/assemlm/sim", "src/assemlm/geometry", "src/assemlm/assets/procedural"),
+        deps=("models/warmup", "src/assemlm/twin", "src/assemlm/sim", "src/assemlm/geometry",
+              "src/assemlm/assets/procedural", "src/assemlm/model"),
         # finished trials are kept (trials.jsonl) so that a killed run resumes; the stage
         # starts over itself when the settings that decide outcomes change
         outs=("reports/sim", "data/twin", "real_logs/sim"),

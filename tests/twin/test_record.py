@@ -21,7 +21,7 @@ def test_a_recorded_trial_reads_back_with_its_outcome(tmp_path):
     cfg, task = SimConfig(), TASKS["insert_plug"]()
     path = trial_log_path(tmp_path, task.name, "identity", 1)
     with (TwinWorld([m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg,
-                    tmp_path / "urdf") as world, Recorder(path, world, task, cfg.time_step_s, 1) as recorder):
+                    tmp_path / "urdf") as world, Recorder(path, world, task, cfg.time_step_s, 1, 1024) as recorder):
         result = run_trial(task, 1, "identity", METHODS["identity"], world, cfg, recorder)
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
         topics = {c.topic: c.msgtype for c in reader.connections}

@@ -11,7 +11,7 @@ from assemlm.twin.stage import REPORT_DIR, TRIALS_FILE, markdown, run_trials, ta
 def plug_params(**twin) -> Params:
     data = Params().model_dump()
     data["sim"].update(trials=2, tasks=["insert_plug"])
-    data["sim"]["twin"].update(twin)
+    data["sim"]["twin"].update({"methods": ["identity", "oracle"]} | twin)
     return Params.model_validate(data)
 
 

@@ -6,7 +6,7 @@ The robot's state is written every ``1 / record_hz`` s of simulated time: joint 
 TCP pose in the base frame, the wrench the gripper puts on the flange moved to the TCP (as
 pybullet reports the joint's reaction: the gripper's weight included; a simulated stand-in for
 the driver's external wrench), the fingers' opening and force. Per step: the model's input
-clouds and the predicted pose.
+clouds (``bench.points`` each, the ones a model method is given) and the predicted pose.
 """
 
 from __future__ import annotations
@@ -20,14 +20,13 @@ import numpy as np
 from assemlm.logs.writer import RobotLogWriter
 from assemlm.twin.rizon import TCP_OFFSET
 from assemlm.twin.tasks import Task
-from assemlm.twin.trial import Observer, input_clouds
+from assemlm.twin.trial import Observer, cloud_seed, input_clouds
 from assemlm.twin.world import TwinWorld
 
 LOG_DIR = "real_logs/sim"
 #: The simulated robot's serial number (its topics are ``/Rizon4s_SIM0001/...``).
 SERIAL = "Rizon4s-SIM0001"
 RECORD_HZ = 60.0
-CLOUD_POINTS = 1024
 
 
 def trial_log_path(root: Path, task: str, method: str, seed: int) -> Path:
@@ -37,11 +36,11 @@ def trial_log_path(root: Path, task: str, method: str, seed: int) -> Path:
 class Recorder(Observer):
     """Writes one trial to ``path`` (replaced if there)."""
 
-    def __init__(self, path: Path, world: TwinWorld, task: Task, time_step_s: float, seed: int):
+    def __init__(self, path: Path, world: TwinWorld, task: Task, time_step_s: float, seed: int, points: int):
         if path.exists():
             shutil.rmtree(path)  # a trial cut off by a kill
         self.writer = RobotLogWriter(path, SERIAL)
-        self.world, self.task, self.dt, self.seed = world, task, time_step_s, seed
+        self.world, self.task, self.dt, self.seed, self.points = world, task, time_step_s, seed, points
         self.every = max(1, round(1.0 / (RECORD_HZ * time_step_s)))
         self.steps = 0
         self.seconds = 0.0  # spent recording
@@ -86,7 +85,7 @@ class Recorder(Observer):
         self.writer.episode(t, event)
         if event["event"] == "step_start":
             part = self.task.steps[event["step"]]
-            fixed, moving = input_clouds(self.world, self.task, part, np.asarray(event["perturbation"]), CLOUD_POINTS,
-                                         self.seed * 100 + event["step"])
+            fixed, moving = input_clouds(self.world, self.task, part, np.asarray(event["perturbation"]), self.points,
+                                         cloud_seed(self.seed, event["step"]))
             self.writer.cloud(t, "fixed", fixed, "world")
             self.writer.cloud(t, "moving", moving, "world")

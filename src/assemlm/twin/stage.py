@@ -24,12 +24,14 @@ from typing import Any
 from tqdm import tqdm
 
 from assemlm.config import TWIN_SETTINGS, Params, TwinConfig, params_hash
-from assemlm.fileio import write_json_atomic, write_text_atomic
+from assemlm.fileio import file_sha256, write_json_atomic, write_text_atomic
+from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.sim.convex import ConvexCache
+from assemlm.twin.methods import MODEL_DIRS, build_method
 from assemlm.twin.pictures import task_pictures
 from assemlm.twin.record import Recorder, trial_log_path
 from assemlm.twin.tasks import TASKS
-from assemlm.twin.trial import METHODS, TrialResult, run_trial
+from assemlm.twin.trial import TrialResult, run_trial
 from assemlm.twin.world import TwinWorld
 
 REPORT_DIR = "reports/sim"
@@ -48,6 +50,13 @@ PAPER_TRIALS = 30
 
 
 # ----------------------------------------------------------------------------- trials
+def model_id(method: str, workdir: Path) -> str:
+    """sha256 of a model method's weights ("" for a method without a model)."""
+    if method not in MODEL_DIRS:
+        return ""
+    return file_sha256(workdir / MODEL_DIRS[method] / WEIGHTS_FILE)[:16]
+
+
 #: The code a trial's outcome depends on (the stage's code deps), as package folders.
 OUTCOME_CODE = ("twin", "sim", "geometry", "assets/procedural")
 
@@ -108,12 +117,13 @@ def _open_log(path: Path, fingerprint: str, rows: list[dict[str, Any]]):
 def run_trials(params: Params, workdir: Path) -> list[dict[str, Any]]:
     """Every (task, method, seed) trial, resuming from ``trials.jsonl``; rows in that order."""
     cfg = params.sim
-    unknown = [m for m in cfg.twin.methods if m not in METHODS]
-    if unknown:
-        raise ValueError(f"sim.twin.methods: no twin method {unknown} (built: {sorted(METHODS)})")
+    methods = {name: build_method(name, params, workdir) for name in cfg.twin.methods}
+    models = {name: model_id(name, workdir) for name in methods}
     fingerprint = f"{params_hash(params, OUTCOME_SETTINGS)}-{code_hash()}"
     path = workdir / REPORT_DIR / TRIALS_FILE
-    done = {(r["task"], r["method"], r["seed"]): r for r in read_finished(path, fingerprint)}
+    # a trial of a model method is kept only if that model's weights are the same
+    done = {(r["task"], r["method"], r["seed"]): r for r in read_finished(path, fingerprint)
+            if r["method"] in models and r.get("model") == models[r["method"]]}
     wanted = [(t, m, s) for t in cfg.tasks for m in cfg.twin.methods for s in range(cfg.trials)]
     kept = [done[k] for k in wanted if k in done]
     cache = ConvexCache(workdir / CACHE_DIR, cfg.decomposition)
@@ -127,10 +137,10 @@ def run_trials(params: Params, workdir: Path) -> list[dict[str, Any]]:
             start = time.perf_counter()
             log_path = trial_log_path(workdir, task_name, method, seed)
             with (TwinWorld([m for _, m in task.parts], cache, cfg, workdir / URDF_DIR) as world,
-                  Recorder(log_path, world, task, cfg.time_step_s, seed) as recorder):
-                result = run_trial(task, seed, method, METHODS[method], world, cfg, recorder)
+                  Recorder(log_path, world, task, cfg.time_step_s, seed, params.bench.points) as recorder):
+                result = run_trial(task, seed, method, methods[method], world, cfg, recorder)
             row = trial_row(result, time.perf_counter() - start, recorder.seconds)
-            row["log"] = str(log_path.relative_to(workdir))
+            row |= {"log": str(log_path.relative_to(workdir)), "model": models[method]}
             log.write(json.dumps(row) + "\n")
             log.flush()
             os.fsync(log.fileno())
@@ -191,9 +201,10 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     table = tables(rows)
     report_dir = workdir / REPORT_DIR
     cache = ConvexCache(workdir / CACHE_DIR, params.sim.decomposition)
+    methods = {name: build_method(name, params, workdir) for name in params.sim.twin.methods}
     for name in params.sim.tasks:
-        task_pictures(TASKS[name](), [r for r in rows if r["task"] == name], params.sim, cache, workdir / URDF_DIR,
-                      report_dir)
+        task_pictures(TASKS[name](), [r for r in rows if r["task"] == name], methods, params.sim, cache,
+                      workdir / URDF_DIR, report_dir)
     write_json_atomic(report_dir / "tables.json", table)
     text = markdown(table, list(params.sim.tasks), params.sim.trials)
     write_text_atomic(report_dir / "tables.md", text)

@@ -41,6 +41,11 @@ class StepView:
     displaced: np.ndarray  # (4, 4) the part's pose as observed (the lift taken off)
     base_pose: np.ndarray  # (4, 4) the base part's pose now
     world: TwinWorld
+    seed: int  # the trial's
+
+    def clouds(self, points: int) -> tuple[np.ndarray, np.ndarray]:
+        """The model's input clouds (:func:`input_clouds`) of this step, the recorded ones."""
+        return input_clouds(self.world, self.task, self.part, self.displaced, points, cloud_seed(self.seed, self.step))
 
 
 #: ``method(view) -> C`` (4, 4): the part goes to ``C @ view.displaced``.
@@ -115,6 +120,10 @@ def displacement(task: Task, part: int, rng: np.random.Generator, cfg: SimConfig
     return T
 
 
+def cloud_seed(seed: int, step: int) -> int:
+    return 1000 * seed + 2 * step
+
+
 def input_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, points: int,
                  seed: int) -> tuple[np.ndarray, np.ndarray]:
     """The model's inputs in the task frame (m), sampled from the meshes: ``(fixed (points, 3),
@@ -173,7 +182,7 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
         observer.on_phase("start", step, part)
         observer.on_event({"event": "step_start", "step": step, "part": task.parts[part][0],
                            "perturbation": displaced.round(9).tolist()})
-        view = StepView(task, step, part, displaced, world.pose(0), world)
+        view = StepView(task, step, part, displaced, world.pose(0), world, seed)
         started = time.perf_counter()
         correction = method(view)
         result.inference_s += time.perf_counter() - started

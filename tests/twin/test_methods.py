@@ -1,0 +1,51 @@
+"""The twin's model methods: the canonical frame round trip, and a saved warm-up model run as a
+twin method."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from assemlm.config import Params, SimConfig
+from assemlm.model.encoders import EncoderConfig
+from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
+from assemlm.sim.convex import ConvexCache
+from assemlm.twin.methods import build_method, canonical_frame, correction_in_metres
+from assemlm.twin.tasks import TASKS
+from assemlm.twin.trial import run_trial
+from assemlm.twin.world import TwinWorld
+
+
+def test_a_perfect_canonical_prediction_is_the_oracle_correction():
+    task = TASKS["insert_flower"]()
+    origin, size = canonical_frame(task)
+    assert size == pytest.approx(0.46, abs=0.005) and origin[0] > 0.05  # the bloom reaches out along +x
+    D = np.eye(4)
+    D[:3, :3] = Rotation.from_rotvec([0.05, -0.1, 0.12]).as_matrix()
+    D[:3, 3] = (0.03, -0.02, 0.0)
+    # the label in canonical units: x_assembled = R x_displaced + t
+    R = D[:3, :3].T
+    t = (R @ (origin - D[:3, 3]) - origin) / size
+    np.testing.assert_allclose(correction_in_metres(R, t, origin, size), np.linalg.inv(D), atol=1e-12)
+
+
+def test_a_saved_warmup_model_runs_as_a_twin_method(tmp_path):
+    encoder = EncoderConfig(width=16, knn=6, channels=6)
+    WarmupPoseModel(WarmupPoseConfig(encoder=encoder, hidden=16)).save_pretrained(tmp_path / "models/warmup/model")
+    params = Params.model_validate(Params().model_dump() | {"bench": Params().bench.model_dump() | {"points": 64}})
+    method = build_method("geometry-only", params, tmp_path)
+    cfg, task = SimConfig(), TASKS["insert_plug"]()
+    with TwinWorld([m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg,
+                   tmp_path / "urdf") as world:
+        result = run_trial(task, 0, "geometry-only", method, world, cfg)
+    target = result.steps[0].target  # a rigid motion, wherever the untrained model sends the plug
+    np.testing.assert_allclose(target[:3, :3] @ target[:3, :3].T, np.eye(3), atol=1e-9)
+    assert len(result.steps) == 1 and result.inference_s > 0
+
+
+def test_a_missing_model_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="models/warmup/model: no trained model"):
+        build_method("geometry-only", Params(), tmp_path)
+    with pytest.raises(ValueError, match="no twin method 'nope'"):
+        build_method("nope", Params(), tmp_path)
