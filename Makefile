@@ -32,7 +32,7 @@ $(STAMP): requirements.lock constraints.txt pyproject.toml
 # The main job: the whole pipeline on the embedded default (the tiny profile).
 run: setup
 	dvc repro
-	@echo; cat reports/eval/tables.md; echo; cat reports/verify/tables.md
+	@echo; cat reports/eval/tables.md; echo; cat reports/verify/tables.md; echo; cat reports/sim/tables.md
 
 test: setup
 	$(PY) -m pytest -q
