@@ -1,16 +1,16 @@
 """One trial of a real task on the twin (DESIGN 9): per step, the moving part is in the gripper
 at its seeded displacement from the assembled pose (the ``local`` policy of DESIGN 3.4: a
 rotation of up to ``sim.twin.max_rot_deg`` about its centroid and a horizontal shift of up to
-``sim.twin.max_trans`` canonical units), held ``sim.twin.lift_m`` above it; a method predicts
-the correction; the arm carries the part above the predicted pose, descends along z, lets go
-and retreats; the task's criterion judges the settled scene. A trial fails at its first failed
-step.
+``sim.twin.max_trans`` canonical units), lifted until its lowest point is ``sim.twin.lift_m``
+above the standing parts; a method predicts the correction; the arm carries the part above
+the predicted pose (``sim.twin.approach_m`` clear), descends along z, lets go and retreats; the
+task's criterion judges the settled scene. A trial fails at its first failed step.
 
 A method sees the step (the task, the parts standing, the part's displaced pose as the model's
 input cloud would show it; the lift is the arm's own known motion and is taken off) and
 returns the correction ``C`` (4, 4): the part is to go to ``C @ displaced``. ``oracle`` is the
 label (the pose assembled on the base part as it stands now); ``identity`` leaves the part
-where it was displaced to.
+where it was displaced to; the trained models are in :mod:`.methods`.
 """
 
 from __future__ import annotations
