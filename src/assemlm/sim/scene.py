@@ -60,7 +60,28 @@ def rotation_matrix(quaternion: Sequence[float]) -> np.ndarray:
     return Rotation.from_quat(np.asarray(quaternion, dtype=np.float64)).as_matrix()
 
 
-class StepScene:
+class PybulletWorld:
+    """One pybullet DIRECT connection (``client``); a context manager that disconnects on exit."""
+
+    client: int | None = None
+
+    def call(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)`` of pybullet on this world's client."""
+        return fn(*args, **kwargs, physicsClientId=self.client)
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class StepScene(PybulletWorld):
     """A pybullet world of one step; a context manager that disconnects on exit.
 
     ``fixed`` are the assembled parts' meshes, ``moving`` the moving part's (canonical units);
@@ -77,10 +98,6 @@ class StepScene:
         except BaseException:
             pb.disconnect(self.client)
             raise
-
-    def call(self, fn, *args, **kwargs):
-        """``fn(*args, **kwargs)`` of pybullet on this scene's client."""
-        return fn(*args, **kwargs, physicsClientId=self.client)
 
     def _build(self, fixed, moving, cache, visuals) -> None:
         cfg, s = self.cfg, self.scale
@@ -182,15 +199,3 @@ class StepScene:
         simulation step."""
         return sorted({self.static.index(p[2]) for p in self.call(pb.getContactPoints, self.moving)
                        if p[2] in self.static})
-
-    # ------------------------------------------------------------------ lifetime
-    def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
-        self.client = None
-
-    def __enter__(self) -> StepScene:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -18,7 +18,7 @@ import trimesh
 
 from assemlm.config import SimConfig
 from assemlm.sim.convex import ConvexCache
-from assemlm.sim.scene import quaternion_xyzw, rotation_matrix
+from assemlm.sim.scene import PybulletWorld, quaternion_xyzw, rotation_matrix
 from assemlm.twin.arm import Arm, write_urdf
 
 #: The arm's base in the task frame (m): the home TCP lands a few centimetres from the object.
@@ -27,7 +27,7 @@ COLOURS = ((0.62, 0.62, 0.62, 1.0), (0.2, 0.5, 0.9, 1.0), (0.9, 0.55, 0.2, 1.0),
            (0.8, 0.3, 0.6, 1.0))
 
 
-class TwinWorld:
+class TwinWorld(PybulletWorld):
     """A context manager over one pybullet DIRECT client holding the table and the arm; parts
     (``meshes``: metres, assembled) enter with :meth:`add` (a step's moving part enters when
     the step starts)."""
@@ -48,9 +48,6 @@ class TwinWorld:
         except BaseException:
             pb.disconnect(self.client)
             raise
-
-    def call(self, fn, *args, **kwargs):
-        return fn(*args, **kwargs, physicsClientId=self.client)
 
     def add(self, part: int, T: np.ndarray | None = None) -> None:
         """Part ``part`` enters at pose ``T`` (default: assembled), at rest."""
@@ -92,18 +89,3 @@ class TwinWorld:
         """While held the part does not collide with the gripper (the grasp constraint holds it)."""
         for link in self.arm.gripper_links:
             self.call(pb.setCollisionFilterPair, self.arm.body, self.bodies[part], link, -1, int(not held))
-
-    def step(self, count: int = 1) -> None:
-        for _ in range(count):
-            self.call(pb.stepSimulation)
-
-    def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
-        self.client = None
-
-    def __enter__(self) -> TwinWorld:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
