@@ -165,20 +165,8 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
     arm.follow(arm.q()[None], observer.on_step, settle_steps=round(0.2 / dt))  # the base settles on the table
     for step, part in enumerate(task.steps):
         displaced = displacement(task, part, rng, cfg)
-        mesh = task.parts[part][1]
-        held = _lifted(displaced, clearance_lift(world, part, mesh, displaced, twin.lift_m))
-        grasp = task.grasps[part]
-        q_start = solve_ik(arm.local(held @ grasp), q0=arm.q())
-        if q_start is None:
-            raise ValueError(f"{task.name}: seed {seed}, step {step}: the start pose is out of the arm's reach")
-        if step == 0:
-            arm.reset(q_start, FINGER_STROKE)
-        else:
-            arm.follow(joint_move(arm.q(), q_start, dt, twin.speed), observer.on_step, settle_steps=round(0.2 / dt))
-        world.add(part, held)
-        world.hold(part, True)
-        arm.command_gripper(task.hold_widths[part])
-        arm.grasp(world.bodies[part])
+        mesh, grasp = task.parts[part][1], task.grasps[part]
+        _hand_over(world, task, part, displaced, seed, step, cfg, observer.on_step)
         observer.on_phase("start", step, part)
         observer.on_event({"event": "step_start", "step": step, "part": task.parts[part][0],
                            "perturbation": displaced.round(9).tolist()})
@@ -204,6 +192,25 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
     observer.on_event({"event": "trial_end", "success": result.success,
                        "steps_done": sum(s.success for s in result.steps)})
     return result
+
+
+def _hand_over(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, seed: int, step: int,
+               cfg: SimConfig, on_step: Callable[[], None]) -> None:
+    """The arm takes part ``part`` in its grasp at its displaced pose, lifted clear of the
+    standing parts (the first step starts there; later ones move there empty-handed)."""
+    twin, dt, arm = cfg.twin, cfg.time_step_s, world.arm
+    held = _lifted(displaced, clearance_lift(world, part, task.parts[part][1], displaced, twin.lift_m))
+    q_start = solve_ik(arm.local(held @ task.grasps[part]), q0=arm.q())
+    if q_start is None:
+        raise ValueError(f"{task.name}: seed {seed}, step {step}: the start pose is out of the arm's reach")
+    if step == 0:
+        arm.reset(q_start, FINGER_STROKE)
+    else:
+        arm.follow(joint_move(arm.q(), q_start, dt, twin.speed), on_step, settle_steps=round(0.2 / dt))
+    world.add(part, held)
+    world.hold(part, True)
+    arm.command_gripper(task.hold_widths[part])
+    arm.grasp(world.bodies[part])
 
 
 def _execute(world: TwinWorld, part: int, tcp_target: np.ndarray, height: float, cfg: SimConfig,
