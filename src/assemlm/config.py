@@ -396,7 +396,7 @@ class SimConfig(_Section):
 
     trials: int = Field(default=30, ge=1, le=10_000, description="Seeds 0..trials-1.")
     tasks: list[Literal["insert_plug", "store_cans", "insert_flower", "build_blocks"]] = Field(
-        default=["insert_plug", "store_cans", "insert_flower", "build_blocks"]
+        default=["insert_plug", "store_cans", "insert_flower", "build_blocks"], min_length=1
     )
     splits: list[Literal["test", "test_so3", "zeroshot"]] = Field(
         default=["test", "zeroshot"], min_length=1, description="Evaluated splits whose predictions are verified.")

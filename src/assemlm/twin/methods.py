@@ -23,10 +23,10 @@ NAMES = (*METHODS, *MODEL_DIRS)
 
 
 def canonical_frame(task: Task) -> tuple[np.ndarray, float]:
-    """``(origin (3,), size)``: canonical points are ``(p - origin) / size`` (p in metres)."""
-    bounds = np.array([m.bounds for _, m in task.parts])
-    low, high = bounds[:, 0].min(0), bounds[:, 1].max(0)
-    return np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]]), float(np.max(high - low))
+    """``(origin (3,), size)`` of :attr:`Task.canonical`: canonical points are
+    ``(p - origin) / size`` (p in metres)."""
+    frame = task.canonical
+    return -frame.offset / frame.scale, 1.0 / frame.scale
 
 
 def correction_in_metres(R: np.ndarray, t: np.ndarray, origin: np.ndarray, size: float) -> np.ndarray:

@@ -114,10 +114,13 @@ def _open_log(path: Path, fingerprint: str, rows: list[dict[str, Any]]):
     return path.open("a")
 
 
-def run_trials(params: Params, workdir: Path) -> list[dict[str, Any]]:
-    """Every (task, method, seed) trial, resuming from ``trials.jsonl``; rows in that order."""
+def run_trials(params: Params, workdir: Path, tasks: dict | None = None,
+               methods: dict | None = None) -> list[dict[str, Any]]:
+    """Every (task, method, seed) trial, resuming from ``trials.jsonl``; rows in that order.
+    ``tasks`` and ``methods`` by name: built from the settings when not given."""
     cfg = params.sim
-    methods = {name: build_method(name, params, workdir) for name in cfg.twin.methods}
+    tasks = tasks or {name: TASKS[name]() for name in cfg.tasks}
+    methods = methods or {name: build_method(name, params, workdir) for name in cfg.twin.methods}
     models = {name: model_id(name, workdir) for name in methods}
     fingerprint = f"{params_hash(params, OUTCOME_SETTINGS)}-{code_hash()}"
     path = workdir / REPORT_DIR / TRIALS_FILE
@@ -127,7 +130,6 @@ def run_trials(params: Params, workdir: Path) -> list[dict[str, Any]]:
     wanted = [(t, m, s) for t in cfg.tasks for m in cfg.twin.methods for s in range(cfg.trials)]
     kept = [done[k] for k in wanted if k in done]
     cache = ConvexCache(workdir / CACHE_DIR, cfg.decomposition)
-    tasks = {name: TASKS[name]() for name in cfg.tasks}
     bar = tqdm(total=len(wanted), initial=len(kept), desc="twin", unit="trial", file=sys.stderr, disable=None)
     with _open_log(path, fingerprint, kept) as log:
         for task_name, method, seed in wanted:
@@ -197,14 +199,15 @@ def markdown(table: dict[str, Any], task_names: list[str], trials: int) -> str:
 
 def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage entry: run (or resume) the trials, write the tables, return k/n as metrics."""
-    rows = run_trials(params, workdir)
+    tasks = {name: TASKS[name]() for name in params.sim.tasks}
+    methods = {name: build_method(name, params, workdir) for name in params.sim.twin.methods}
+    rows = run_trials(params, workdir, tasks, methods)
     table = tables(rows)
     report_dir = workdir / REPORT_DIR
     cache = ConvexCache(workdir / CACHE_DIR, params.sim.decomposition)
-    methods = {name: build_method(name, params, workdir) for name in params.sim.twin.methods}
-    for name in params.sim.tasks:
-        task_pictures(TASKS[name](), [r for r in rows if r["task"] == name], methods, params.sim, cache,
-                      workdir / URDF_DIR, report_dir)
+    for name, task in tasks.items():
+        task_pictures(task, [r for r in rows if r["task"] == name], methods, params.sim, cache, workdir / URDF_DIR,
+                      report_dir)
     write_json_atomic(report_dir / "tables.json", table)
     text = markdown(table, list(params.sim.tasks), params.sim.trials)
     write_text_atomic(report_dir / "tables.md", text)

@@ -13,12 +13,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
 from assemlm.assets.procedural import task_build_blocks, task_insert_flower, task_insert_plug, task_store_cans
+from assemlm.geometry.frames import CanonicalTransform, canonical_transform
 
 #: Tool z down (a half turn about x), then ``yaw`` about the world's z.
 TOOL_DOWN = Rotation.from_euler("x", np.pi).as_matrix()
@@ -140,11 +142,15 @@ class Task:
     hold_widths: dict[int, float]
     criteria: dict[int, Criterion]  # moving part index -> its step's success criterion
 
+    @cached_property
+    def canonical(self) -> CanonicalTransform:
+        """The assembled object's canonical frame (DESIGN 3.1; the task frame is z up already)."""
+        return canonical_transform(np.concatenate([m.vertices for _, m in self.parts]))
+
     @property
     def size_m(self) -> float:
-        """The assembled object's longest bounding-box side (m): the canonical unit (DESIGN 3.1)."""
-        bounds = np.array([m.bounds for _, m in self.parts])
-        return float(np.max(bounds[:, 1].max(0) - bounds[:, 0].min(0)))
+        """The assembled object's longest bounding-box side (m): the canonical unit."""
+        return 1.0 / self.canonical.scale
 
 
 # ----------------------------------------------------------------------------- the tasks
