@@ -228,6 +228,37 @@ stages:
     plots:
     - reports/verify_plots:
         cache: false
+  finetune:
+    desc: The trained models fine-tuned on each real task's own generated data (sim.finetune), for the
+      twin's -ft methods.
+    cmd: assemlm finetune
+    params:
+    - seed
+    - assets.contact_tau
+    - bench
+    - model
+    - pose
+    - warmup
+    - sft
+    - sim.tasks
+    - sim.finetune
+    deps:
+    - models/warmup
+    - models/sft
+    - src/assemlm/twin/finetune.py
+    - src/assemlm/assets
+    - src/assemlm/bench
+    - src/assemlm/training
+    - src/assemlm/model
+    - src/assemlm/geometry
+    outs:
+    - data/finetune:
+        persist: true
+    - models/finetune:
+        persist: true
+    metrics:
+    - metrics/finetune.json:
+        cache: false
   twin:
     desc: 'The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the
       paper''s figures.'
@@ -243,13 +274,25 @@ stages:
     - sim.trials
     - sim.tasks
     - sim.twin
+    - seed
+    - bench.points
+    - bench.surface_samples
+    - bench.manual_size
+    - bench.instructions
+    - assets.contact_tau
+    - sft.manual_style
+    - sft.instruction
     deps:
     - models/warmup
+    - models/sft
+    - models/finetune
     - src/assemlm/twin
     - src/assemlm/sim
     - src/assemlm/geometry
     - src/assemlm/assets/procedural
+    - src/assemlm/bench
     - src/assemlm/model
+    - src/assemlm/predict.py
     outs:
     - reports/sim:
         persist: true
@@ -259,6 +302,23 @@ stages:
         persist: true
     metrics:
     - metrics/twin.json:
+        cache: false
+  replay:
+    desc: 'Robot recordings (real_logs: MCAP, rosbag2, ROS 1) replayed offline into the twin''s success
+      tables, FK checks and re-inference (DESIGN 8).'
+    cmd: assemlm replay
+    params:
+    - logs
+    deps:
+    - real_logs
+    - models/sft
+    - src/assemlm/replay
+    - src/assemlm/logs
+    - src/assemlm/twin
+    outs:
+    - reports/replay
+    metrics:
+    - metrics/replay.json:
         cache: false
 plots:
 - reports/plots/rmse_t:

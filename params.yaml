@@ -174,12 +174,25 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
     descent_speed_m_s: 0.02
     grasp_force_n: 30.0     # the grasp's hold while descending: a part pressed harder slips in the hand
     settle_s: 0.5           # simulated after release and retreat, before the criterion
-    methods: [identity, oracle, geometry-only]   # geometry-only: models/warmup
+    methods: [identity, oracle, geometry-only, assemlm, geometry-only-ft, assemlm-ft]   # -ft: sim.finetune's
+    clouds: depth           # model inputs: depth (simulated depth cameras) | mesh (sampled from the meshes)
+    depth_cameras: 3        # evenly around the object, 35 degrees up
+    depth_px: 256           # each depth image's side (pixels)
+    depth_noise_m: 0.0005   # range noise, standard deviation
+  finetune:                 # `assemlm finetune`: copies of the models trained on each task's own data
+    methods: [geometry-only, assemlm]   # the twin's geometry-only-ft and assemlm-ft ([] for none)
+    instances: 4            # objects of the task's set generated (the paper's object first)
+    warmup_epochs: 5        # from models/warmup (paper profile: 330 epochs at batch 4, as the paper)
+    sft_epochs: 1           # from models/sft
+    batch_size: 4
   pictures: 4               # steps pictured per split (settled scenes, reports/verify)
   workers: 2                # processes checking objects in parallel
 
-logs:                       # robot-log replay (not built yet)
-  dir: real_logs
+logs:                       # `assemlm replay`: robot recordings into success tables (DESIGN 8)
+  dir: real_logs            # every recording below (real_logs/sim: the twin's)
+  fk_tolerance_m: 0.005     # a joint-7 generation fits when FK of the logged q is this close to the logged pose
+  reinfer_model: models/sft/model   # re-inferred on the logged inputs against the logged pose (null: none)
+  plots: true               # a figure per episode: TCP path, wrench, gripper width
 
 tracking:
   experiment: assemlm

@@ -35,3 +35,10 @@ deployments:
       stages: [twin]
     work_pool:
       name: assemlm-process
+  - name: replay
+    description: Robot recordings under logs.dir (real_logs, the twin's included) replayed into success tables, FK checks and re-inference.
+    entrypoint: flows/pipeline.py:pipeline
+    parameters:
+      stages: [replay]
+    work_pool:
+      name: assemlm-process

@@ -43,7 +43,7 @@ def unrecorded(params, workdir: Path, method: str, seeds: int) -> dict[str, floa
         start = time.perf_counter()
         for seed in range(seeds):
             with TwinWorld([m for _, m in task.parts], cache, cfg, workdir / URDF_DIR) as world:
-                run_trial(task, seed, method, METHODS[method], world, cfg)
+                run_trial(task, seed, method, METHODS[method], world, cfg, params.bench.points)
         out[name] = time.perf_counter() - start
     return out
 

@@ -39,3 +39,7 @@ sft:
   log_every: 20
 sim:
   trials: 30                      # the paper's 30 seeds per real task on the twin
+  finetune:
+    instances: 16
+    warmup_epochs: 40
+    sft_epochs: 5

@@ -47,3 +47,8 @@ eval:
             assemlm-no-manual, assemlm-no-instruction, assemlm-no-deepstack, assemlm-dgcnn, assemlm-no-warmup]
 sim:
   trials: 30                      # the paper's 30 seeds per real task on the twin
+  finetune:                       # the paper: 330 epochs at batch 4 on each task's data
+    instances: 100
+    warmup_epochs: 330
+    sft_epochs: 330
+    batch_size: 4

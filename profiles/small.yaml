@@ -19,3 +19,7 @@ sft:
   log_every: 20
 sim:
   trials: 30                      # the paper's 30 seeds per real task on the twin
+  finetune:
+    instances: 8
+    warmup_epochs: 20
+    sft_epochs: 3

@@ -33,6 +33,8 @@ FAST_SETTINGS = {
     "sim.pictures": 1,
     "sim.trials": 1,
     "sim.tasks": ["insert_plug"],
+    "sim.finetune.instances": 2,
+    "sim.finetune.warmup_epochs": 1,
 }
 
 

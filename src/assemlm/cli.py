@@ -26,9 +26,9 @@ from rich.table import Table
 from assemlm.assets.cli import add_assets_commands
 from assemlm.bench.cli import add_bench_commands
 from assemlm.compare import add_compare_command
-from assemlm.predict import add_predict_command
-from assemlm.emptiness import ALLOW_EMPTY_ENV
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
+from assemlm.emptiness import ALLOW_EMPTY_ENV
+from assemlm.predict import add_predict_command
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
 
 err = Console(stderr=True)
@@ -92,6 +92,10 @@ def cmd_stage(args: argparse.Namespace) -> int:
         os.environ[ALLOW_EMPTY_ENV] = "1"
     params_path = params_file(args.params).resolve()
     params = load_params(params_path)
+    if getattr(args, "paths", None):
+        from assemlm.replay.stage import replay_paths
+
+        return replay_paths(args, params)
     run_stage(args.command, params, workdir=params_path.parent, tracking_root=workspace_root(params_path.parent))
     return 0
 
@@ -124,7 +128,8 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="assemlm", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="assemlm", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("stages", help="list the registered stages").set_defaults(func=cmd_stages)
     for name in stage_order():
@@ -133,6 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--allow-empty", action="store_true",
                        help=f"accept an empty output (a source with no accepted object, a split with no steps); "
                             f"also {ALLOW_EMPTY_ENV}=1")
+        if name == "replay":
+            from assemlm.replay.cli import add_replay_arguments
+
+            add_replay_arguments(p)
         p.set_defaults(func=cmd_stage)
     p = sub.add_parser("dvc-yaml", help="write dvc.yaml from the stage registry")
     p.add_argument("--check", action="store_true", help="only check that dvc.yaml is up to date")

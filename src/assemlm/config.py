@@ -386,8 +386,26 @@ class TwinConfig(_Section):
     grasp_force_n: float = Field(default=30.0, gt=0, le=1e4,
                                  description="The grasp's hold: a part pressed harder slips in the hand.")
     settle_s: float = Field(default=0.5, ge=0, le=60, description="Simulated after release and retreat.")
-    methods: list[str] = Field(default=["identity", "oracle", "geometry-only"], min_length=1,
-                               description="Twin methods run (identity, oracle, geometry-only).")
+    methods: list[str] = Field(default=["identity", "oracle", "geometry-only", "assemlm"], min_length=1,
+                               description="Twin methods run (identity, oracle, geometry-only, assemlm, "
+                                           "geometry-only-ft, assemlm-ft).")
+    clouds: Literal["depth", "mesh"] = Field(
+        default="depth", description="The model's input clouds: simulated depth cameras, or samples of the meshes.")
+    depth_cameras: int = Field(default=3, ge=1, le=16, description="Depth cameras evenly around the object.")
+    depth_px: int = Field(default=256, ge=16, le=2048, description="Each depth image's side (pixels).")
+    depth_noise_m: float = Field(default=0.0005, ge=0, le=0.1, description="Range noise (standard deviation, m).")
+
+
+class FinetuneConfig(_Section):
+    """Fine-tuning on each real task's own generated data (:mod:`assemlm.twin.finetune`; the
+    paper: 330 epochs at batch 4)."""
+
+    methods: list[Literal["geometry-only", "assemlm"]] = Field(
+        default=[], description="Models fine-tuned per task (twin methods <name>-ft); [] for none.")
+    instances: int = Field(default=8, ge=1, le=100_000, description="Objects of the task's set (the paper's first).")
+    warmup_epochs: int = Field(default=20, ge=1, le=10_000)
+    sft_epochs: int = Field(default=3, ge=1, le=10_000)
+    batch_size: int = Field(default=4, ge=1, le=4096)
 
 
 class SimConfig(_Section):
@@ -433,6 +451,7 @@ class SimConfig(_Section):
     reach_deg: float = Field(default=3.0, gt=0, le=180)
     decomposition: DecompositionConfig = DecompositionConfig()
     twin: TwinConfig = TwinConfig()
+    finetune: FinetuneConfig = FinetuneConfig()
     pictures: int = Field(default=4, ge=0, le=100, description="Steps pictured per split (settled scenes).")
     workers: int = Field(default=2, ge=1, le=512, description="Processes verifying steps in parallel.")
 
@@ -447,11 +466,21 @@ VERIFY_SETTINGS = (*_PHYSICS_SETTINGS, "sim.splits", "sim.methods", "sim.unitles
                    "sim.max_tilt_deg", "sim.approach_share", "sim.insertion_time_s", "sim.hold_time_s",
                    "sim.insertion_force_n", "sim.insertion_force_weights", "sim.reach_share", "sim.reach_floor_m",
                    "sim.reach_deg", "sim.pictures", "sim.workers")
-TWIN_SETTINGS = (*_PHYSICS_SETTINGS, "sim.trials", "sim.tasks", "sim.twin")
+#: The twin's model inputs: the clouds' size and the manuals and instructions (twin.prompts).
+TWIN_SETTINGS = (*_PHYSICS_SETTINGS, "sim.trials", "sim.tasks", "sim.twin", "seed", "bench.points",
+                 "bench.surface_samples", "bench.manual_size", "bench.instructions", "assets.contact_tau",
+                 "sft.manual_style", "sft.instruction")
 
 
 class LogsConfig(_Section):
+    """Robot-log replay (DESIGN 8; :mod:`assemlm.replay`)."""
+
     dir: str = Field(default="real_logs", description="Recordings to replay (repo-relative).")
+    fk_tolerance_m: float = Field(default=0.005, gt=0, le=1,
+                                  description="A joint-7 generation fits when its FK is this close to the logged pose.")
+    reinfer_model: str | None = Field(default="models/sft/model",
+                                      description="Model re-inferred on the logged inputs (null: none).")
+    plots: bool = Field(default=True, description="A figure per episode (TCP path, wrench, gripper).")
 
 
 class TrackingConfig(_Section):

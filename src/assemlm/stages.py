@@ -167,18 +167,42 @@ STAGES: tuple[Stage, ...] = (
         persist=True,
     ),
     Stage(
+        name="finetune",
+        function="assemlm.twin.finetune:run_stage",
+        description="The trained models fine-tuned on each real task's own generated data (sim.finetune), for the "
+                    "twin's -ft methods.",
+        params=("seed", "assets.contact_tau", "bench", "model", "pose", "warmup", "sft", "sim.tasks", "sim.finetune"),
+        deps=("models/warmup", "models/sft", "src/assemlm/twin/finetune.py", "src/assemlm/assets", "src/assemlm/bench",
+              "src/assemlm/training", "src/assemlm/model", "src/assemlm/geometry"),
+        outs=("data/finetune", "models/finetune"),
+        metrics="metrics/finetune.json",
+        persist=True,
+        system_metrics=True,
+    ),
+    Stage(
         name="twin",
         function="assemlm.twin.stage:run_stage",
         description="The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the "
                     "paper's figures.",
         params=TWIN_SETTINGS,
-        deps=("models/warmup", "src/assemlm/twin", "src/assemlm/sim", "src/assemlm/geometry",
-              "src/assemlm/assets/procedural", "src/assemlm/model"),
+        deps=("models/warmup", "models/sft", "models/finetune", "src/assemlm/twin", "src/assemlm/sim",
+              "src/assemlm/geometry", "src/assemlm/assets/procedural", "src/assemlm/bench", "src/assemlm/model",
+              "src/assemlm/predict.py"),
         # finished trials are kept (trials.jsonl) so that a killed run resumes; the stage
         # starts over itself when the settings that decide outcomes change
         outs=("reports/sim", "data/twin", "real_logs/sim"),
         metrics="metrics/twin.json",
         persist=True,
+    ),
+    Stage(
+        name="replay",
+        function="assemlm.replay.stage:run_stage",
+        description="Robot recordings (real_logs: MCAP, rosbag2, ROS 1) replayed offline into the twin's success "
+                    "tables, FK checks and re-inference (DESIGN 8).",
+        params=("logs",),
+        deps=("real_logs", "models/sft", "src/assemlm/replay", "src/assemlm/logs", "src/assemlm/twin"),
+        outs=("reports/replay",),
+        metrics="metrics/replay.json",
     ),
 )
 
@@ -192,7 +216,8 @@ def stage_order() -> list[str]:
     pending = list(STAGES)
     while pending:
         for stage in pending:
-            upstream = {produced[d] for d in stage.deps if d in produced}
+            upstream = {name for d in stage.deps for out, name in produced.items() if d == out or
+                        out.startswith(d.rstrip("/") + "/")}  # a dependency on a folder holding another's out
             if upstream <= set(ordered):
                 ordered.append(stage.name)
                 pending.remove(stage)

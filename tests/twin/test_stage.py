@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 
 from assemlm.config import Params
-from assemlm.twin.stage import REPORT_DIR, TRIALS_FILE, markdown, run_trials, tables
+from assemlm.twin.stage import REPORT_DIR, TRIALS_FILE, run_trials, tables
+from assemlm.twin.tables import markdown
 
 
 def plug_params(**twin) -> Params:
@@ -46,5 +47,5 @@ def test_tables_count_successes_and_the_cans_steps():
     assert table["success"]["m"]["store_cans"] == [1, 3]
     assert table["cumulative"]["m"]["store_cans"] == [2, 2, 1, 1]
     assert table["reasons"]["m"]["store_cans"] == {"tipped": 2}
-    text = markdown(table, ["store_cans"], 3)
+    text = markdown(table, ["store_cans"], "title")
     assert "| m | 1/3 | 3 |" in text and "| AssemLM (paper) | 19/30 |" in text and "| m | 2 | 2 | 1 | 1 |" in text

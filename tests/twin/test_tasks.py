@@ -69,7 +69,7 @@ def trial(tmp_path, task_name: str, seed: int, method: str):
     task = TASKS[task_name]()
     cache = ConvexCache(tmp_path / "convex", cfg.decomposition)
     with TwinWorld([m for _, m in task.parts], cache, cfg, tmp_path / "urdf") as world:
-        return run_trial(task, seed, method, METHODS[method], world, cfg)
+        return run_trial(task, seed, method, METHODS[method], world, cfg, 256)
 
 
 def test_the_oracle_inserts_the_plug_and_identity_does_not(tmp_path):

@@ -1,1 +1,3 @@
-"""Robot recordings in the log schema of DESIGN 8 (the writer; the twin records its trials with it)."""
+"""Robot logs in the schema of DESIGN 8: :mod:`.schema` (topics, message types), :mod:`.events`
+(episode events, sidecar annotations), :mod:`.writer` (MCAP, rosbag2, ROS 1) and :mod:`.reader`
+(one streaming reader over them)."""

@@ -37,15 +37,22 @@ from assemlm.bench.loaders import BenchDataset, BenchSample, required_split_shar
 from assemlm.bench.shards import read_split
 from assemlm.config import Params, params_hash
 from assemlm.eval.methods import StepBatch
+from assemlm.fileio import file_sha256
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.pose import rotations_from_pose9
 from assemlm.model.decoding import predict_samples
-from assemlm.model.factory import build_assemlm, save_assemlm
+from assemlm.model.factory import build_assemlm, load_assemlm, save_assemlm
+from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.processor import AssemLMProcessor, PoseSample
-from assemlm.fileio import file_sha256
 from assemlm.seeding import stable_seed
 from assemlm.stages import STAGE_BY_NAME
-from assemlm.training.checkpoints import CHECKPOINTS, TrainerState, list_checkpoints, read_trainer_state, save_checkpoint
+from assemlm.training.checkpoints import (
+    CHECKPOINTS,
+    TrainerState,
+    list_checkpoints,
+    read_trainer_state,
+    save_checkpoint,
+)
 from assemlm.training.loop import (
     EpochShuffle,
     log_metrics,
@@ -135,11 +142,15 @@ def validate(model: Any, processor: AssemLMProcessor, samples: list[PoseSample],
     return {k: float(np.mean(v)) for k, v in values.items()} | {"parse_failure": float(1 - parsed.mean())}
 
 
-def run_fingerprint(params: Params, bench_dir: Path, encoder_dir: Path | None, num_processes: int) -> str:
-    """What makes two runs the same run: the settings, the data, the starting encoder, the layout."""
+def run_fingerprint(params: Params, bench_dir: Path, encoder_dir: Path | None, num_processes: int,
+                    init_from: Path | None = None) -> str:
+    """What makes two runs the same run: the settings, the data, the starting encoder or model,
+    the layout."""
     manifest = json.loads((bench_dir / "manifest.json").read_text())
     encoder = None if encoder_dir is None else [file_sha256(p) for p in sorted(encoder_dir.rglob("*")) if p.is_file()]
-    return str(stable_seed(params_hash(params, SFT_PARAM_KEYS), manifest.get("content_hash"), encoder, num_processes))
+    start = None if init_from is None else file_sha256(init_from / WEIGHTS_FILE)
+    return str(stable_seed(params_hash(params, SFT_PARAM_KEYS), manifest.get("content_hash"), encoder, num_processes,
+                           *([start] if start else [])))
 
 
 def warmup_encoder_dir(params: Params, workdir: Path) -> Path | None:
@@ -155,14 +166,17 @@ def warmup_encoder_dir(params: Params, workdir: Path) -> Path | None:
 
 
 # ----------------------------------------------------------------------------- training
-def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = True) -> dict[str, Any]:
-    """Train (or resume) one SFT model; writes ``out_dir`` and returns the stage metrics."""
+def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = True,
+              init_from: Path | None = None, bench_dir: Path | None = None) -> dict[str, Any]:
+    """Train (or resume) one SFT model on ``bench_dir`` (default ``<workdir>/data/bench``), from
+    the warm-up encoder or from the whole model saved in ``init_from`` (fine-tuning; same model
+    settings); writes ``out_dir`` and returns the stage metrics."""
     from accelerate import Accelerator
     from accelerate.utils import set_seed
     from tqdm.auto import tqdm
 
     cfg = params.sft
-    bench_dir = workdir / BENCH_DIR
+    bench_dir = bench_dir or workdir / BENCH_DIR
     if not (bench_dir / "manifest.json").is_file():
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
     required_split_shards(bench_dir, "train")
@@ -170,8 +184,10 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     accelerator = Accelerator(cpu=not cuda, gradient_accumulation_steps=cfg.grad_accum,
                               mixed_precision="bf16" if cfg.bf16 else "no")
     set_seed(params.seed)
-    encoder_dir = warmup_encoder_dir(params, workdir)
+    encoder_dir = warmup_encoder_dir(params, workdir) if init_from is None else None
     model, processor = build_assemlm(params, encoder_dir)
+    if init_from is not None:
+        model.load_state_dict(load_assemlm(init_from)[0].state_dict())
     if cfg.gradient_checkpointing:
         model.vlm.gradient_checkpointing_enable()
     data = BenchDataset(bench_dir, "train", variant_from_params(params), with_images=params.model.use_manual)
@@ -193,7 +209,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup_steps))
     accelerator.register_for_checkpointing(scheduler)
 
-    fingerprint = run_fingerprint(params, bench_dir, encoder_dir, accelerator.num_processes)
+    fingerprint = run_fingerprint(params, bench_dir, encoder_dir, accelerator.num_processes, init_from)
     state = resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
     unwrapped = accelerator.unwrap_model(model)
     bar = tqdm(total=total_steps, initial=state.step, desc="sft", unit="step", mininterval=2.0,

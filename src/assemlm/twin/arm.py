@@ -44,7 +44,7 @@ class Arm:
         self.fingers = [links["finger_left"], links["finger_right"]]
         self.gripper_links = [links["gripper_body"], *self.fingers]
         self.call(pb.enableJointForceTorqueSensor, self.body, links["gripper_body"], True)
-        self.tcp_link = links["tcp"]
+        self.tcp_link, self.flange_link = links["tcp"], links["flange"]
         self.efforts = [j.effort for j in JOINTS]
         self.grasp_constraint: int | None = None
         self.reset(HOME_Q, FINGER_STROKE)
@@ -89,7 +89,14 @@ class Arm:
 
     def tcp(self) -> np.ndarray:
         """(4, 4) world pose of the TCP."""
-        state = self.call(pb.getLinkState, self.body, self.tcp_link, computeForwardKinematics=True)
+        return self._link_pose(self.tcp_link)
+
+    def flange(self) -> np.ndarray:
+        """(4, 4) world pose of the flange."""
+        return self._link_pose(self.flange_link)
+
+    def _link_pose(self, link: int) -> np.ndarray:
+        state = self.call(pb.getLinkState, self.body, link, computeForwardKinematics=True)
         T = np.eye(4)
         T[:3, :3] = np.reshape(self.call(pb.getMatrixFromQuaternion, state[5]), (3, 3))
         T[:3, 3] = state[4]

@@ -1,6 +1,6 @@
 """Pictures of twin trials: a strip of frames (start, above the predicted pose, inserted,
 final) per step for one success and one failure per task, and an animated GIF of a trial.
-A pictured trial is run again with visual shapes (the same seed gives the same trial).
+A pictured trial is run again (the same seed gives the same trial).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from PIL import Image, ImageDraw
 
 from assemlm.config import SimConfig
 from assemlm.sim.convex import ConvexCache
+from assemlm.twin.prompts import StepPrompt
 from assemlm.twin.tasks import Task
 from assemlm.twin.trial import PHASES, Method, Observer, TrialResult, run_trial
 from assemlm.twin.world import TwinWorld
@@ -51,11 +52,11 @@ class Camera(Observer):
         self.phases.append((phase, step, render(self.world, self.task)))
 
 
-def filmed_trial(task: Task, seed: int, name: str, method: Method, cfg: SimConfig, cache: ConvexCache,
-                 urdf_dir: Path, gif_every: int = 0) -> tuple[TrialResult, Camera]:
-    with TwinWorld([m for _, m in task.parts], cache, cfg, urdf_dir, visuals=True) as world:
+def filmed_trial(task: Task, seed: int, name: str, method: Method, prompts: list[StepPrompt], cfg: SimConfig,
+                 points: int, cache: ConvexCache, urdf_dir: Path, gif_every: int = 0) -> tuple[TrialResult, Camera]:
+    with TwinWorld([m for _, m in task.parts], cache, cfg, urdf_dir) as world:
         camera = Camera(world, task, gif_every)
-        return run_trial(task, seed, name, method, world, cfg, camera), camera
+        return run_trial(task, seed, name, method, world, cfg, points, camera, prompts), camera
 
 
 def _captioned(image: np.ndarray, text: str) -> Image.Image:
@@ -81,15 +82,15 @@ def write_gif(frames: list[np.ndarray], path: Path, frame_s: float) -> None:
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 * frame_s), loop=0)
 
 
-def task_pictures(task: Task, rows: list[dict], methods: dict[str, Method], cfg: SimConfig, cache: ConvexCache,
-                  urdf_dir: Path, out_dir: Path) -> list[Path]:
+def task_pictures(task: Task, rows: list[dict], methods: dict[str, Method], prompts: list[StepPrompt],
+                  cfg: SimConfig, points: int, cache: ConvexCache, urdf_dir: Path, out_dir: Path) -> list[Path]:
     """``<task>-strip.png`` (the first success and the first failure among ``rows``, the
     task's finished trials) and ``<task>.gif`` (the success, else the failure)."""
     picked = [next((r for r in rows if r["success"] == wanted), None) for wanted in (True, False)]
     filmed = []
     for k, row in enumerate(r for r in picked if r is not None):
-        result, camera = filmed_trial(task, row["seed"], row["method"], methods[row["method"]], cfg, cache,
-                                      urdf_dir, GIF_EVERY if k == 0 else 0)
+        result, camera = filmed_trial(task, row["seed"], row["method"], methods[row["method"]], prompts, cfg,
+                                      points, cache, urdf_dir, GIF_EVERY if k == 0 else 0)
         outcome = "success" if result.success else f"failure ({result.steps[-1].reason})"
         filmed.append((f"{row['method']} seed {row['seed']} {outcome}", camera))
     if not filmed:

@@ -5,8 +5,13 @@ simulated in its episode events, so that offline replay recomputes the twin's ta
 The robot's state is written every ``1 / record_hz`` s of simulated time: joint states, the
 TCP pose in the base frame, the wrench the gripper puts on the flange moved to the TCP (as
 pybullet reports the joint's reaction: the gripper's weight included; a simulated stand-in for
-the driver's external wrench), the fingers' opening and force. Per step: the model's input
-clouds (``bench.points`` each, the ones a model method is given) and the predicted pose.
+the driver's external wrench), the fingers' opening and force, and the driver's robot states
+(current generation: q, dq, tau, TCP and flange poses in the base frame, the wrench). Per step
+the model's inputs and output as a model sees them, in the object's canonical units (DESIGN 3):
+the clouds (``bench.points`` each), the manuals before and after (PNG) with the instruction in
+the step's start event, and the predicted pose ``(R, t)`` (frame ``canonical``; for every
+method, the correction it made). ``model_run_id`` in the trial's start event: a model method's
+weights (``sha256:`` and 16 hex digits).
 """
 
 from __future__ import annotations
@@ -18,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from assemlm.logs.writer import RobotLogWriter
+from assemlm.twin.methods import canonical_frame, canonical_pose
 from assemlm.twin.rizon import TCP_OFFSET
 from assemlm.twin.tasks import Task
-from assemlm.twin.trial import Observer, cloud_seed, input_clouds
+from assemlm.twin.trial import Observer
 from assemlm.twin.world import TwinWorld
 
 LOG_DIR = "real_logs/sim"
@@ -36,11 +42,13 @@ def trial_log_path(root: Path, task: str, method: str, seed: int) -> Path:
 class Recorder(Observer):
     """Writes one trial to ``path`` (replaced if there)."""
 
-    def __init__(self, path: Path, world: TwinWorld, task: Task, time_step_s: float, seed: int, points: int):
+    def __init__(self, path: Path, world: TwinWorld, task: Task, time_step_s: float, model_id: str = ""):
         if path.exists():
             shutil.rmtree(path)  # a trial cut off by a kill
         self.writer = RobotLogWriter(path, SERIAL)
-        self.world, self.task, self.dt, self.seed, self.points = world, task, time_step_s, seed, points
+        self.world, self.dt = world, time_step_s
+        self.origin, self.size = canonical_frame(task)
+        self.model_run_id = f"sha256:{model_id}" if model_id else None
         self.every = max(1, round(1.0 / (RECORD_HZ * time_step_s)))
         self.steps = 0
         self.seconds = 0.0  # spent recording
@@ -71,6 +79,9 @@ class Recorder(Observer):
         force, torque = arm.flange_wrench()
         self.writer.wrench_in_tcp(t, force, torque + np.cross([0.0, 0.0, -TCP_OFFSET], force))
         self.writer.gripper(t, 2 * arm.width(), arm.gripper_force())
+        q, dq, tau = arm.joint_states()
+        self.writer.robot_states(t, {"q": q, "dq": dq, "tau": tau, "tcp_pose": arm.local(arm.tcp()),
+                                     "flange_pose": arm.local(arm.flange())})
 
     def on_event(self, event: dict) -> None:
         started = time.perf_counter()
@@ -80,12 +91,14 @@ class Recorder(Observer):
     def _event(self, event: dict) -> None:
         t = self.stamp_ns
         if event["event"] == "prediction":
-            self.writer.predicted_pose(t, event["pose"], "fixed_input")
-            return
-        self.writer.episode(t, event)
-        if event["event"] == "step_start":
-            part = self.task.steps[event["step"]]
-            fixed, moving = input_clouds(self.world, self.task, part, np.asarray(event["perturbation"]), self.points,
-                                         cloud_seed(self.seed, event["step"]))
-            self.writer.cloud(t, "fixed", fixed, "world")
-            self.writer.cloud(t, "moving", moving, "world")
+            self.writer.predicted_pose(t, canonical_pose(event["pose"], self.origin, self.size), "canonical")
+        elif event["event"] == "inputs":
+            for which in ("fixed", "moving"):
+                self.writer.cloud(t, which, (event[which] - self.origin) / self.size, "canonical")
+            if event["prompt"] is not None:
+                self.writer.manual_image(t, "before", event["prompt"].before_png)
+                self.writer.manual_image(t, "after", event["prompt"].after_png)
+        elif event["event"] == "trial_start":
+            self.writer.episode(t, event | {"model_run_id": self.model_run_id})
+        else:
+            self.writer.episode(t, event)

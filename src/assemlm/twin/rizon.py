@@ -44,6 +44,9 @@ JOINTS: tuple[Joint, ...] = (
     Joint((-0.015, 0.073, 0.11), (0, -PI / 2, 0), 2, -3.0543, 3.0543, 4.8869, 39),
 )
 FLANGE_XYZ, FLANGE_RPY = (0.0, 0.0, 0.124), (0.0, 0.0, -PI)
+#: Joint 7's origin (m) on current hardware (:data:`JOINTS`) and on older hardware (DESIGN 8):
+#: about 4 cm apart at the flange.
+JOINT7_XYZ = {"current": JOINTS[6].xyz, "older": (-0.055, 0.070, 0.11)}
 #: base, link1 .. link7 (kg).
 LINK_MASSES = (3.8, 3.6, 2.7, 2.4, 2.4, 2.3, 2.2, 1.4)
 HOME_Q = np.array([0.0, -0.69813, 0.0, 1.570796, 0.0, 0.69813, 0.0])
@@ -78,20 +81,22 @@ def _axis_rotation(axis: int, angle: float) -> np.ndarray:
     return Rotation.from_rotvec(np.eye(3)[axis] * angle).as_matrix()
 
 
-def joint_frames(q) -> np.ndarray:
-    """(8, 4, 4): the world frames of link1 .. link7 and of the flange at joint angles ``q`` (7,)."""
+def joint_frames(q, generation: str = "current") -> np.ndarray:
+    """(8, 4, 4): the world frames of link1 .. link7 and of the flange at joint angles ``q`` (7,),
+    with joint 7 where ``generation`` (:data:`JOINT7_XYZ`) has it."""
     q = np.asarray(q, dtype=np.float64)
     T, frames = np.eye(4), []
-    for joint, angle in zip(JOINTS, q):
-        T = T @ _transform(rpy_matrix(joint.rpy), joint.xyz) @ _transform(_axis_rotation(joint.axis, angle), (0, 0, 0))
+    for k, (joint, angle) in enumerate(zip(JOINTS, q)):
+        xyz = JOINT7_XYZ[generation] if k == 6 else joint.xyz
+        T = T @ _transform(rpy_matrix(joint.rpy), xyz) @ _transform(_axis_rotation(joint.axis, angle), (0, 0, 0))
         frames.append(T)
     frames.append(T @ _transform(rpy_matrix(FLANGE_RPY), FLANGE_XYZ))
     return np.stack(frames)
 
 
-def flange_pose(q) -> np.ndarray:
+def flange_pose(q, generation: str = "current") -> np.ndarray:
     """(4, 4) world pose of the flange."""
-    return joint_frames(q)[-1]
+    return joint_frames(q, generation)[-1]
 
 
 def tcp_pose(q) -> np.ndarray:

@@ -27,9 +27,11 @@ from assemlm.config import TWIN_SETTINGS, Params, TwinConfig, params_hash
 from assemlm.fileio import file_sha256, write_json_atomic, write_text_atomic
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.sim.convex import ConvexCache
-from assemlm.twin.methods import MODEL_DIRS, build_method
+from assemlm.twin.methods import build_method, model_dirs
 from assemlm.twin.pictures import task_pictures
+from assemlm.twin.prompts import task_prompts
 from assemlm.twin.record import Recorder, trial_log_path
+from assemlm.twin.tables import markdown, success_tables, wall_times
 from assemlm.twin.tasks import TASKS
 from assemlm.twin.trial import TrialResult, run_trial
 from assemlm.twin.world import TwinWorld
@@ -42,23 +44,20 @@ TRIALS_FILE = "trials.jsonl"
 #: seeds, tasks or methods are run.
 OUTCOME_SETTINGS = (*(k for k in TWIN_SETTINGS if k not in ("sim.trials", "sim.tasks", "sim.twin")),
                     *(f"sim.twin.{name}" for name in TwinConfig.model_fields if name != "methods"))
-#: The paper's real-robot results (30 trials each; DESIGN 9), for the tables' comparison.
-PAPER = {"AssemLM (paper)": {"insert_plug": 13, "store_cans": 19, "insert_flower": 20, "build_blocks": 9},
-         "TwoByTwo (paper)": {"insert_plug": 6, "store_cans": 0, "insert_flower": 19, "build_blocks": 4}}
-PAPER_CANS_CUMULATIVE = {"AssemLM (paper)": (25, 23, 20, 19)}
-PAPER_TRIALS = 30
-
-
 # ----------------------------------------------------------------------------- trials
-def model_id(method: str, workdir: Path) -> str:
-    """sha256 of a model method's weights ("" for a method without a model)."""
-    if method not in MODEL_DIRS:
+def model_id(method: str, workdir: Path, tasks: list[str]) -> str:
+    """sha256 (16 hex digits) of the weights a model method reads ("" for a method without a
+    model)."""
+    dirs = sorted(set(model_dirs(method, workdir, tasks).values()))
+    if not dirs:
         return ""
-    return file_sha256(workdir / MODEL_DIRS[method] / WEIGHTS_FILE)[:16]
+    if len(dirs) == 1:
+        return file_sha256(dirs[0] / WEIGHTS_FILE)[:16]
+    return hashlib.sha256("".join(file_sha256(d / WEIGHTS_FILE) for d in dirs).encode()).hexdigest()[:16]
 
 
 #: The code a trial's outcome depends on (the stage's code deps), as package folders.
-OUTCOME_CODE = ("twin", "sim", "geometry", "assets/procedural")
+OUTCOME_CODE = ("twin", "sim", "geometry", "assets/procedural", "bench")
 
 
 def code_hash() -> str:
@@ -114,14 +113,16 @@ def _open_log(path: Path, fingerprint: str, rows: list[dict[str, Any]]):
     return path.open("a")
 
 
-def run_trials(params: Params, workdir: Path, tasks: dict | None = None,
-               methods: dict | None = None) -> list[dict[str, Any]]:
+def run_trials(params: Params, workdir: Path, tasks: dict | None = None, methods: dict | None = None,
+               prompts: dict | None = None) -> list[dict[str, Any]]:
     """Every (task, method, seed) trial, resuming from ``trials.jsonl``; rows in that order.
-    ``tasks`` and ``methods`` by name: built from the settings when not given."""
+    ``tasks``, ``methods`` and the tasks' ``prompts`` by name: built from the settings when not
+    given."""
     cfg = params.sim
     tasks = tasks or {name: TASKS[name]() for name in cfg.tasks}
-    methods = methods or {name: build_method(name, params, workdir) for name in cfg.twin.methods}
-    models = {name: model_id(name, workdir) for name in methods}
+    methods = methods or {name: build_method(name, workdir, cfg.tasks) for name in cfg.twin.methods}
+    prompts = prompts or {name: task_prompts(task, params) for name, task in tasks.items()}
+    models = {name: model_id(name, workdir, cfg.tasks) for name in methods}
     fingerprint = f"{params_hash(params, OUTCOME_SETTINGS)}-{code_hash()}"
     path = workdir / REPORT_DIR / TRIALS_FILE
     # a trial of a model method is kept only if that model's weights are the same
@@ -139,8 +140,9 @@ def run_trials(params: Params, workdir: Path, tasks: dict | None = None,
             start = time.perf_counter()
             log_path = trial_log_path(workdir, task_name, method, seed)
             with (TwinWorld([m for _, m in task.parts], cache, cfg, workdir / URDF_DIR) as world,
-                  Recorder(log_path, world, task, cfg.time_step_s, seed, params.bench.points) as recorder):
-                result = run_trial(task, seed, method, methods[method], world, cfg, recorder)
+                  Recorder(log_path, world, task, cfg.time_step_s, models[method]) as recorder):
+                result = run_trial(task, seed, method, methods[method], world, cfg, params.bench.points, recorder,
+                                   prompts[task_name])
             row = trial_row(result, time.perf_counter() - start, recorder.seconds)
             row |= {"log": str(log_path.relative_to(workdir)), "model": models[method]}
             log.write(json.dumps(row) + "\n")
@@ -152,64 +154,28 @@ def run_trials(params: Params, workdir: Path, tasks: dict | None = None,
     return [done[k] for k in wanted]
 
 
-# ----------------------------------------------------------------------------- tables
+TITLE = "The real tasks on the simulated Rizon 4s"
+
+
 def tables(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """``{"success": {method: {task: [k, n]}}, "cumulative": {method: {task: [k per step]}},
-    "wall_s": {method: {task: seconds}}, "reasons": {method: {task: {reason: count}}}}``."""
-    out: dict[str, Any] = {"success": {}, "cumulative": {}, "wall_s": {}, "reasons": {}}
-    for row in rows:
-        m, t = row["method"], row["task"]
-        k, n = out["success"].setdefault(m, {}).get(t, [0, 0])
-        out["success"][m][t] = [k + int(row["success"]), n + 1]
-        cumulative = out["cumulative"].setdefault(m, {}).setdefault(t, [0] * row["steps"])
-        for i in range(row["steps_done"]):
-            cumulative[i] += 1
-        out["wall_s"].setdefault(m, {})[t] = round(out["wall_s"].get(m, {}).get(t, 0.0) + row["wall_s"], 2)
-        failed = [o["reason"] for o in row["outcomes"] if not o["success"]]
-        if failed:
-            reasons = out["reasons"].setdefault(m, {}).setdefault(t, {})
-            reasons[failed[0]] = reasons.get(failed[0], 0) + 1
-    return out
-
-
-def markdown(table: dict[str, Any], task_names: list[str], trials: int) -> str:
-    lines = ["# The real tasks on the simulated Rizon 4s", "",
-             f"Successes out of {trials} seeds per task (seeds 0..{trials - 1}); the paper's real-robot "
-             f"figures (out of {PAPER_TRIALS}) are the paper's, not measured here.", "",
-             "| Method | " + " | ".join(task_names) + " | wall time (s) |",
-             "|---" * (len(task_names) + 2) + "|"]
-    for method, per_task in table["success"].items():
-        cells = [f"{per_task[t][0]}/{per_task[t][1]}" if t in per_task else "" for t in task_names]
-        lines.append(f"| {method} | " + " | ".join(cells) + f" | {sum(table['wall_s'][method].values()):.0f} |")
-    for name, figures in PAPER.items():
-        lines.append(f"| {name} | " + " | ".join(f"{figures[t]}/{PAPER_TRIALS}" for t in task_names) + " | |")
-    if "store_cans" in task_names:
-        lines += ["", "## Store Cans: trials with at least k cans stored", "",
-                  "| Method | 1 | 2 | 3 | 4 |", "|---|---|---|---|---|"]
-        for method, per_task in table["cumulative"].items():
-            lines.append(f"| {method} | " + " | ".join(str(c) for c in per_task.get("store_cans", [])) + " |")
-        for name, figures in PAPER_CANS_CUMULATIVE.items():
-            lines.append(f"| {name} | " + " | ".join(str(c) for c in figures) + " |")
-    lines += ["", "## Failure reasons (a trial's first failed step)", ""]
-    for method, per_task in table["reasons"].items():
-        for task, reasons in per_task.items():
-            lines.append(f"- {method}, {task}: " + ", ".join(f"{r} {c}" for r, c in sorted(reasons.items())))
-    return "\n".join(lines) + "\n"
+    """:func:`.tables.success_tables` and the wall times."""
+    return success_tables(rows) | {"wall_s": wall_times(rows)}
 
 
 def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage entry: run (or resume) the trials, write the tables, return k/n as metrics."""
     tasks = {name: TASKS[name]() for name in params.sim.tasks}
-    methods = {name: build_method(name, params, workdir) for name in params.sim.twin.methods}
-    rows = run_trials(params, workdir, tasks, methods)
+    methods = {name: build_method(name, workdir, params.sim.tasks) for name in params.sim.twin.methods}
+    prompts = {name: task_prompts(task, params) for name, task in tasks.items()}
+    rows = run_trials(params, workdir, tasks, methods, prompts)
     table = tables(rows)
     report_dir = workdir / REPORT_DIR
     cache = ConvexCache(workdir / CACHE_DIR, params.sim.decomposition)
     for name, task in tasks.items():
-        task_pictures(task, [r for r in rows if r["task"] == name], methods, params.sim, cache, workdir / URDF_DIR,
-                      report_dir)
+        task_pictures(task, [r for r in rows if r["task"] == name], methods, prompts[name], params.sim,
+                      params.bench.points, cache, workdir / URDF_DIR, report_dir)
     write_json_atomic(report_dir / "tables.json", table)
-    text = markdown(table, list(params.sim.tasks), params.sim.trials)
+    text = markdown(table, list(params.sim.tasks), TITLE)
     write_text_atomic(report_dir / "tables.md", text)
     print(text)
     from assemlm.sim.report import log_artifacts

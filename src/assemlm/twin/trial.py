@@ -25,6 +25,8 @@ import trimesh
 
 from assemlm.config import SimConfig
 from assemlm.geometry.perturb import sample_local_perturbation
+from assemlm.twin.camera import depth_clouds, task_cameras
+from assemlm.twin.prompts import StepPrompt
 from assemlm.twin.rizon import FINGER_STROKE, solve_ik
 from assemlm.twin.tasks import Outcome, Task
 from assemlm.twin.trajectory import joint_move, line_waypoints, through
@@ -40,12 +42,10 @@ class StepView:
     part: int  # the moving part's index
     displaced: np.ndarray  # (4, 4) the part's pose as observed (the lift taken off)
     base_pose: np.ndarray  # (4, 4) the base part's pose now
-    world: TwinWorld
+    fixed_cloud: np.ndarray  # (points, 3) m, task frame: the standing parts as observed (:func:`observed_clouds`)
+    moving_cloud: np.ndarray  # (points, 3) m: the held part at ``displaced``
+    prompt: StepPrompt | None  # the step's manuals and instruction (:mod:`.prompts`), when the trial has them
     seed: int  # the trial's
-
-    def clouds(self, points: int) -> tuple[np.ndarray, np.ndarray]:
-        """The model's input clouds (:func:`input_clouds`) of this step, the recorded ones."""
-        return input_clouds(self.world, self.task, self.part, self.displaced, points, cloud_seed(self.seed, self.step))
 
 
 #: ``method(view) -> C`` (4, 4): the part goes to ``C @ view.displaced``.
@@ -56,8 +56,9 @@ PHASES = ("start", "above", "inserted", "final")
 
 class Observer:
     """Told of every simulation step, each phase of each step, and the trial's events
-    (``{"event": "trial_start" | "step_start" | "prediction" | "step_end" | "trial_end", ...}``,
-    the episode events of DESIGN 8): recording, pictures."""
+    (``{"event": "trial_start" | "step_start" | "step_end" | "trial_end", ...}``, the episode
+    events of DESIGN 8, and ``"inputs"`` and ``"prediction"``, a step's model inputs and
+    output): recording, pictures."""
 
     def on_step(self) -> None:
         pass
@@ -124,10 +125,10 @@ def cloud_seed(seed: int, step: int) -> int:
     return 1000 * seed + 2 * step
 
 
-def input_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, points: int,
-                 seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """The model's inputs in the task frame (m), sampled from the meshes: ``(fixed (points, 3),
-    moving (points, 3))``, the parts standing where they are and the moving part displaced."""
+def mesh_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, points: int,
+                seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(fixed (points, 3), moving (points, 3))`` in the task frame (m) sampled from the
+    meshes: the parts standing where they are and the moving part at ``displaced``."""
     def posed(index: int, T: np.ndarray) -> trimesh.Trimesh:
         return task.parts[index][1].copy().apply_transform(T)
 
@@ -135,6 +136,20 @@ def input_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray,
     fixed, _ = trimesh.sample.sample_surface(standing, points, seed=seed)
     moving, _ = trimesh.sample.sample_surface(posed(part, displaced), points, seed=seed + 1)
     return np.asarray(fixed), np.asarray(moving)
+
+
+def observed_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, cfg: SimConfig, points: int,
+                    seed: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The model's input clouds ``(fixed, moving)`` (points, 3) m in the task frame, with the
+    held part lifted in the gripper: ``sim.twin.clouds`` ``depth`` (:mod:`.camera`; the moving
+    cloud moved by the arm's own lift back to ``displaced``) or ``mesh`` (sampled at
+    ``displaced``)."""
+    twin = cfg.twin
+    if twin.clouds == "mesh":
+        return mesh_clouds(world, task, part, displaced, points, seed)
+    fixed, moving = depth_clouds(world, part, task_cameras(task, twin), twin.depth_noise_m, points, seed, where)
+    back = displaced @ np.linalg.inv(world.pose(part))
+    return fixed, moving @ back[:3, :3].T + back[:3, 3]
 
 
 def _lifted(T: np.ndarray, height: float) -> np.ndarray:
@@ -152,8 +167,10 @@ def clearance_lift(world: TwinWorld, part: int, mesh, T: np.ndarray, margin_m: f
 
 
 def run_trial(task: Task, seed: int, method_name: str, method: Method, world: TwinWorld, cfg: SimConfig,
-              observer: Observer | None = None) -> TrialResult:
-    """The trial of ``seed`` in ``world`` (the task's base part not yet added)."""
+              points: int, observer: Observer | None = None, prompts: list[StepPrompt] | None = None) -> TrialResult:
+    """The trial of ``seed`` in ``world`` (the task's base part not yet added); ``points``: per
+    input cloud; ``prompts``: per step (:func:`.prompts.task_prompts`), for the methods that read
+    manuals and the recording."""
     twin, dt = cfg.twin, cfg.time_step_s
     observer = observer or Observer()
     observer.on_event({"event": "trial_start", "task": task.name, "seed": seed, "method": method_name,
@@ -168,9 +185,14 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
         mesh, grasp = task.parts[part][1], task.grasps[part]
         _hand_over(world, task, part, displaced, seed, step, cfg, observer.on_step)
         observer.on_phase("start", step, part)
+        prompt = prompts[step] if prompts else None
         observer.on_event({"event": "step_start", "step": step, "part": task.parts[part][0],
-                           "perturbation": displaced.round(9).tolist()})
-        view = StepView(task, step, part, displaced, world.pose(0), world, seed)
+                           "perturbation": displaced.round(9).tolist()}
+                          | ({"instruction": prompt.instruction} if prompt else {}))
+        fixed, moving = observed_clouds(world, task, part, displaced, cfg, points, cloud_seed(seed, step),
+                                        f"{task.name}: seed {seed}, step {step}")
+        observer.on_event({"event": "inputs", "step": step, "fixed": fixed, "moving": moving, "prompt": prompt})
+        view = StepView(task, step, part, displaced, world.pose(0), fixed, moving, prompt, seed)
         started = time.perf_counter()
         correction = method(view)
         result.inference_s += time.perf_counter() - started

@@ -32,9 +32,8 @@ class TwinWorld(PybulletWorld):
     (``meshes``: metres, assembled) enter with :meth:`add` (a step's moving part enters when
     the step starts)."""
 
-    def __init__(self, meshes: list[trimesh.Trimesh], cache: ConvexCache, cfg: SimConfig, urdf_dir: Path,
-                 visuals: bool = False):
-        self.cfg, self.meshes, self.cache, self.visuals = cfg, meshes, cache, visuals
+    def __init__(self, meshes: list[trimesh.Trimesh], cache: ConvexCache, cfg: SimConfig, urdf_dir: Path):
+        self.cfg, self.meshes, self.cache = cfg, meshes, cache
         self.bodies: dict[int, int] = {}
         self.coms: dict[int, np.ndarray] = {}
         self.client = pb.connect(pb.DIRECT)
@@ -56,12 +55,10 @@ class TwinWorld(PybulletWorld):
         com = decomposition.centroid
         shape = self.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=str(decomposition.path),
                           collisionFramePosition=(-com).tolist())
-        visual = -1
-        if self.visuals:
-            rgba = COLOURS[part % len(COLOURS)]
-            visual = self.call(pb.createVisualShape, pb.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
-                               indices=np.asarray(mesh.faces).reshape(-1).tolist(), rgbaColor=list(rgba),
-                               visualFramePosition=(-com).tolist())
+        # the exact surface, drawn: the depth cameras and the pictures see it
+        visual = self.call(pb.createVisualShape, pb.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
+                           indices=np.asarray(mesh.faces).reshape(-1).tolist(),
+                           rgbaColor=list(COLOURS[part % len(COLOURS)]), visualFramePosition=(-com).tolist())
         mass = max(decomposition.volume * self.cfg.density_kg_m3, 1e-4)
         body = self.call(pb.createMultiBody, mass, shape, visual, com.tolist())
         self.call(pb.changeDynamics, body, -1, lateralFriction=self.cfg.friction,
