@@ -65,13 +65,21 @@ def write_recording(path: Path, fmt: str, messages: int) -> int:
                 w.episode(stamp - 1, {"event": "step_end", "step": step, "part": "peg", "success": True,
                                       "reason": "", "errors": {}})
                 written += 5
-            q = np.sin(0.01 * k + np.arange(7))
-            w.joint_states(stamp, q, np.cos(q), 0.1 * q)
-            w.tcp_pose(stamp, np.eye(4))
-            w.wrench_in_tcp(stamp, q[:3], q[3:6])
-            w.gripper(stamp, 0.04, 5.0)
-            written += 4
+            written += write_tick(w, k, stamp)
     return written
+
+
+def write_tick(w: RobotLogWriter, k: int, stamp: int, robot_states: bool = False) -> int:
+    """The robot's state at tick ``k``: joint states, TCP pose, wrench, gripper (and the
+    driver's robot states); returns the messages written."""
+    q = np.sin(0.01 * k + np.arange(7))
+    w.joint_states(stamp, q, np.cos(q), 0.1 * q)
+    w.tcp_pose(stamp, np.eye(4))
+    w.wrench_in_tcp(stamp, q[:3], q[3:6])
+    w.gripper(stamp, 0.04, 5.0)
+    if robot_states:
+        w.robot_states(stamp, {"q": q})
+    return 4 + robot_states
 
 
 def storage_of(path: Path) -> Path:
@@ -119,12 +127,14 @@ def peak(path: Path, reader: str) -> dict:
     return run_worker(__file__, ["--reader", reader, "--path", str(path)], f"{reader} reading {path}")
 
 
-def alternating_medians(path: Path, repeats: int) -> dict[str, float]:
-    """Median seconds of each reader reading ``path``, after one warm-up read each, the readers
-    taking turns (so that a change in the machine's load hits both)."""
-    times: dict[str, list[float]] = {name: [] for name in READERS}
+def alternating_medians(path: Path, repeats: int, readers: dict | None = None) -> dict[str, float]:
+    """Median seconds of each of ``readers`` (default :data:`READERS`) reading ``path``, after
+    one warm-up read each, the readers taking turns (so that a change in the machine's load
+    hits both)."""
+    readers = readers or READERS
+    times: dict[str, list[float]] = {name: [] for name in readers}
     for turn in range(repeats + 1):
-        for name, read in READERS.items():
+        for name, read in readers.items():
             start = time.perf_counter()
             read(path)
             if turn:

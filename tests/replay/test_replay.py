@@ -17,6 +17,7 @@ from assemlm.model.encoders import EncoderConfig
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 from assemlm.replay.episodes import UNFINISHED, episodes
 from assemlm.replay.kinematics import check_generation
+from assemlm.replay.series import EpisodeStream
 from assemlm.replay.stage import find_recordings, replay
 from assemlm.twin.methods import predictor
 from assemlm.twin.rizon import HOME_Q, LOWER, UPPER, flange_pose, tcp_pose
@@ -42,10 +43,10 @@ def test_replaying_the_twins_recordings_gives_the_twins_tables(tmp_path):
         {k: twin[k] for k in ("success", "cumulative", "reasons")}
     assert replayed["real"]["success"] == {}
     assert metrics["episodes"] == 8 and metrics["kinematics_mismatch"] == 0
-    episode = json.loads((tmp_path / "out/episodes/real_logs__sim__store_cans__oracle__seed_01.json").read_text())
+    episode = json.loads((tmp_path / "out/episodes/real_logs__sim__store_cans__oracle__seed_01-0.json").read_text())
     assert episode["kinematics"]["generation"] == "current" and episode["kinematics"]["source"] == "robot_states"
     assert episode["steps_done"] == 4 and len(episode["steps"][0]["perturbation"]) == 4
-    assert (tmp_path / "out/episodes/real_logs__sim__store_cans__oracle__seed_01.png").stat().st_size > 10_000
+    assert (tmp_path / "out/episodes/real_logs__sim__store_cans__oracle__seed_01-0.png").stat().st_size > 10_000
 
 
 def test_reinference_of_the_recorded_model_gives_its_logged_poses(tmp_path):
@@ -136,7 +137,7 @@ def test_a_real_recording_with_a_sidecar_is_replayed_from_its_annotations(tmp_pa
     table = json.loads((tmp_path / "out/tables.json").read_text())
     assert table["real"]["success"] == {"assemlm": {"insert_plug": [1, 2]}}
     assert metrics["kinematics_mismatch"] == 0
-    episode = json.loads((tmp_path / "out/episodes/real_logs__plug.bag.json").read_text())
+    episode = json.loads((tmp_path / "out/episodes/real_logs__plug.bag-0.json").read_text())
     assert episode["kinematics"]["source"] == "tcp_pose" and episode["kinematics"]["generation"] == "current"
 
 
@@ -169,3 +170,25 @@ def test_the_cli_replays_paths_into_a_folder(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "here/tables.json").read_text())["real"]["success"]["assemlm"] == \
         {"insert_plug": [1, 1]}
     assert not (tmp_path / REPORT_DIR).exists() and not (tmp_path / "metrics").exists()
+
+
+def test_a_recording_of_several_trials_streams_each_with_its_own_series(tmp_path):
+    path = tmp_path / "three.mcap"
+    with RobotLogWriter(path, "Rizon4s-123456", "mcap") as writer:
+        for trial in range(3):
+            start = trial * 10**10
+            writer.episode(start, START | {"seed": trial})
+            writer.episode(start + 1, STEP)
+            for k, q in enumerate(random_q(5, trial)):
+                writer.joint_states(start + 2 + k, q, np.zeros(7), np.zeros(7))
+            writer.episode(start + 10, {"event": "step_end", "step": 0, "part": "plug", "success": trial != 1,
+                                        "reason": "" if trial != 1 else "jammed"})
+            writer.episode(start + 11, {"event": "trial_end", "success": trial != 1, "steps_done": int(trial != 1)})
+            writer.joint_states(start + 100, HOME_Q, np.zeros(7), np.zeros(7))  # between trials: not kept
+    stream = EpisodeStream(path, "three")
+    found = list(stream)
+    assert [e.seed for e, _ in found] == [0, 1, 2] and [e.success for e, _ in found] == [True, False, True]
+    for episode, series in found:
+        stamps = series.joints[0]
+        assert len(stamps) == 5 and episode.start_ns < min(stamps) and max(stamps) < episode.end_ns
+    assert stream.report.counts and stream.report.error is None

@@ -62,21 +62,25 @@ class Episode:
         return asdict(self) | {"steps_done": self.steps_done}
 
 
-def episodes(events: list[tuple[int, Event]], where: str) -> list[Episode]:
-    """The episodes of one recording's ``(stamp_ns, event)`` list (time order); ``where``
-    names the recording in errors and in each episode."""
-    found: list[Episode] = []
-    current: Episode | None = None
-    for stamp, event in events:
-        at = f"{where} at {stamp} ns"
+class EpisodeBuilder:
+    """Episodes from events fed one at a time in time order; ``where`` names the recording in
+    errors and in each episode."""
+
+    def __init__(self, where: str):
+        self.where = where
+        self.open: Episode | None = None  # the trial started and not ended
+
+    def add(self, stamp: int, event: Event) -> Episode | None:
+        """Take one event; the episode it ends, if it is a ``trial_end``."""
+        at = f"{self.where} at {stamp} ns"
+        current = self.open
         if isinstance(event, TrialStart):
-            if current is not None and not current.finished:
+            if current is not None:
                 raise ValueError(f"{at}: trial_start inside the trial started at {current.start_ns} ns")
-            current = Episode(where, event.task, event.seed, event.method, event.simulated, event.model_run_id,
-                              event.steps, stamp)
-            found.append(current)
-            continue
-        if current is None or current.finished:
+            self.open = Episode(self.where, event.task, event.seed, event.method, event.simulated,
+                                event.model_run_id, event.steps, stamp)
+            return None
+        if current is None:
             raise ValueError(f"{at}: {event.event} outside a trial")
         if isinstance(event, StepStart):
             if current.steps and current.steps[-1].end_ns is None:
@@ -89,4 +93,14 @@ def episodes(events: list[tuple[int, Event]], where: str) -> list[Episode]:
             step.end_ns, step.success, step.reason, step.errors = stamp, event.success, event.reason, event.errors
         elif isinstance(event, TrialEnd):
             current.end_ns, current.success, current.finished = stamp, event.success, True
-    return found
+            self.open = None
+            return current
+        return None
+
+
+def episodes(events: list[tuple[int, Event]], where: str) -> list[Episode]:
+    """The episodes of one recording's ``(stamp_ns, event)`` list (time order), the one the
+    events end inside last."""
+    builder = EpisodeBuilder(where)
+    found = [e for e in (builder.add(stamp, event) for stamp, event in events) if e is not None]
+    return found + ([builder.open] if builder.open is not None else [])

@@ -23,8 +23,8 @@ from assemlm.twin.rizon import JOINT7_XYZ, flange_pose
 
 #: A joint state and a TCP pose pair up when logged this close in time (ns).
 PAIR_NS = 5_000_000
-#: Samples used, evenly through the recording.
-MAX_SAMPLES = 200
+#: Samples used, evenly through the episode.
+MAX_SAMPLES = 12
 
 
 @dataclass(frozen=True)

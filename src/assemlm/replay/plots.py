@@ -32,14 +32,14 @@ def episode_figure(episode: Episode, series: Series, out: Path) -> Path:
     figure = plt.figure(figsize=(12, 3.6), dpi=80)
     path = figure.add_subplot(1, 3, 1, projection="3d")
     if series.tcp[1]:
-        xyz = np.stack([T[:3, 3] for T in series.tcp[1]])
+        xyz = np.asarray(series.tcp[1])[:, :3]
         path.plot(*xyz.T, lw=1)
         path.scatter(*xyz[0], color="tab:green", s=12)
         path.scatter(*xyz[-1], color="tab:red", s=12)
     path.set(title="TCP path (m, base frame)", xlabel="x", ylabel="y", zlabel="z")
     wrench = figure.add_subplot(1, 3, 2)
     if series.wrench[1]:
-        values = np.stack(series.wrench[1])
+        values = np.asarray(series.wrench[1])
         for k, name in enumerate(("Fx", "Fy", "Fz")):
             wrench.plot(_seconds(series.wrench[0], episode.start_ns), values[:, k], lw=0.8, label=name)
         wrench.legend(fontsize=7)

@@ -1,8 +1,9 @@
 """The ``replay`` stage and ``assemlm replay PATH...``: robot recordings (DESIGN 8; MCAP files,
 rosbag2 directories, ROS 1 bags) turned offline into the twin's success tables.
 
-Per recording: its episodes (:mod:`.episodes`, from the episode topic or the sidecar
-annotations), which joint-7 generation its robot has (:mod:`.kinematics`), and, with
+Per recording, in one streaming pass (:mod:`.series`; memory holds one episode): its episodes
+(:mod:`.episodes`, from the episode topic or the sidecar annotations), which joint-7 generation
+its robot has (:mod:`.kinematics`, per episode), and, with
 ``logs.reinfer_model``, that model run again on each step's logged clouds, manuals and
 instruction against the logged predicted pose (rotation difference in degrees, RMSE(T) of the
 translations in canonical units). Outputs under ``reports/replay/`` (the stage; ``--out`` for
@@ -29,12 +30,11 @@ from tqdm import tqdm
 from assemlm.config import LogsConfig, Params
 from assemlm.fileio import write_json_atomic, write_text_atomic
 from assemlm.geometry.metrics import geodesic_error_deg, rmse_translation
-from assemlm.logs.events import episode_events
-from assemlm.logs.reader import RecordingError, open_recording
-from assemlm.replay.episodes import Episode, episodes
+from assemlm.logs.reader import RecordingError
+from assemlm.replay.episodes import Episode
 from assemlm.replay.kinematics import KinematicsCheck, check_generation, pair_by_time
 from assemlm.replay.plots import episode_figure
-from assemlm.replay.series import Series, read_series
+from assemlm.replay.series import EpisodeStream, Series, pose_matrices
 from assemlm.twin.methods import Predictor, predictor
 from assemlm.twin.prompts import StepPrompt
 from assemlm.twin.tables import markdown, success_tables
@@ -60,14 +60,23 @@ def find_recordings(root: Path) -> list[Path]:
 
 def kinematics(series: Series, tolerance_m: float) -> KinematicsCheck | None:
     """:func:`.kinematics.check_generation` from the robot states, else joint states paired
-    with TCP poses."""
-    stamps, q, flanges = series.robot_states
+    with TCP poses; None without either."""
+    _, q, flanges = series.robot_states
     if q:
-        return check_generation(np.stack(q), np.stack(flanges), "robot_states", tolerance_m)
+        return check_generation(np.stack(q), pose_matrices(flanges), "robot_states", tolerance_m)
     i, j = pair_by_time(np.asarray(series.joints[0]), np.asarray(series.tcp[0]))
     if not len(i):
         return None
-    return check_generation(np.stack(series.joints[1])[i], np.stack(series.tcp[1])[j], "tcp_pose", tolerance_m)
+    return check_generation(np.stack(series.joints[1])[i], pose_matrices(series.tcp[1])[j], "tcp_pose", tolerance_m)
+
+
+def recording_kinematics(checks: list[dict | None]) -> dict[str, Any] | None:
+    """A recording's joint-7 verdict from its episodes' checks."""
+    checks = [c for c in checks if c]
+    if not checks:
+        return None
+    return {"generations": sorted({c["generation"] for c in checks if c["generation"]}),
+            "mismatch": any(c["mismatch"] for c in checks), "ambiguous": any(c["ambiguous"] for c in checks)}
 
 
 def _first(pairs: list) -> Any:
@@ -79,7 +88,7 @@ def reinference(episode: Episode, series: Series, predict: Predictor) -> list[di
     against the logged one."""
     rows = []
     for step in episode.steps:
-        window = series.window(step.start_ns, step.end_ns)
+        window = series.in_window(step.start_ns, step.end_ns)
         fixed, moving = _first(window.clouds["fixed"]), _first(window.clouds["moving"])
         logged = window.predicted[0] if window.predicted else None
         if fixed is None or moving is None or logged is None or logged[2] != "canonical":
@@ -96,25 +105,25 @@ def reinference(episode: Episode, series: Series, predict: Predictor) -> list[di
 def replay_recording(path: Path, name: str, cfg: LogsConfig, predict: Predictor | None,
                      out_dir: Path) -> tuple[list[Episode], list[dict[str, Any]], dict[str, Any]]:
     """The episodes of one recording, their records (each written as ``episodes/<id>.json``,
-    with its figure beside it) and what was read of it."""
-    with open_recording(path) as recording:
-        events = episode_events(recording)
-    series, read = read_series(path)
-    found = episodes(events, name)
-    check = kinematics(series, cfg.fk_tolerance_m)
-    records = []
-    for k, episode in enumerate(found):
-        episode_id = name.replace("/", "__") + (f"-{k}" if len(found) > 1 else "")
-        window = series.window(episode.start_ns, episode.end_ns)
+    with its figure beside it, as it ends) and what was read of it."""
+    stream = EpisodeStream(path, name)
+    found, records = [], []
+    for episode, series in stream:
+        episode_id = name.replace("/", "__") + f"-{len(found)}"
+        check = kinematics(series, cfg.fk_tolerance_m)
         record = episode.to_json() | {"id": episode_id, "kinematics": check.to_json() if check else None}
         if predict is not None:
-            record["reinference"] = reinference(episode, window, predict)
+            record["reinference"] = reinference(episode, series, predict)
         write_json_atomic(out_dir / "episodes" / f"{episode_id}.json", record)
         if cfg.plots:
-            episode_figure(episode, window, out_dir / "episodes" / f"{episode_id}.png")
+            episode_figure(episode, series, out_dir / "episodes" / f"{episode_id}.png")
+        found.append(episode)
         records.append(record)
-    return found, records, read | {"recording": name, "episodes": len(found),
-                                   "kinematics": check.to_json() if check else None}
+    report = stream.report
+    return found, records, {"recording": name, "episodes": len(found), "counts": dict(report.counts),
+                            "skipped_unknown": dict(report.skipped_unknown), "notes": list(report.notes),
+                            "error": report.error,
+                            "kinematics": recording_kinematics([r["kinematics"] for r in records])}
 
 
 # ----------------------------------------------------------------------------- tables
@@ -130,7 +139,8 @@ def replay_tables(found: list[Episode]) -> dict[str, Any]:
             for kind, simulated in (("simulated", True), ("real", False))}
 
 
-def replay_markdown(table: dict[str, Any], found: list[Episode], read: list[dict[str, Any]]) -> str:
+def replay_markdown(table: dict[str, Any], found: list[Episode], read: list[dict[str, Any]],
+                    summary: dict[str, dict[str, float]]) -> str:
     parts = []
     for kind, simulated in (("simulated", True), ("real", False)):
         rows = [e.row() for e in found if e.simulated == simulated]
@@ -144,6 +154,11 @@ def replay_markdown(table: dict[str, Any], found: list[Episode], read: list[dict
     parts.append("## Kinematics\n\n" + (f"{len(mismatched)} of {len(read)} recordings fit neither joint-7 "
                                         "generation:\n" + "".join(f"- {r['recording']}\n" for r in mismatched)
                                         if mismatched else f"All {len(read)} recordings fit a joint-7 generation.\n"))
+    if summary:
+        parts.append("## Re-inference on the logged inputs against the logged pose\n\n"
+                     "| Method (logged) | steps | max rotation difference (deg) | mean RMSE(T) difference |\n"
+                     "|---|---|---|---|\n" + "".join(f"| {m} | {s['steps']} | {s['max_rotation_deg']:.3g} | "
+                                                     f"{s['mean_rmse_t']:.3g} |\n" for m, s in summary.items()))
     return "\n".join(parts)
 
 
@@ -184,7 +199,8 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
                          if failed else f"no episode in the {len(recordings)} recordings")
     table = replay_tables(found)
     write_json_atomic(out_dir / "tables.json", table)
-    text = replay_markdown(table, found, read)
+    summary = reinference_summary(records)
+    text = replay_markdown(table, found, read, summary)
     if failed:
         text += "\n## Recordings not replayed\n\n" + "".join(f"- {f['recording']}: {f['error']}\n" for f in failed)
     write_text_atomic(out_dir / "tables.md", text)
@@ -196,7 +212,7 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
             "success": {kind: {m: {t: {"successes": k, "trials": n} for t, (k, n) in per_task.items()}
                                for m, per_task in tables_of["success"].items()}
                         for kind, tables_of in table.items()},
-            "reinference": reinference_summary(records)}
+            "reinference": summary}
 
 
 def _predictor(model_dir: Path | None, what: str) -> Predictor | None:
