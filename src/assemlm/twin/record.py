@@ -6,7 +6,7 @@ The robot's state is written every ``1 / record_hz`` s of simulated time: joint 
 TCP pose in the base frame, the wrench the gripper puts on the flange moved to the TCP (as
 pybullet reports the joint's reaction: the gripper's weight included; a simulated stand-in for
 the driver's external wrench), the fingers' opening and force, and the driver's robot states
-(current generation: q, dq, tau, TCP and flange poses in the base frame, the wrench). Per step
+(current generation: q, dq, tau, TCP and flange poses in the base frame; its other fields zero). Per step
 the model's inputs and output as a model sees them, in the object's canonical units (DESIGN 3):
 the clouds (``bench.points`` each), the manuals before and after (PNG) with the instruction in
 the step's start event, and the predicted pose ``(R, t)`` (frame ``canonical``; for every
@@ -74,13 +74,14 @@ class Recorder(Observer):
 
     def _robot_state(self) -> None:
         arm, t = self.world.arm, self.stamp_ns
-        self.writer.joint_states(t, *arm.joint_states())
-        self.writer.tcp_pose(t, arm.local(arm.tcp()))
+        q, dq, tau = arm.joint_states()
+        tcp = arm.local(arm.tcp())
+        self.writer.joint_states(t, q, dq, tau)
+        self.writer.tcp_pose(t, tcp)
         force, torque = arm.flange_wrench()
         self.writer.wrench_in_tcp(t, force, torque + np.cross([0.0, 0.0, -TCP_OFFSET], force))
         self.writer.gripper(t, 2 * arm.width(), arm.gripper_force())
-        q, dq, tau = arm.joint_states()
-        self.writer.robot_states(t, {"q": q, "dq": dq, "tau": tau, "tcp_pose": arm.local(arm.tcp()),
+        self.writer.robot_states(t, {"q": q, "dq": dq, "tau": tau, "tcp_pose": tcp,
                                      "flange_pose": arm.local(arm.flange())})
 
     def on_event(self, event: dict) -> None:
