@@ -174,6 +174,32 @@ stages:
     plots:
     - reports/plots:
         cache: false
+  release:
+    desc: The trained models as released models, each with its model card (README.md) and release.json.
+    cmd: assemlm release
+    params:
+    - profile
+    - seed
+    - assets
+    - bench
+    - pose
+    - model
+    - warmup
+    - sft
+    - eval.methods
+    deps:
+    - data/bench
+    - models/warmup
+    - models/sft
+    - reports/eval
+    - metrics/warmup.json
+    - metrics/sft.json
+    - src/assemlm/release.py
+    outs:
+    - models/release
+    metrics:
+    - metrics/release.json:
+        cache: false
   verify:
     desc: 'Physical verification (DESIGN 12): every evaluated pose checked in pybullet; physics SR beside
       geometric SR.'

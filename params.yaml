@@ -1,6 +1,7 @@
 # AssemLM settings: the single source of every setting, validated by src/assemlm/config.py.
 # These values are the `tiny` profile (the whole pipeline on 2 CPU cores in minutes).
 # Other profiles override parts of this file: profiles/paper.yaml (the paper's sizes).
+profile: tiny               # which profile these settings are (profiles/*.yaml set their own name)
 seed: 0
 
 assets:                     # `assemlm ingest`
@@ -74,10 +75,8 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   hidden: 256               # MLP head width
   vectors: 16               # matched vectors of the kabsch head, anchors of the points head
   point_descriptors: 8      # VN combinations per point of the points head
-  chiral: false             # points head: also mirror-sensitive (triple-product) descriptors
   global_axes: false        # points head: also each point's coordinates along its cloud's mean VN axes
   cross_attention: 0        # points head: attention heads by which fixed points read the moving cloud
-  self_attention: 0         # points head: attention heads by which fixed points read all fixed points
   vector_offsets: false     # points head: anchors also move along the VN vectors where they sit
   relative_position: false  # head sees the clouds' centroid offset (for the local policy)
   init_from: null           # a warm-up model dir whose weights start the run (longer training)
@@ -90,10 +89,10 @@ warmup:                     # `assemlm warmup` (and warmup_dgcnn): encoder + pos
   translation_loss: l1      # l1 (the paper's) | euclidean (frame-independent distance)
   translation_loss_weight: 1.0
   rotation_loss_weight: 1.0
+  rotation_loss: geodesic   # geodesic (the paper's) | symmetric (the nearest rotation the part's symmetries allow)
   contact_loss_weight: 0.0  # points head: per-point contact loss (dense supervision); 0: off
   contact_radius: 0.05      # length scale of the contact targets exp(-d / radius)
   augment: so3              # so3 | yaw | none: random rotation of the input clouds per sample
-  stretch: 0.0              # largest log-scale of a per-sample anisotropic stretch of the assembly (0: off)
   val_fraction: 0.1         # train objects held out for validation
   val_every: 100            # optimizer steps
   checkpoint_every: 100

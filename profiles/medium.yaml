@@ -6,6 +6,7 @@
 # IKEA-Manual pieces as the zero-shot split.
 # Merged over params.yaml:
 #   dvc exp run $(assemlm params --profile medium --dvc-args)
+profile: medium
 assets:
   procedural:
     instances_per_category: 40    # x 39 categories

@@ -1,6 +1,7 @@
 # The paper's sizes (AssemLM, DESIGN 5): for GPU machines. Merged over params.yaml:
 #   dvc exp run $(assemlm params --profile paper --dvc-args)
 # or the Prefect deployment 'assemlm-pipeline/paper'.
+profile: paper
 assets:
   procedural:
     instances_per_category: 800   # x 39 categories: about 31K objects

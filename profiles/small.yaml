@@ -1,6 +1,7 @@
 # The `small` profile: more objects and a longer warm-up than `tiny`, sized so that training
 # (warmup + warmup_dgcnn) takes about an hour on 2 CPU cores. Merged over params.yaml:
 #   dvc exp run $(assemlm params --profile small --dvc-args)
+profile: small
 assets:
   procedural:
     instances_per_category: 10    # x 39 categories

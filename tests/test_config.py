@@ -78,8 +78,7 @@ def test_paper_profile_evaluates_every_ablation_it_trains():
         ({"bench.surface_samples": 100}, "bench", "must be >= points"),
         ({"warmup.contact_loss_weight": 1.0}, "warmup", "needs head: points"),
         ({"warmup.contact_radius": 0}, "warmup.contact_radius", "greater than 0"),
-        ({"warmup.stretch": -0.1}, "warmup.stretch", "greater than or equal to 0"),
-        ({"warmup.stretch": 2}, "warmup.stretch", "less than or equal to 1"),
+        ({"warmup.rotation_loss": "chamfer"}, "warmup.rotation_loss", "'geodesic' or 'symmetric'"),
     ],
 )
 def test_bad_values_name_the_key(override, key, hint):

@@ -49,6 +49,29 @@ def test_repro_writes_every_stage_and_the_table(reproduced: Path):
     assert "| **All** |" in (reproduced / "reports/eval/tables.md").read_text()
 
 
+def test_release_cards_describe_the_evaluated_weights(reproduced: Path):
+    from assemlm.fileio import file_sha256
+    from assemlm.training.registry import WEIGHTS_TAG
+
+    tables = json.loads((reproduced / "reports/eval/tables.json").read_text())
+    manifest = json.loads((reproduced / "data/bench/manifest.json").read_text())
+    for method, source in (("geometry-only", "models/warmup/model"), ("assemlm", "models/sft/model")):
+        folder = reproduced / "models/release" / method
+        record = json.loads((folder / "release.json").read_text())
+        assert record["weights_sha256"] == file_sha256(reproduced / source / "model.safetensors") \
+            == file_sha256(folder / "model.safetensors")
+        assert record["profile"] == "tiny" and record["data_content_hash"] == manifest["content_hash"]
+        assert record["evaluation"]["test"][method] == tables["test"][method]["All"]
+        card = (folder / "README.md").read_text()
+        assert manifest["content_hash"] in card and "| identity |" in card and "## Intended use and limits" in card
+        assert f"{100 * tables['test'][method]['All']['sr']:.1f}%" in card
+    client, _ = mlflow_runs(reproduced)
+    versions = [v for v in client.search_model_versions("name = 'assemlm'")
+                if v.tags.get(WEIGHTS_TAG) == file_sha256(reproduced / "models/sft/model/model.safetensors")]
+    assert versions and max(versions, key=lambda v: int(v.version)).description == \
+        (reproduced / "models/release/assemlm/README.md").read_text()
+
+
 def test_second_repro_is_a_no_op(reproduced: Path):
     out = run([*DVC, "repro"], reproduced).stdout
     assert "up to date" in out.lower(), out
@@ -99,7 +122,8 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     parents = [r for r in runs if r.data.tags["stage"] == "pipeline"]
     assert parents and parents[-1].data.params["eval.success_threshold"] == "0.05"
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
-    assert {r.data.tags["stage"] for r in children} == {"evaluate", "verify"}  # only these were out of date
+    # only these were out of date (the release cards carry the evaluation's figures)
+    assert {r.data.tags["stage"] for r in children} == {"evaluate", "release", "verify"}
     shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
     assert "flow-exp" in shown
 

@@ -214,11 +214,6 @@ class WarmupConfig(_Section):
     hidden: int = Field(default=256, ge=8, le=16_384, description="MLP head hidden width.")
     vectors: int = Field(default=16, ge=3, le=1024, description="Matched vectors (kabsch head) or anchors (points head).")
     point_descriptors: int = Field(default=8, ge=1, le=64, description="VN combinations per point (points head).")
-    chiral: bool = Field(
-        default=False,
-        description="Points head: also the triple products of each point's VN combinations with its "
-        "position, so the head can tell mirror images apart (rotation- but not reflection-equivariant).",
-    )
     global_axes: bool = Field(
         default=False,
         description="Points head: also each point's projections on its cloud's mean VN combinations "
@@ -229,11 +224,6 @@ class WarmupConfig(_Section):
         default=0, ge=0, le=64,
         description="Points head: attention heads by which each fixed point reads the moving cloud's "
         "point descriptors (0: off; the moving part then enters only through pooled descriptors).",
-    )
-    self_attention: int = Field(
-        default=0, ge=0, le=64,
-        description="Points head: attention heads by which each fixed point reads all the fixed points "
-        "(after the cross-attention): where the other parts already sit. 0: off.",
     )
     vector_offsets: bool = Field(
         default=False,
@@ -266,6 +256,12 @@ class WarmupConfig(_Section):
     )
     translation_loss_weight: float = Field(default=1.0, ge=0)
     rotation_loss_weight: float = Field(default=1.0, ge=0)
+    rotation_loss: Literal["geodesic", "symmetric"] = Field(
+        default="geodesic",
+        description="geodesic (against the label's rotation, the paper's) | symmetric (both loss "
+        "terms against the member of the label's class, the moving part's self-symmetries, "
+        "nearest to the prediction: a symmetric part has many correct rotations).",
+    )
     contact_loss_weight: float = Field(
         default=0.0, ge=0,
         description="Points head: weight of a per-point contact loss (each point of both clouds "
@@ -281,12 +277,6 @@ class WarmupConfig(_Section):
         default="so3",
         description="Per-sample rotation of the input clouds (label updated exactly): so3: each "
         "cloud its own uniform rotation; yaw: one rotation about z for both (keeps up; `local`).",
-    )
-    stretch: float = Field(
-        default=0.0, ge=0, le=1,
-        description="Per-sample anisotropic stretch of the whole assembly before the rotation (both "
-        "clouds, label exact): scale factors exp(u), u uniform in [-stretch, stretch], along random "
-        "orthogonal axes; new shapes for an equivariant model, which rotations alone do not give. 0: off.",
     )
     val_fraction: float = Field(
         default=0.1, ge=0, lt=1, description="Share of train objects (stable id hash) held out for validation."
@@ -471,6 +461,9 @@ TWIN_SETTINGS = (*_PHYSICS_SETTINGS, "sim.trials", "sim.tasks", "sim.twin", "see
                  "bench.surface_samples", "bench.manual_size", "bench.instructions", "assets.contact_tau",
                  "sft.manual_style", "sft.instruction")
 
+#: What a released model depends on (recorded with it by the release stage).
+RELEASE_SETTINGS = ("profile", "seed", "assets", "bench", "pose", "model", "warmup", "sft")
+
 
 class LogsConfig(_Section):
     """Robot-log replay (DESIGN 8; :mod:`assemlm.replay`)."""
@@ -497,6 +490,11 @@ class OrchestrationConfig(_Section):
 
 
 class Params(_Section):
+    profile: str = Field(
+        default="tiny", pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+        description="The profile these settings are (each profile file sets it): named on the model cards of "
+        "the release stage.",
+    )
     seed: int = Field(default=0, ge=0, lt=2**32)
     assets: AssetsConfig = AssetsConfig()
     bench: BenchConfig = BenchConfig()

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from assemlm.config import TWIN_SETTINGS, VERIFY_SETTINGS, Params
+from assemlm.config import RELEASE_SETTINGS, TWIN_SETTINGS, VERIFY_SETTINGS, Params
 from assemlm.fileio import write_json_atomic
 
 #: ``run(params, workdir) -> metrics``: writes the stage's outs under ``workdir``; the returned
@@ -151,6 +151,16 @@ STAGES: tuple[Stage, ...] = (
         outs=("reports/eval",),
         metrics="metrics/eval.json",
         plots=("reports/plots",),
+    ),
+    Stage(
+        name="release",
+        function="assemlm.release:run_stage",
+        description="The trained models as released models, each with its model card (README.md) and release.json.",
+        params=(*RELEASE_SETTINGS, "eval.methods"),
+        deps=("data/bench", "models/warmup", "models/sft", "reports/eval", "metrics/warmup.json", "metrics/sft.json",
+              "src/assemlm/release.py"),
+        outs=("models/release",),
+        metrics="metrics/release.json",
     ),
     Stage(
         name="verify",

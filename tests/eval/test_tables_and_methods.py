@@ -49,6 +49,18 @@ def test_zero_shot_all_of_one_macro_is_the_step_weighted_mean():
     assert rows["category/Chair (ikea_manual)"]["scd"] == pytest.approx(0.1)
 
 
+def test_rotation_error_rows_carry_medians_over_their_steps():
+    m = SampleMetrics(category=np.array(["a", "a", "a", "b"]), macro=np.array(["daily", "daily", "daily", "furniture"]),
+                      values={"geodesic_deg": np.array([10.0, 170.0, 20.0, 90.0]),
+                              "symmetric_deg": np.array([10.0, 10.0, 20.0, 0.0])})
+    rows = table_rows(m, "unweighted")
+    assert rows["category/a"]["geodesic_deg_median"] == 20.0 and rows["category/a"]["symmetric_deg_median"] == 10.0
+    # All: the median over every step (not a mean of the macro rows' medians)
+    assert rows["All"]["geodesic_deg_median"] == pytest.approx(55.0) and rows["All"]["symmetric_deg_median"] == 10.0
+    assert rows["All"]["geodesic_deg"] == pytest.approx((200 / 3 + 90) / 2)
+    assert "scd_median" not in table_rows(three_category_metrics())["All"]
+
+
 def test_file_source_categories_do_not_merge_into_procedural_ones():
     m = SampleMetrics(category=np.array(["chair", "chair", "chair"]), macro=np.array(["furniture"] * 3),
                       values={"scd": np.array([0.1, 0.2, 0.6])},

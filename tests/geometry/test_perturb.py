@@ -14,11 +14,9 @@ from assemlm.geometry.perturb import (
     apply_rigid,
     perturbation_for,
     pose_label,
-    random_stretch,
     rotate_inputs,
     sample_local_perturbation,
     sample_so3_perturbation,
-    stretch_inputs,
     to_canonical,
 )
 from assemlm.geometry.rotations import geodesic_angle, random_rotations
@@ -193,45 +191,3 @@ def test_rotate_inputs_by_identity_changes_nothing() -> None:
     X_f, X_m, R, t = rng.normal(size=(5, 3)), rng.normal(size=(6, 3)), random_rotations(rng), rng.normal(size=3)
     for got, want in zip(rotate_inputs(X_f, X_m, R, t, np.eye(3), np.eye(3)), (X_f, X_m, R, t)):
         np.testing.assert_array_equal(got, want)
-
-
-@settings(max_examples=25, deadline=None)
-@given(SEEDS, st.floats(0.0, 1.0))
-def test_random_stretch_is_symmetric_with_scales_in_range(seed: int, a: float) -> None:
-    S = random_stretch(np.random.default_rng(seed), a)
-    np.testing.assert_allclose(S, S.T, atol=1e-12)
-    scales = np.linalg.eigvalsh(S)
-    assert np.all(scales >= np.exp(-a) - 1e-9) and np.all(scales <= np.exp(a) + 1e-9)
-
-
-def test_random_stretch_of_zero_is_the_identity_and_negative_is_rejected() -> None:
-    np.testing.assert_allclose(random_stretch(np.random.default_rng(1), 0.0), np.eye(3), atol=1e-12)
-    with pytest.raises(ValueError, match="max_log_scale"):
-        random_stretch(np.random.default_rng(1), -0.1)
-
-
-@FAST
-@given(SEEDS)
-def test_stretch_inputs_carries_the_label_exactly(seed: int) -> None:
-    """The new label places the new moving cloud at the old assembly mapped by S, in the new
-    fixed cloud's frame, for any invertible S (stretches and shears)."""
-    rng = np.random.default_rng(seed)
-    P_f, P_m = clouds(seed)
-    p = sample_so3_perturbation(P_f, P_m, rng)
-    R, t = pose_label(p)
-    X_f, X_m = apply_rigid(P_f, p.A_f, p.b_f), apply_rigid(P_m, p.A_m, p.b_m)
-    S = np.eye(3) + 0.3 * rng.uniform(-1, 1, size=(3, 3))
-    X_f2, X_m2, R2, t2 = stretch_inputs(X_f, X_m, R, t, S)
-    np.testing.assert_allclose(X_f2, X_f @ S.T, atol=1e-12)
-    np.testing.assert_allclose(X_m2 @ R2.T + t2, (X_m @ R.T + t) @ S.T, atol=1e-10)
-    np.testing.assert_array_equal(R2, R)
-    # the moving cloud's own shape changes as the assembly's does: R^T S R in its frame
-    np.testing.assert_allclose(X_m2, X_m @ (R.T @ S @ R).T, atol=1e-12)
-
-
-def test_stretch_by_a_scale_changes_distances_by_it() -> None:
-    rng = np.random.default_rng(2)
-    X_f, X_m, R, t = rng.normal(size=(5, 3)), rng.normal(size=(6, 3)), random_rotations(rng), rng.normal(size=3)
-    X_f2, X_m2, _, t2 = stretch_inputs(X_f, X_m, R, t, 2.0 * np.eye(3))
-    np.testing.assert_allclose(np.linalg.norm(X_m2[0] - X_m2[1]), 2 * np.linalg.norm(X_m[0] - X_m[1]))
-    np.testing.assert_allclose(t2, 2 * t)

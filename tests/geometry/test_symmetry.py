@@ -1,16 +1,24 @@
-"""Self-symmetries of clouds (rotations; with ``improper``, mirrors too) and the translation floor they set (hand-computed)."""
+"""Self-symmetries of clouds (rotations; with ``improper``, mirrors too), the translation floor they set, and the
+rotation classes of symmetric moving parts with the symmetric error and loss (hand-computed)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
+from assemlm.geometry.losses import pose_loss
+from assemlm.geometry.metrics import chamfer_sq, geodesic_error_deg, symmetric_geodesic_deg
+from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 from assemlm.geometry.symmetry import (
     candidate_rotations,
     fixed_directions,
     projected_translation,
+    rotate_classes,
+    rotation_classes,
     self_symmetries,
+    symmetric_label,
     translation_floor,
 )
 
@@ -145,3 +153,71 @@ def test_floor_never_exceeds_identity_error():
 def test_bad_cloud_is_an_error():
     with pytest.raises(ValueError, match="points must be"):
         self_symmetries(np.zeros((5, 2)))
+
+
+# ----------------------------------------------------------------------------- rotation classes
+def _half_turns() -> np.ndarray:
+    return np.stack([np.eye(3)] + [axis_angle_to_matrix(np.eye(3)[i], np.pi) for i in range(3)])
+
+
+def _same_rotations(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the sets of rotations ``(S, 3, 3)`` are equal (order aside)."""
+    return len(a) == len(b) and all(np.abs(b - q).max(axis=(1, 2)).min() < 1e-9 for q in a)
+
+
+def test_a_box_moving_part_has_its_half_turns_as_class():
+    box = box_surface((1.0, 0.6, 0.3)) + [0.4, -0.2, 0.1]  # off the origin: symmetries about the centroid
+    classes = rotation_classes(np.stack([box, np.random.default_rng(1).normal(size=box.shape) * [0.5, 0.3, 0.1]]))
+    assert classes.shape == (2, 4, 3, 3)
+    assert _same_rotations(classes[0], _half_turns())
+    # asymmetric: the identity, padded
+    np.testing.assert_allclose(classes[1], np.tile(np.eye(3), (4, 1, 1)), atol=1e-12)
+
+
+def test_the_class_of_a_rotated_cloud_is_the_conjugated_class():
+    box = box_surface((1.0, 0.6, 0.3))
+    B = random_rotations(np.random.default_rng(4))
+    rotated = rotate_classes(rotation_classes(box[None]), B[None])[0]
+    assert _same_rotations(rotated, rotation_classes((box @ B.T)[None])[0])
+
+
+def test_symmetric_error_by_hand():
+    """A box turned by a half-turn is assembled exactly: symmetric error 0 where the geodesic
+    error is 180 degrees; a 30-degree turn about the box's long axis on top of a half-turn is
+    30 degrees away from the class; an asymmetric part's symmetric error is its geodesic one."""
+    rng = np.random.default_rng(7)
+    R = random_rotations(rng, 3)
+    classes = np.stack([_half_turns(), _half_turns(), np.tile(np.eye(3), (4, 1, 1))])
+    turn = axis_angle_to_matrix(np.array([1.0, 0, 0]), np.pi)
+    small = axis_angle_to_matrix(np.array([1.0, 0, 0]), np.radians(30))
+    R_hat = np.stack([R[0] @ turn, R[1] @ turn @ small, R[2] @ turn])
+    np.testing.assert_allclose(symmetric_geodesic_deg(R, classes, R_hat), [0.0, 30.0, 180.0], atol=1e-6)
+    np.testing.assert_allclose(geodesic_error_deg(R, R_hat), [180.0, 150.0, 180.0], atol=1e-6)
+
+
+def test_every_class_member_places_the_part_on_the_same_points():
+    box = box_surface((1.0, 0.6, 0.3)) + [0.4, -0.2, 0.1]
+    classes = rotation_classes(box[None])
+    rng = np.random.default_rng(3)
+    R, t = random_rotations(rng)[None], rng.normal(size=(1, 3))
+    for s in range(classes.shape[1]):
+        R_hat = R @ classes[:, s]
+        R_s, t_s = symmetric_label(R, t, box.mean(axis=0)[None], classes, R_hat)
+        np.testing.assert_allclose(R_s, R_hat, atol=1e-12)
+        placed, reference = box @ R_s[0].T + t_s[0], box @ R[0].T + t[0]
+        assert chamfer_sq(placed, reference) < 1e-20
+
+
+def test_the_symmetric_loss_is_zero_at_any_member_and_the_plain_one_is_not():
+    box = torch.from_numpy(box_surface((1.0, 0.6, 0.3)) + [0.4, -0.2, 0.1])
+    classes = torch.from_numpy(rotation_classes(box[None].numpy()))
+    rng = np.random.default_rng(5)
+    R, t = torch.from_numpy(random_rotations(rng))[None], torch.from_numpy(rng.normal(size=(1, 3)))
+    for s in range(1, 4):
+        R_s, t_s = symmetric_label(R, t, box.mean(dim=0)[None], classes, R @ classes[:, s])
+        pred, label = pose9_from_rt(R_s, t_s), pose9_from_rt(R, t)
+        symmetric = pose_loss(pred, label, classes=classes, moving_centroid=box.mean(dim=0)[None])
+        assert float(symmetric.total) < 1e-6
+        assert float(pose_loss(pred, label).rotation) == pytest.approx(np.pi, abs=1e-6)
+    with pytest.raises(ValueError, match="centroids"):
+        pose_loss(pred, label, classes=classes)

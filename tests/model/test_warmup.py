@@ -52,15 +52,13 @@ def _perturbed_model(**config) -> WarmupPoseModel:
 
 
 EQUIVARIANT_HEADS = [
-    {"head": "kabsch"}, {"head": "frames"}, {"head": "points"}, {"head": "points", "chiral": True},
+    {"head": "kabsch"}, {"head": "frames"}, {"head": "points"},
     {"head": "points", "global_axes": True}, {"head": "points", "cross_attention": 2},
-    {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2},
+    {"head": "points", "global_axes": True, "cross_attention": 2},
     {"head": "points", "contact": True},
     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True},
     {"head": "points", "vector_offsets": True},
-    {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
-    {"head": "points", "self_attention": 2},
-    {"head": "points", "global_axes": True, "cross_attention": 2, "self_attention": 2, "contact": True, "vector_offsets": True},
+    {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
 ]
 
 
@@ -81,13 +79,13 @@ def test_equivariant_heads_are_equivariant_to_both_clouds(head_config):
     torch.testing.assert_close(placed2, placed @ Q_f.transpose(1, 2) + s, atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("chiral, vector_offsets", [(False, False), (False, True), (True, False)])
-def test_only_the_chiral_points_head_tells_mirror_images_apart(chiral, vector_offsets):
+@pytest.mark.parametrize("vector_offsets", [False, True])
+def test_the_points_head_mirrors_its_offset_with_a_mirrored_fixed_cloud(vector_offsets):
     """Mirroring the fixed cloud (a reflection M, det -1) mirrors the predicted centroid of
-    the placed moving part exactly when the descriptors are reflection invariant (VN features
-    alone; the VN vectors of ``vector_offsets`` are mirrored with the cloud); the chiral
-    descriptors change sign under M, so the prediction is not mirrored."""
-    model = _perturbed_model(head="points", chiral=chiral, vector_offsets=vector_offsets)
+    the placed moving part exactly: the descriptors are reflection invariant (VN features
+    alone; the VN vectors of ``vector_offsets`` are mirrored with the cloud). This is what
+    ``mirror-symmetry-floor`` charges such a head."""
+    model = _perturbed_model(head="points", vector_offsets=vector_offsets)
     fixed, moving = _clouds()
     M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)) @ torch.from_numpy(
         random_rotations(np.random.default_rng(3), 1)[0])
@@ -97,10 +95,7 @@ def test_only_the_chiral_points_head_tells_mirror_images_apart(chiral, vector_of
     centroid = (moving.mean(dim=1, keepdim=True) @ R.transpose(1, 2))[:, 0] + t
     centroid2 = (moving.mean(dim=1, keepdim=True) @ R2.transpose(1, 2))[:, 0] + t2
     gap = (centroid2 - centroid @ M.T).abs().max().item()
-    if chiral:
-        assert gap > 1e-3, gap
-    else:
-        assert gap < 1e-9, gap
+    assert gap < 1e-9, gap
 
 
 def test_global_axes_are_each_points_coordinates_along_the_clouds_mean_combinations():
@@ -124,17 +119,12 @@ def test_global_axes_are_each_points_coordinates_along_the_clouds_mean_combinati
     assert isinstance(describe.mix, VNLinear)
 
 
-def test_self_attention_reads_the_fixed_points_into_the_prediction():
-    """The fixed points' self-attention (points head) is part of the prediction and of the
-    contact logits: changing its value weights changes both."""
-    model = _perturbed_model(head="points", contact=True, self_attention=2)
-    fixed, moving = _clouds()
-    with torch.no_grad():
-        pose9, logits_f, _ = model(fixed, moving, return_contacts=True)
-        model.point_head.own.value.weight.mul_(2.0)
-        pose9_2, logits_f2, _ = model(fixed, moving, return_contacts=True)
-    assert (pose9_2 - pose9).abs().max() > 1e-6 and (logits_f2 - logits_f).abs().max() > 1e-6
-    assert _perturbed_model(head="points").point_head.own is None
+def test_removed_options_load_at_their_old_defaults_and_are_refused_when_on():
+    saved = WarmupPoseConfig(head="points").model_dump() | {"chiral": False, "self_attention": 0}
+    assert WarmupPoseConfig.model_validate(saved) == WarmupPoseConfig(head="points")
+    for name, on in (("chiral", True), ("self_attention", 2)):
+        with pytest.raises(ValueError, match=f"{name}: this option was removed"):
+            WarmupPoseConfig.model_validate(saved | {name: on})
 
 
 def test_cross_attention_reads_the_moving_points():
@@ -155,9 +145,8 @@ def test_cross_attention_reads_the_moving_points():
 @pytest.mark.parametrize(
     "head_config",
     [{"head": "kabsch"}, {"head": "frames"}, {"head": "mlp"}, {"head": "points"},
-     {"head": "points", "chiral": True, "global_axes": True, "cross_attention": 2},
-     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
-     {"head": "points", "global_axes": True, "cross_attention": 2, "self_attention": 2, "contact": True}],
+     {"head": "points", "global_axes": True, "cross_attention": 2},
+     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True}],
     ids=lambda c: "-".join(f"{k}={v}" for k, v in c.items()),
 )
 def test_save_and_load_give_identical_outputs(head_config, tmp_path):
@@ -186,12 +175,10 @@ def test_float16_weights_load_back_as_the_rounded_float32_ones(tmp_path):
     assert any(not (a == b).all() for a, b in zip(loaded.parameters(), model.parameters()))
 
 
-@pytest.mark.parametrize("self_attention", [0, 2])
-def test_contact_logits_are_invariant_and_follow_their_points(self_attention):
+def test_contact_logits_are_invariant_and_follow_their_points():
     """Rotating and moving either cloud leaves every point's contact logit unchanged;
     permuting a cloud's points permutes its logits."""
-    model = _perturbed_model(head="points", global_axes=True, cross_attention=2, contact=True,
-                             self_attention=self_attention)
+    model = _perturbed_model(head="points", global_axes=True, cross_attention=2, contact=True)
     fixed, moving = _clouds()
     rng = np.random.default_rng(5)
     Q_f, Q_m = (torch.from_numpy(random_rotations(rng, 2)) for _ in range(2))

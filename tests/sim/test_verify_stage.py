@@ -52,6 +52,17 @@ def test_evaluate_writes_every_pose_with_its_frames(workdir):
         np.testing.assert_allclose(c, 0.0, atol=0.05)
 
 
+def test_evaluate_reports_the_symmetric_rotation_error_beside_the_geodesic_one(workdir):
+    tables = json.loads((workdir / "reports" / "eval" / "tables.json").read_text())
+    for split, by_method in tables.items():
+        for method, rows in by_method.items():
+            for row in rows.values():
+                assert row["symmetric_deg"] <= row["geodesic_deg"] + 1e-9, (split, method)
+                assert row["symmetric_deg_median"] <= row["geodesic_deg_median"] + 1e-9, (split, method)
+        assert by_method["oracle-quantized"]["All"]["symmetric_deg"] < 2.0
+    assert "Sym. rot. err median" in (workdir / "reports" / "eval" / "tables.md").read_text()
+
+
 @pytest.fixture(scope="module")
 def verified(workdir):
     metrics = run_stage(params(), workdir)

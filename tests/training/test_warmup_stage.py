@@ -58,7 +58,7 @@ def test_outputs_load_and_the_encoder_is_the_models(trained: Path, bench: Path):
     assert steps > 0 and [r["step"] for r in h["history"]] == list(range(1, steps + 1))
     assert all(np.isfinite(r["loss"]) and r["loss"] > 0 for r in h["history"])
     assert h["validation"] and h["validation"][-1]["step"] == steps
-    assert set(h["metrics"]["val"]) == {"rmse_t", "scd", "sr", "scd_r", "geodesic_deg", "scd_shape"}
+    assert set(h["metrics"]["val"]) == {"rmse_t", "scd", "sr", "scd_r", "geodesic_deg", "symmetric_deg", "scd_shape"}
     assert len(list_checkpoints(trained / "checkpoints")) <= 2
 
 
@@ -94,15 +94,6 @@ def test_the_translation_loss_setting_is_the_loss_trained(trained: Path, bench: 
     l1, euclidean = history(trained)["history"][0], history(tmp_path)["history"][0]
     assert 3 ** 0.5 * l1["loss_t"] <= euclidean["loss_t"] <= 3 * l1["loss_t"]
     assert euclidean["loss_r"] == pytest.approx(l1["loss_r"], rel=1e-6)
-
-
-def test_the_stretch_setting_reaches_the_training_items(trained: Path, bench: Path, tmp_path: Path):
-    """Same seed, weights and batches: a stretched run's first loss differs from the plain
-    run's (the items are deformed), and it is still finite."""
-    train_warmup(params(**{"warmup.stretch": 0.3}), bench, tmp_path, progress=False)
-    plain, stretched = history(trained)["history"][0], history(tmp_path)["history"][0]
-    assert np.isfinite(stretched["loss"])
-    assert abs(stretched["loss_t"] - plain["loss_t"]) > 1e-6 * plain["loss_t"]
 
 
 def test_the_contact_loss_joins_the_total(trained: Path, bench: Path, tmp_path: Path):

@@ -31,6 +31,7 @@ from assemlm.fileio import write_json_atomic, write_text_atomic
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.rotations import random_rotations
+from assemlm.geometry.symmetry import rotation_classes
 from assemlm.seeding import stable_seed
 
 REPORT_DIR = "reports/eval"
@@ -38,7 +39,7 @@ REPORT_DIR = "reports/eval"
 EVAL_SPLITS = {"test": "weighted", "test_so3": "weighted", "zeroshot": "unweighted"}
 ROTATED_SPLIT = "test_so3"
 #: The per-sample metrics of the evaluation's tables (keys of :data:`~assemlm.eval.tables.METRICS`).
-EVAL_COLUMNS = ("rmse_t", "scd", "sr", "scd_r", "geodesic_deg", "scd_shape", "parse_failure")
+EVAL_COLUMNS = ("rmse_t", "scd", "sr", "scd_r", "geodesic_deg", "symmetric_deg", "scd_shape", "parse_failure")
 _ID_COLUMNS = ("sample_id", "category", "macro_category", "source")
 #: The perturbation terms of the inputs (DESIGN 3.5), carried so predictions map back to the
 #: canonical frame (physics needs it).
@@ -110,9 +111,12 @@ def split_batches(params: Params, bench_dir: Path):
             yield split, weighting, batch, ids
 
 
-def sample_metrics(batch: StepBatch, R_hat: np.ndarray, t_hat: np.ndarray, threshold: float) -> dict[str, np.ndarray]:
-    """Per-sample values of every table metric (:func:`assemlm.geometry.metrics.pose_metrics`)."""
-    return gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold)
+def sample_metrics(batch: StepBatch, R_hat: np.ndarray, t_hat: np.ndarray, threshold: float,
+                   classes: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per-sample values of every table metric (:func:`assemlm.geometry.metrics.pose_metrics`),
+    with the steps' rotation ``classes`` also the symmetric rotation error."""
+    return gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold,
+                           classes)
 
 
 def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path | None = None,
@@ -130,12 +134,13 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
         tables[split] = {}
         picked = plots.prediction_sample(ids["sample_id"])
         predictions: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        classes = rotation_classes(batch.moving_cloud)
         for name in params.eval.methods:
             R_hat, t_hat, *parsed = METHODS[name].predict(batch, params, workdir)
             predictions[name] = (R_hat[picked], t_hat[picked])
             parsed_ok = np.asarray(parsed[0] if parsed else np.ones(len(t_hat)), dtype=bool)
             poses.append(prediction_table(split, name, ids, R_hat, t_hat, parsed_ok))
-            values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold)
+            values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold, classes)
             values["parse_failure"] = 1.0 - parsed_ok
             tables[split][name] = table_rows(
                 SampleMetrics(ids["category"], ids["macro_category"], values, ids["source"]), weighting
@@ -190,9 +195,12 @@ def tables_markdown(tables: dict[str, Any]) -> str:
     for split, by_method in tables.items():
         parts.append(f"## {split} split\n\n" + markdown_table(by_method))
         parts.append(f"### {split}: secondary columns\n\n"
-                     + markdown_table(by_method, ("scd_r", "geodesic_deg", "scd_shape", "parse_failure")))
+                     + markdown_table(by_method, ("scd_r", "geodesic_deg", "symmetric_deg", "symmetric_deg_median",
+                                                "scd_shape", "parse_failure")))
     legend = ", ".join(f"{METRICS[k]} = {k}" for k in EVAL_COLUMNS)
-    return "# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent.\n"
+    return ("# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent. The symmetric rotation "
+            "error is the geodesic error against the nearest rotation the moving part's self-symmetries allow; "
+            "medians are over the row's steps.\n")
 
 
 def champion_update(params: Params, workdir: Path, test_sr: float) -> str:

@@ -6,7 +6,7 @@
 rotational symmetries hide: the least RMSE(T) of any rotation-equivariant geometry-only
 method on SO(3)-rotated inputs), ``mirror-symmetry-floor`` (the same with its mirror
 symmetries too: the floor of methods also equivariant to reflections, such as the warm-up
-``points`` head on Vector Neuron features without chiral descriptors), ``nearest-neighbours`` (no training: the offset of the most
+``points`` head on Vector Neuron features), ``nearest-neighbours`` (no training: the offset of the most
 similar training steps, in the fixed cloud's principal frame), ``slot-ambiguity`` (an oracle
 that knows the finished object but not which of the remaining parts of the moving part's
 shape comes next), ``geometry-only`` (the
@@ -102,7 +102,7 @@ def predict_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> t
 
 
 @register("mirror-symmetry-floor", "As symmetry-floor with the fixed cloud's mirror symmetries too (the least RMSE(T) "
-                                   "of a method also equivariant to reflections, e.g. the points head without chiral features).")
+                                   "of a method also equivariant to reflections, e.g. the warm-up points head).")
 def predict_mirror_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     return _label_less_symmetries(batch, improper=True)
 

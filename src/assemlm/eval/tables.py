@@ -21,6 +21,9 @@ METRICS = {
     "sr": "SR",
     "scd_r": "SCD(R)",
     "geodesic_deg": "Rot. err (deg)",
+    "geodesic_deg_median": "Rot. err median",
+    "symmetric_deg": "Sym. rot. err (deg)",
+    "symmetric_deg_median": "Sym. rot. err median",
     "scd_shape": "SCD-shape",
     "parse_failure": "Parse fail.",
     "physics_sr": "Phys. SR",
@@ -28,6 +31,8 @@ METRICS = {
 }
 #: Metrics shown in percent.
 PERCENT_METRICS = ("sr", "parse_failure", "physics_sr", "checks_pass")
+#: Metrics whose rows also carry the median over the row's steps (``<name>_median``).
+MEDIAN_METRICS = ("geodesic_deg", "symmetric_deg")
 Weighting = Literal["weighted", "unweighted"]
 PROCEDURAL = "procedural"
 
@@ -55,14 +60,20 @@ class SampleMetrics:
 
 def _row(mask: np.ndarray, m: SampleMetrics) -> dict[str, float]:
     row = {name: float(np.mean(v[mask])) for name, v in m.values.items()}
+    row |= _medians(mask, m)
     row["n"] = int(mask.sum())
     return row
 
 
+def _medians(mask: np.ndarray, m: SampleMetrics) -> dict[str, float]:
+    return {f"{name}_median": float(np.median(m.values[name][mask])) for name in MEDIAN_METRICS if name in m.values}
+
+
 def table_rows(m: SampleMetrics, weighting: Weighting = "weighted") -> dict[str, dict[str, float]]:
     """``{"category/<c>": row, "macro/<m>": row, "source/<s>": row, "All": row}``; each row
-    has every metric and ``n``. Weighted "All" = macro rows weighted by their counts (= the
-    sample mean); unweighted "All" = the plain mean of the macro rows."""
+    has every metric, the medians of :data:`MEDIAN_METRICS` and ``n``. Weighted "All" = macro
+    rows weighted by their counts (= the sample mean); unweighted "All" = the plain mean of the
+    macro rows (medians: over all the steps either way)."""
     rows: dict[str, dict[str, float]] = {}
     categories = m.category_keys
     for macro in [k for k in MACRO_LABELS if k in set(m.macro)]:
@@ -76,7 +87,8 @@ def table_rows(m: SampleMetrics, weighting: Weighting = "weighted") -> dict[str,
     macro_rows = [r for k, r in rows.items() if k.startswith("macro/")]
     total = sum(r["n"] for r in macro_rows)
     weights = [r["n"] / total if weighting == "weighted" else 1 / len(macro_rows) for r in macro_rows]
-    rows["All"] = {name: sum(w * r[name] for w, r in zip(weights, macro_rows)) for name in m.values} | {"n": total}
+    rows["All"] = ({name: sum(w * r[name] for w, r in zip(weights, macro_rows)) for name in m.values}
+                   | _medians(np.ones(len(m.category), dtype=bool), m) | {"n": total})
     return rows
 
 

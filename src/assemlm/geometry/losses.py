@@ -22,6 +22,7 @@ import torch
 from assemlm.geometry.metrics import place_points
 from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import geodesic_angle
+from assemlm.geometry.symmetry import symmetric_label
 
 REDUCTIONS = ("mean", "none")
 
@@ -73,16 +74,28 @@ def pose_loss(
     rotation_weight: float = 1.0,
     reduction: str = "mean",
     translation: str = "l1",
+    classes: torch.Tensor | None = None,
+    moving_centroid: torch.Tensor | None = None,
 ) -> PoseLoss:
     """The warm-up loss of predicted 9D poses ``(B, 9)`` against labels ``(B, 9)``: the
     prediction's rotation is Gram-Schmidt of its two column vectors (any non-degenerate
-    9-vector is valid); ``translation`` is ``"l1"`` (per-axis mean) or ``"euclidean"``."""
+    9-vector is valid); ``translation`` is ``"l1"`` (per-axis mean) or ``"euclidean"``.
+
+    With the label's rotation class ``classes (B, S, 3, 3)`` (the moving part's
+    self-symmetries, :func:`~assemlm.geometry.symmetry.rotation_classes`) and the moving
+    clouds' centroids ``(B, 3)``, both terms are taken against the member of the class nearest
+    to the prediction (:func:`~assemlm.geometry.symmetry.symmetric_label`): a symmetric part
+    is not pulled towards one arbitrary member of its class."""
     if pred9.shape != true9.shape or pred9.shape[-1:] != (9,):
         raise ValueError(f"pose shapes must match and end in 9, got {tuple(pred9.shape)} and {tuple(true9.shape)}")
     if translation not in TRANSLATION_LOSSES:
         raise ValueError(f"translation loss must be one of {tuple(TRANSLATION_LOSSES)}, got {translation!r}")
     R_pred, t_pred = rt_from_pose9(pred9)
     R_true, t_true = rt_from_pose9(true9)
+    if classes is not None:
+        if moving_centroid is None:
+            raise ValueError("the symmetric pose loss needs the moving clouds' centroids with the classes")
+        R_true, t_true = symmetric_label(R_true, t_true, moving_centroid, classes.to(R_true.dtype), R_pred.detach())
     t_loss = TRANSLATION_LOSSES[translation](t_pred, t_true, reduction)
     rotation = rotation_geodesic(R_pred, R_true, reduction)
     return PoseLoss(translation_weight * t_loss + rotation_weight * rotation, t_loss, rotation)

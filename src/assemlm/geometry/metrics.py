@@ -1,4 +1,5 @@
-"""Evaluation metrics (DESIGN 6, exact): SCD, SCD(R), SCD-shape, RMSE(T), geodesic error, SR.
+"""Evaluation metrics (DESIGN 6, exact): SCD, SCD(R), SCD-shape, RMSE(T), geodesic error, SR,
+and the symmetric rotation error (the geodesic error against the nearest correct rotation).
 
 All in canonical units and in the fixed input frame. Every array function is *torch or numpy*
 (see :func:`~assemlm.geometry.rotations.torch_or_numpy`) and takes leading batch dims
@@ -115,6 +116,15 @@ def geodesic_error_deg(R: torch.Tensor, R_hat: torch.Tensor) -> torch.Tensor:
     return torch.rad2deg(geodesic_angle(R, R_hat))
 
 
+@torch_or_numpy
+def symmetric_geodesic_deg(R: torch.Tensor, classes: torch.Tensor, R_hat: torch.Tensor) -> torch.Tensor:
+    """The symmetric rotation error (degrees, ``(B,)``): the geodesic error of ``R_hat (B, 3, 3)``
+    against the nearest member ``R Q`` of the label's class ``classes (B, S, 3, 3)`` (the moving
+    part's self-symmetries, :func:`assemlm.geometry.symmetry.rotation_classes`); never more
+    than the plain geodesic error, equal to it for an asymmetric part."""
+    return torch.rad2deg(geodesic_angle(R[:, None] @ classes, R_hat[:, None]).amin(dim=1))
+
+
 def success_rate(scd_values: Any, threshold: float = SUCCESS_THRESHOLD) -> float:
     """SR: the share (in ``[0, 1]``) of samples with SCD strictly below ``threshold``.
 
@@ -131,12 +141,14 @@ def success_rate(scd_values: Any, threshold: float = SUCCESS_THRESHOLD) -> float
 
 def pose_metrics(
     X_f: np.ndarray, X_m: np.ndarray, R: np.ndarray, t: np.ndarray, R_hat: np.ndarray, t_hat: np.ndarray,
-    threshold: float = SUCCESS_THRESHOLD,
+    threshold: float = SUCCESS_THRESHOLD, classes: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Every table metric per sample (numpy, ``(B,)`` each): ``rmse_t``, ``scd``, ``sr`` (0/1
-    success: SCD < ``threshold``), ``scd_r``, ``geodesic_deg``, ``scd_shape``. Inputs as in
-    the functions above, with a batch dim ``B``."""
+    success: SCD < ``threshold``), ``scd_r``, ``geodesic_deg``, ``scd_shape``, and with the
+    labels' rotation ``classes (B, S, 3, 3)`` ``symmetric_deg``. Inputs as in the functions
+    above, with a batch dim ``B``."""
     scd_values = scd(X_m, R, t, R_hat, t_hat)
+    symmetric = {} if classes is None else {"symmetric_deg": symmetric_geodesic_deg(R, classes, R_hat)}
     return {
         "rmse_t": rmse_translation(t, t_hat),
         "scd": scd_values,
@@ -144,4 +156,4 @@ def pose_metrics(
         "scd_r": scd_rotation(X_m, R, t, R_hat),
         "geodesic_deg": geodesic_error_deg(R, R_hat),
         "scd_shape": scd_shape(X_f, X_m, R, t, R_hat, t_hat),
-    }
+    } | symmetric

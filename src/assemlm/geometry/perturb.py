@@ -93,33 +93,6 @@ def rotate_inputs(
     return X_f, X_m, R_new, t_new
 
 
-def random_stretch(rng: np.random.Generator, max_log_scale: float) -> np.ndarray:
-    """A random anisotropic stretch ``S = Q diag(exp(u)) Q^T`` ``(3, 3)``: ``Q`` a uniform
-    rotation, each ``u_i`` uniform in ``[-max_log_scale, max_log_scale]`` (so the scale factors
-    lie in ``[exp(-a), exp(a)]``). Symmetric positive definite; the identity when
-    ``max_log_scale`` is 0. Draws ``Q`` then ``u`` from ``rng``."""
-    if not max_log_scale >= 0:
-        raise ValueError(f"max_log_scale must be >= 0, got {max_log_scale}")
-    Q = random_rotations(rng)
-    scales = np.exp(rng.uniform(-max_log_scale, max_log_scale, size=3))
-    return (Q * scales) @ Q.T
-
-
-def stretch_inputs(
-    X_f: np.ndarray, X_m: np.ndarray, R: np.ndarray, t: np.ndarray, S: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Deform the whole assembly by the linear map ``S`` ``(3, 3)`` of the fixed input frame
-    (about its origin), each cloud in its own frame, and carry the label along exactly:
-    returns ``(X_f @ S.T, X_m @ (R^T S R).T, R, S t)``, so the new label places the new moving
-    cloud at the old assembled moving cloud mapped by ``S``. A new shape with an exact label
-    (a rotation gives an equivariant model nothing new). Clouds ``(N, 3)``, ``R (3, 3)``,
-    ``t (3,)``; float64."""
-    S, R = np.asarray(S, dtype=np.float64), np.asarray(R, dtype=np.float64)
-    X_f = np.asarray(X_f, dtype=np.float64) @ S.T
-    X_m = np.asarray(X_m, dtype=np.float64) @ (R.T @ S @ R).T
-    return X_f, X_m, R, S @ np.asarray(t, dtype=np.float64)
-
-
 def _centroid(points: np.ndarray, name: str) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:

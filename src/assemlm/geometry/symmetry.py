@@ -10,8 +10,8 @@ rotation-equivariant geometry-only method on that step.
 
 Vector Neuron features are equivariant to reflections as well (their layers are linear maps
 of 3-vectors and functions of inner products, which every orthogonal matrix preserves), so
-for a method whose offset is built from them alone (the warm-up ``points`` head without
-chiral descriptors) a mirror symmetry of the fixed cloud hides the offset's component along
+for a method whose offset is built from them alone (the warm-up ``points`` head) a mirror
+symmetry of the fixed cloud hides the offset's component along
 the mirror's normal too: ``improper=True`` adds the reflections and rotoreflections (``-Q`` for
 every candidate rotation ``Q``) and gives their, higher, floor.
 
@@ -21,16 +21,24 @@ regular prisms; a mirror's normal is always a principal axis) and accepted at th
 resolution: SCD of the mapped cloud to itself at most ``tolerance`` times the cloud's mean
 squared nearest-neighbour spacing (two FPS samplings of one surface differ by about half
 that). Units: canonical.
+
+The same search on the moving cloud gives the class of correct rotations of a step
+(:func:`rotation_classes`): a symmetric part is assembled by every ``R Q``, so the
+symmetric rotation error (:func:`assemlm.geometry.metrics.symmetric_geodesic_deg`) and the warm-up's symmetric loss
+(``warmup.rotation_loss: symmetric``, :func:`symmetric_label`) measure against the nearest
+member.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from assemlm.geometry.descriptors import principal_axes
 from assemlm.geometry.metrics import chamfer_sq
+from assemlm.geometry.rotations import geodesic_angle, torch_or_numpy
 
 #: n of the n-fold turns about each principal axis tried besides the cube's rotations.
 TURN_ORDERS = (3, 5, 6, 8, 12)
@@ -103,4 +111,53 @@ def projected_translation(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, lab
         basis = fixed_directions(self_symmetries(f, tolerance, improper))
         out.append(c_f + basis.T @ (basis @ v) - R @ c_m)
     return np.asarray(out, dtype=np.float64)
+
+
+
+# ----------------------------------------------------------------------------- rotation classes
+def rotation_classes(moving_clouds: np.ndarray, tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
+    """``(B, S, 3, 3)``: for each moving cloud ``(B, N, 3)`` (input frame) its proper
+    :func:`self_symmetries` ``Q`` about its centroid, padded to a common ``S`` with the
+    identity. A label ``(R, t)`` and every ``(R Q, t + R (c_m - Q c_m))`` place the cloud on
+    the same points: the class of correct poses (:func:`symmetric_label`). Parts with a
+    continuous symmetry (a cylinder) get the candidates' finite turns: the nearest member is
+    then within 15 degrees of the true one (12-fold turns)."""
+    return pad_classes([self_symmetries(x, tolerance) for x in np.asarray(moving_clouds, dtype=np.float64)])
+
+
+def pad_classes(groups: list[np.ndarray]) -> np.ndarray:
+    """Symmetry groups ``(S_i, 3, 3)`` (each with the identity) as one ``(B, max S_i, 3, 3)``
+    array, padded with the identity (a repeated member changes no minimum)."""
+    size = max((len(g) for g in groups), default=1)
+    out = np.tile(np.eye(3), (len(groups), size, 1, 1))
+    for i, g in enumerate(groups):
+        out[i, :len(g)] = g
+    return out
+
+
+def rotate_classes(classes: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Rotation classes ``(..., S, 3, 3)`` of moving clouds rotated by ``B (..., 3, 3)``
+    (``X_m @ B.T``): the symmetries of the rotated cloud, ``B Q B^T``."""
+    B = np.asarray(B, dtype=np.float64)[..., None, :, :]
+    return B @ classes @ np.swapaxes(B, -1, -2)
+
+
+@torch_or_numpy
+def nearest_member(R: torch.Tensor, classes: torch.Tensor, R_hat: torch.Tensor) -> torch.Tensor:
+    """Index ``(B,)`` of the class member ``R Q_s`` nearest (geodesically) to ``R_hat``; rotations
+    ``(B, 3, 3)``, ``classes (B, S, 3, 3)`` (:func:`rotation_classes`)."""
+    with torch.no_grad():
+        return geodesic_angle(R[:, None] @ classes, R_hat[:, None]).argmin(dim=1)
+
+
+@torch_or_numpy
+def symmetric_label(R: torch.Tensor, t: torch.Tensor, moving_centroid: torch.Tensor, classes: torch.Tensor,
+                    R_hat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The member of each label's class nearest to the prediction's rotation ``R_hat``:
+    ``(R Q, t + R (c_m - Q c_m))`` with ``Q`` from :func:`nearest_member`. Inputs ``R, R_hat
+    (B, 3, 3)``, ``t`` and the moving clouds' centroids ``c_m (B, 3)``, ``classes (B, S, 3, 3)``;
+    returns ``(B, 3, 3)`` and ``(B, 3)`` (differentiable in ``R`` and ``t``; the choice is not)."""
+    Q = classes[torch.arange(len(R)), nearest_member(R, classes, R_hat)]
+    shift = moving_centroid - (Q @ moving_centroid[..., None])[..., 0]
+    return R @ Q, t + (R @ shift[..., None])[..., 0]
 

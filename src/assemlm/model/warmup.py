@@ -35,8 +35,6 @@ Heads (``WarmupPoseConfig.head``, ``params.warmup.head``):
   mean VN combinations (where the point lies in the whole part, not only around it);
   ``cross_attention`` lets each fixed point attend over the moving cloud's point descriptors
   before its weights are computed (otherwise the moving part enters only pooled);
-  ``self_attention`` then lets each fixed point attend over all the fixed points' descriptors
-  (so a point can tell, e.g., whether another part already sits near it);
   ``contact`` adds a per-point contact logit on both clouds (trained by the stage's contact
   loss, :func:`assemlm.geometry.losses.contact_loss`), and the fixed points' logits join
   their descriptors for the translation weights: dense supervision of where the parts touch;
@@ -48,9 +46,11 @@ the predicted pose exactly as it transforms the label (VN-DGCNN encoder). The ``
 head's offset ``v`` is also mirrored with a mirrored fixed cloud (Vector Neuron features and
 its descriptors cannot tell mirror images apart; the other heads' offsets go through a
 rotation of determinant +1), so a fixed cloud with a mirror symmetry hides the offset's
-component along the mirror's normal (``mirror-symmetry-floor`` in the evaluation);
-``chiral`` gives the head triple-product descriptors that change sign under a reflection,
-which lifts that limit and keeps the rotation equivariance.
+component along the mirror's normal (``mirror-symmetry-floor`` in the evaluation).
+
+Options measured without gain and used by no profile have left the head (``chiral``
+triple-product descriptors, ``self_attention`` over the fixed points): a saved config that
+has them at their old defaults still loads; one that switched them on is refused by name.
 
 ``save_pretrained(dir)`` / ``from_pretrained(dir)`` follow the transformers contract:
 ``config.json`` + ``model.safetensors``.
@@ -72,6 +72,9 @@ from assemlm.model.encoders import EncoderConfig, build_encoder, centre, correla
 from assemlm.model.pretrained import load_config, load_weights, save_pretrained
 from assemlm.model.vn import VNLinear
 
+#: Options that left the ``points`` head, with the value that meant "off".
+REMOVED_OPTIONS = {"chiral": False, "self_attention": 0}
+
 
 class WarmupPoseConfig(BaseModel):
     """The warm-up model: its encoder and its pose head."""
@@ -85,11 +88,6 @@ class WarmupPoseConfig(BaseModel):
         default=8, ge=1, le=64, description="d VN combinations per point (points head): d^2 + d + 1 invariants."
     )
     hidden: int = Field(default=256, ge=8, le=16384, description="MLP head hidden width.")
-    chiral: bool = Field(
-        default=False,
-        description="Points head: add the d (d - 1) / 2 pseudo-scalars <U_i x U_j, p> per point, so "
-        "the head can tell a cloud from its mirror image (equivariant to rotations, not reflections).",
-    )
     global_axes: bool = Field(
         default=False,
         description="Points head: add each point's projections <Ubar_i, p> on the cloud's mean VN "
@@ -99,11 +97,6 @@ class WarmupPoseConfig(BaseModel):
         default=0, ge=0, le=64,
         description="Points head: heads of an attention by which each fixed point reads the moving "
         "cloud's point descriptors (invariant); 0: off.",
-    )
-    self_attention: int = Field(
-        default=0, ge=0, le=64,
-        description="Points head: heads of an attention by which each fixed point reads all the fixed "
-        "points' descriptors (after the cross-attention; invariant); 0: off.",
     )
     contact: bool = Field(
         default=False,
@@ -124,6 +117,19 @@ class WarmupPoseConfig(BaseModel):
         "the exact equivariance to independent motions of the two clouds.",
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _removed_options(cls, data: Any) -> Any:
+        """Drop removed options saved at their old defaults (no effect); refuse them otherwise."""
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        for name, default in REMOVED_OPTIONS.items():
+            if name in data and data.pop(name) != default:
+                raise ValueError(f"{name}: this option was removed (measured no gain); a model trained with it "
+                                 f"needs an earlier version of the project")
+        return data
+
     @model_validator(mode="after")
     def _contact_needs_points_head(self) -> WarmupPoseConfig:
         if self.contact and self.head != "points":
@@ -139,8 +145,8 @@ class WarmupPoseConfig(BaseModel):
             encoder = encoder.model_copy(update={"kind": encoder_kind})
         w = params.warmup
         return cls(encoder=encoder, head=w.head, vectors=w.vectors, hidden=w.hidden,
-                   point_descriptors=w.point_descriptors, chiral=w.chiral, global_axes=w.global_axes,
-                   cross_attention=w.cross_attention, self_attention=w.self_attention,
+                   point_descriptors=w.point_descriptors, global_axes=w.global_axes,
+                   cross_attention=w.cross_attention,
                    contact=w.contact_loss_weight > 0,
                    vector_offsets=w.vector_offsets, relative_position=w.relative_position)
 
@@ -186,9 +192,7 @@ class _PointDescriptors(nn.Module):
     """Per-point descriptors ``(B, N, D)`` from per-point encoder features ``V`` and the
     centred points ``p (B, N, 3)``. VN features ``V (B, c, 3, N)``: ``U = W V`` (``d`` VN
     channels), then the Gram matrix ``<U_i, U_j>`` (``d^2``), ``<U_i, p>`` (``d``) and ``|p|``,
-    all invariant to rotations and reflections (``D = d^2 + d + 1``); with ``chiral`` also the
-    triple products ``<U_i x U_j, p>`` for ``i < j`` (``d (d - 1) / 2`` more), invariant to
-    rotations but negated by a reflection; with ``global_axes`` also ``<Ubar_i, p>`` (``d``)
+    all invariant to rotations and reflections (``D = d^2 + d + 1``); with ``global_axes`` also ``<Ubar_i, p>`` (``d``)
     and ``<Ubar_i, Ubar_j>`` (``d^2``, the same for every point), ``Ubar`` the mean of ``U``
     over the cloud: the point's coordinates along axes of the whole part. Scalar features
     ``V (B, c, N)`` (DGCNN): a linear map of ``[V, p]`` to ``D - 1`` numbers (with
@@ -198,20 +202,18 @@ class _PointDescriptors(nn.Module):
     numbers."""
 
     def __init__(
-        self, channels: int, equivariant: bool, d: int, chiral: bool = False, global_axes: bool = False,
-        vectors: bool = False,
+        self, channels: int, equivariant: bool, d: int, global_axes: bool = False, vectors: bool = False,
     ) -> None:
         super().__init__()
-        self.equivariant, self.chiral, self.global_axes, self.d = equivariant, chiral, global_axes, d
+        self.equivariant, self.global_axes, self.d = equivariant, global_axes, d
         n_global = d * d + d if global_axes else 0
-        self.size = d * d + d + 1 + (d * (d - 1) // 2 if chiral else 0) + n_global
+        self.size = d * d + d + 1 + n_global
         if equivariant:
             self.mix = VNLinear(channels, d)
         else:
             self.mix = nn.Linear(channels + 3, self.size - 1 - n_global)
             self.global_mix = nn.Linear(channels + 3, n_global) if global_axes else None
         self.norm = nn.LayerNorm(self.size)
-        self.register_buffer("pairs", torch.triu_indices(d, d, offset=1), persistent=False)
         self.vector_mix = nn.Linear(channels + 3, 3 * d) if vectors and not equivariant else None
 
     def forward(self, V: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
@@ -233,11 +235,6 @@ class _PointDescriptors(nn.Module):
         gram = torch.einsum("bixn,bjxn->bnij", U, U)
         along = torch.einsum("bixn,bnx->bni", U, p)
         parts = [gram.flatten(2), along, radius]
-        if self.chiral:
-            # <U_i x U_j, p> = <p x U_i, U_j>
-            p_cross_U = torch.linalg.cross(p.transpose(1, 2)[:, None].expand_as(U), U, dim=2)
-            triple = torch.einsum("bixn,bjxn->bnij", p_cross_U, U)
-            parts.append(triple[:, :, self.pairs[0], self.pairs[1]])
         if self.global_axes:
             axes = U.mean(dim=-1)  # (B, d, 3)
             parts.append(torch.einsum("bix,bnx->bni", axes, p))
@@ -247,10 +244,9 @@ class _PointDescriptors(nn.Module):
 
 
 class _CrossAttention(nn.Module):
-    """Each fixed point reads a set of points: multi-head attention from fixed-point
-    descriptors ``q_f (B, N, D)`` over point descriptors ``q_m (B, M, D)`` (the moving cloud's,
-    or the fixed cloud's own for self-attention); returns ``(B, N, heads * 16)``. Invariant
-    inputs give invariant outputs."""
+    """Each fixed point reads the moving cloud: multi-head attention from fixed-point
+    descriptors ``q_f (B, N, D)`` over the moving cloud's point descriptors ``q_m (B, M, D)``;
+    returns ``(B, N, heads * 16)``. Invariant inputs give invariant outputs."""
 
     head_dim = 16
 
@@ -289,19 +285,16 @@ class _PointPoseHead(nn.Module):
     its own weights on top of it."""
 
     def __init__(
-        self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, chiral: bool = False,
-        global_axes: bool = False, cross_attention: int = 0, contact: bool = False, vector_offsets: bool = False,
-        self_attention: int = 0,
+        self, channels: int, equivariant: bool, anchors: int, hidden: int, d: int, global_axes: bool = False,
+        cross_attention: int = 0, contact: bool = False, vector_offsets: bool = False,
     ) -> None:
         super().__init__()
         self.anchors = anchors
-        self.describe = _PointDescriptors(channels, equivariant, d, chiral, global_axes, vector_offsets)
+        self.describe = _PointDescriptors(channels, equivariant, d, global_axes, vector_offsets)
         D = self.describe.size
         self.context = nn.Sequential(nn.Linear(2 * D, hidden), nn.LeakyReLU(0.2))
         self.cross = _CrossAttention(D, cross_attention) if cross_attention else None
         D_read = D + cross_attention * _CrossAttention.head_dim
-        self.own = _CrossAttention(D_read, self_attention) if self_attention else None
-        D_read += self_attention * _CrossAttention.head_dim
         if contact:
             self.fixed_contact = _point_mlp(D_read + 2 * hidden, hidden, 1)
             self.moving_contact = _point_mlp(D + 2 * hidden, hidden, 1)
@@ -348,8 +341,6 @@ class _PointPoseHead(nn.Module):
         g_m = self.context(torch.cat([q_m.mean(dim=1), q_m.amax(dim=1)], dim=-1))
         g = torch.cat([g_f, g_m], dim=-1)
         q_read = q_f if self.cross is None else torch.cat([q_f, self.cross(q_f, q_m)], dim=-1)
-        if self.own is not None:
-            q_read = torch.cat([q_read, self.own(q_read, q_read)], dim=-1)
         contacts = None
         if self.contact:
             contact_f = self.fixed_contact(self._with_context(q_read, g_f, g_m))  # (B, N, 1)
@@ -403,8 +394,7 @@ class WarmupPoseModel(nn.Module):
             enc = config.encoder
             self.point_head = _PointPoseHead(
                 enc.channels * len(enc.block_layers), enc.kind == "vn_dgcnn", config.vectors, h, config.point_descriptors,
-                config.chiral, config.global_axes, config.cross_attention, config.contact, config.vector_offsets,
-                config.self_attention,
+                config.global_axes, config.cross_attention, config.contact, config.vector_offsets,
             )
         else:
             k = config.vectors if config.head == "kabsch" else 2

@@ -40,6 +40,7 @@ from assemlm.eval.methods import StepBatch
 from assemlm.fileio import file_sha256
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.pose import rotations_from_pose9
+from assemlm.geometry.symmetry import rotation_classes
 from assemlm.model.decoding import predict_samples
 from assemlm.model.factory import build_assemlm, load_assemlm, save_assemlm
 from assemlm.model.pretrained import WEIGHTS_FILE
@@ -131,14 +132,15 @@ def validation_set(items: list[BenchSample]) -> tuple[list[PoseSample], StepBatc
 
 
 def validate(model: Any, processor: AssemLMProcessor, samples: list[PoseSample], batch: StepBatch,
-             params: Params) -> dict[str, float]:
+             params: Params, classes: np.ndarray | None = None) -> dict[str, float]:
     """Mean DESIGN 6 metrics of decoding ``samples`` (``model.decoding``) against ``batch``'s
-    labels, with the parse-failure share."""
+    labels, with the parse-failure share (and with the labels' rotation ``classes`` the
+    symmetric rotation error)."""
     pose9, parsed, _ = predict_samples(model, processor, samples, params.model.decoding,
                                        params.model.expected_value_decoding, params.pose.translation_range)
     R_hat, t_hat = rotations_from_pose9(pose9)
     values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat,
-                             params.eval.success_threshold)
+                             params.eval.success_threshold, classes)
     return {k: float(np.mean(v)) for k, v in values.items()} | {"parse_failure": float(1 - parsed.mean())}
 
 
@@ -194,6 +196,7 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     train_index, val_index = train_val_split(params, bench_dir)
     train_set = Subset(data, train_index.tolist())
     val_samples, val_batch = validation_set([data[int(i)] for i in val_index[: cfg.val_samples]])
+    val_classes = rotation_classes(val_batch.moving_cloud) if val_samples else None
     per_step = cfg.batch_size * accelerator.num_processes
     if len(train_set) < per_step:
         raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
@@ -229,12 +232,13 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
         validated_at[0] = state.step
         if accelerator.is_main_process:
             unwrapped.eval()
-            row = {"step": state.step} | validate(unwrapped, processor, val_samples, val_batch, params)
+            row = {"step": state.step} | validate(unwrapped, processor, val_samples, val_batch, params, val_classes)
             unwrapped.train()
             state.validation.append(row)
             log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
             bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
-                      f"SR {100 * row['sr']:.1f}%, parse failures {100 * row['parse_failure']:.1f}%")
+                      f"SR {100 * row['sr']:.1f}%, symmetric rotation error {row['symmetric_deg']:.1f} deg, "
+                      f"parse failures {100 * row['parse_failure']:.1f}%")
         accelerator.wait_for_everyone()
 
     model.train()

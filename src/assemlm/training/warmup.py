@@ -39,15 +39,22 @@ from assemlm.eval.methods import StepBatch
 from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry import metrics as gm
 from assemlm.geometry.losses import assembled_moving, contact_loss, contact_targets, pose_loss
-from assemlm.geometry.perturb import random_stretch, rotate_inputs, stretch_inputs
+from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
+from assemlm.geometry.symmetry import pad_classes, rotate_classes, self_symmetries
 from assemlm.model.encoders import save_encoder
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 from assemlm.seeding import stable_seed
 from assemlm.stages import STAGE_BY_NAME
-from assemlm.training.checkpoints import CHECKPOINTS, TrainerState, list_checkpoints, read_trainer_state, save_checkpoint
+from assemlm.training.checkpoints import (
+    CHECKPOINTS,
+    TrainerState,
+    list_checkpoints,
+    read_trainer_state,
+    save_checkpoint,
+)
 from assemlm.training.loop import (
     EpochShuffle,
     log_metrics,
@@ -99,14 +106,25 @@ def augmentation_rotations(augment: str, rng: np.random.Generator) -> tuple[np.n
     return np.eye(3), np.eye(3)
 
 
+def moving_classes(pairs: PosePairs, progress: bool = True) -> np.ndarray:
+    """``(B, S, 3, 3)`` float32: the rotation class of every step's moving cloud
+    (:func:`~assemlm.geometry.symmetry.rotation_classes`), for the symmetric rotation loss and
+    metric; about 30 ms per step of 256 points."""
+    from tqdm.auto import tqdm
+
+    clouds = tqdm(np.asarray(pairs.moving, dtype=np.float64), desc="moving-part symmetries", unit="step",
+                  disable=not progress, mininterval=2.0)
+    return pad_classes([self_symmetries(x) for x in clouds]).astype(np.float32)
+
+
 class PoseDataset(Dataset):
     """Training items ``{"fixed", "moving", "pose9"}`` (float32) with the augmentation of
     ``(seed, epoch, index)``: the same item in the same epoch is the same tensor on every
-    run, resumed or not. With ``stretch > 0`` each item's assembly is first deformed by
-    :func:`random_stretch` (``stretch``: the largest log-scale factor), then rotated."""
+    run, resumed or not. With ``classes`` (:func:`moving_classes`) each item also has
+    ``"classes"``, its moving part's symmetries in the rotated input frame (``B Q B^T``)."""
 
-    def __init__(self, pairs: PosePairs, augment: str, seed: int, stretch: float = 0.0) -> None:
-        self.pairs, self.augment, self.seed, self.stretch, self.epoch = pairs, augment, seed, stretch, 0
+    def __init__(self, pairs: PosePairs, augment: str, seed: int, classes: np.ndarray | None = None) -> None:
+        self.pairs, self.augment, self.seed, self.classes, self.epoch = pairs, augment, seed, classes, 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -119,14 +137,15 @@ class PoseDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, i])
         A, B = augmentation_rotations(self.augment, rng)
         X_f, X_m, R, t = p.fixed[i], p.moving[i], p.R[i], p.t[i]
-        if self.stretch > 0:
-            X_f, X_m, R, t = stretch_inputs(X_f, X_m, R, t, random_stretch(rng, self.stretch))
         X_f, X_m, R, t = rotate_inputs(X_f, X_m, R, t, A, B)
-        return {
+        item = {
             "fixed": torch.from_numpy(X_f.astype(np.float32)),
             "moving": torch.from_numpy(X_m.astype(np.float32)),
             "pose9": torch.from_numpy(pose9_from_rt(R, t).astype(np.float32)),
         }
+        if self.classes is not None:
+            item["classes"] = torch.from_numpy(rotate_classes(self.classes[i], B).astype(np.float32))
+        return item
 
 
 # ----------------------------------------------------------------------------- loop helpers
@@ -150,7 +169,11 @@ def training_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], cfg: W
     with_contact = cfg.contact_loss_weight > 0
     out = model(fixed, moving, return_contacts=with_contact)
     pred9 = out[0] if with_contact else out
-    pose = pose_loss(pred9, label9, cfg.translation_loss_weight, cfg.rotation_loss_weight, translation=cfg.translation_loss)
+    classes = batch.get("classes") if cfg.rotation_loss == "symmetric" else None
+    if cfg.rotation_loss == "symmetric" and classes is None:
+        raise ValueError("warmup.rotation_loss: symmetric needs batches with rotation classes (PoseDataset classes=)")
+    pose = pose_loss(pred9, label9, cfg.translation_loss_weight, cfg.rotation_loss_weight,
+                     translation=cfg.translation_loss, classes=classes, moving_centroid=moving.mean(dim=1))
     if not with_contact:
         return WarmupLoss(pose.total, pose.translation, pose.rotation, torch.zeros_like(pose.total))
     _, logits_f, logits_m = out
@@ -162,10 +185,12 @@ def training_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], cfg: W
     return WarmupLoss(pose.total + cfg.contact_loss_weight * contact, pose.translation, pose.rotation, contact)
 
 
-def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float) -> dict[str, float]:
-    """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share)."""
+def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float, classes: np.ndarray) -> dict[str, float]:
+    """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share) and the
+    symmetric rotation error against their rotation ``classes (B, S, 3, 3)``."""
     R_hat, t_hat = model.predict(batch.fixed_cloud, batch.moving_cloud)
-    values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold)
+    values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat,
+                             threshold, classes.astype(np.float64))
     return {k: float(np.mean(v)) for k, v in values.items()}
 
 
@@ -215,8 +240,12 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     model_config = WarmupPoseConfig.from_params(params, encoder_kind)
     pairs = PosePairs.read(bench_dir, "train")
     train_index, val_index = split_train_val(pairs.object_ids, cfg.val_fraction, params.seed)
-    train_set = PoseDataset(pairs.subset(train_index), cfg.augment, params.seed, cfg.stretch)
-    val = pairs.subset(val_index).step_batch()
+    symmetric = cfg.rotation_loss == "symmetric"
+    train_pairs, val_pairs = pairs.subset(train_index), pairs.subset(val_index)
+    show = progress and accelerator.is_main_process
+    train_classes = moving_classes(train_pairs, show) if symmetric else None
+    train_set = PoseDataset(train_pairs, cfg.augment, params.seed, train_classes)
+    val, val_classes = val_pairs.step_batch(), moving_classes(val_pairs, show)
     per_step = cfg.batch_size * accelerator.num_processes
     if len(train_set) < per_step:
         raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
@@ -249,11 +278,12 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
             return
         validated_at[0] = state.step
         if accelerator.is_main_process:
-            row = {"step": state.step} | validate(unwrapped, val, params.eval.success_threshold)
+            row = {"step": state.step} | validate(unwrapped, val, params.eval.success_threshold, val_classes)
             state.validation.append(row)
             log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
             bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
-                      f"SR {100 * row['sr']:.1f}%, rotation error {row['geodesic_deg']:.1f} deg")
+                      f"SR {100 * row['sr']:.1f}%, rotation error {row['geodesic_deg']:.1f} deg "
+                      f"(symmetric {row['symmetric_deg']:.1f})")
         accelerator.wait_for_everyone()
 
     model.train()
