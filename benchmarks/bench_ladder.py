@@ -100,6 +100,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500, help="optimizer steps of rungs 2-4")
     parser.add_argument("--pair-steps", type=int, default=600)
     parser.add_argument("--lr", type=float, default=2e-3)
+    parser.add_argument("--losses", nargs="+", default=["geodesic", "symmetric"], choices=["geodesic", "symmetric"],
+                        help="rotation losses of rungs 2-4")
     parser.add_argument("--sft-steps", type=int, default=600)
     parser.add_argument("--sft-samples", type=int, default=32)
     parser.add_argument("--threads", type=int, default=2)
@@ -123,7 +125,7 @@ def main() -> None:
             continue
         steps = args.pair_steps if rung == "pair" else args.steps
         subset = rung_pairs(pairs, categories, rung, args.category)
-        for loss in ("geodesic",) if rung == "pair" else ("geodesic", "symmetric"):
+        for loss in ("geodesic",) if rung == "pair" else args.losses:
             keep(warmup_rung(params, subset, rung, loss, steps, args.lr))
     print("\n| rung | loss | steps in set | optimizer steps | s | rot. err mean / median | sym. rot. err mean / median "
           "| RMSE(T) | identity RMSE(T) | SR | exact answers |\n|" + "---|" * 11)

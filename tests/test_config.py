@@ -99,6 +99,32 @@ def test_bad_yaml_and_missing_file_name_the_file(tmp_path: Path):
         load_params(PARAMS, profile="huge")
 
 
+def test_a_key_given_twice_is_an_error_naming_it_and_its_line(tmp_path: Path):
+    twice = tmp_path / "params.yaml"
+    twice.write_text(PARAMS.read_text().replace("  epochs: 3\n", "  epochs: 3\n  epochs: 9\n", 1))
+    with pytest.raises(ParamsError, match=r"found the key 'epochs' twice") as err:
+        load_params(twice)
+    assert str(twice) in str(err.value) and f"line {PARAMS.read_text().split(chr(10)).index('  epochs: 3') + 2}" \
+        in str(err.value)
+    profile = tmp_path / "mine.yaml"
+    profile.write_text("bench:\n  points: 128\nbench:\n  points: 64\n")
+    with pytest.raises(ParamsError, match="found the key 'bench' twice"):
+        load_params(PARAMS, profile=str(profile))
+
+
+@pytest.mark.parametrize("text, missing", [("", "profile"), ("seed: 1\n", "sft"), (None, "sft.lr")])
+def test_a_params_file_without_every_setting_is_an_error(tmp_path: Path, text, missing):
+    """The file is the defaults: a missing section, key or an empty file is refused by name
+    (the code's field defaults, which differ, never fill the gap)."""
+    path = tmp_path / "params.yaml"
+    without_sft_lr = PARAMS.read_text().replace("  lr: 0.001                 # AdamW peak, cosine decay (tiny", "  # (tiny", 1)
+    path.write_text(without_sft_lr if text is None else text)
+    with pytest.raises(ParamsError, match=r"settings missing") as err:
+        load_params(path)
+    assert str(path) in str(err.value) and missing in str(err.value)
+    assert cli.main(["params", "--params", str(path)]) == 2
+
+
 def test_cli_exits_non_zero_naming_the_key(tmp_path: Path, capsys):
     bad = tmp_path / "params.yaml"
     bad.write_text(PARAMS.read_text().replace("points: 256", "points: -3"))

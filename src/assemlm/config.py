@@ -572,10 +572,28 @@ def flatten(nested: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (the last would win)."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError("while reading a mapping", node.start_mark,
+                                                    f"found the key {key!r} twice", key_node.start_mark)
+        seen.add(key)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
-    """A YAML mapping from ``path``; errors name the file."""
+    """A YAML mapping from ``path`` (a key given twice is an error); errors name the file."""
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader) or {}
     except FileNotFoundError:
         raise ParamsError(f"{path}: file not found") from None
     except yaml.YAMLError as exc:
@@ -624,14 +642,28 @@ def validate(data: dict[str, Any], source: str = "params") -> Params:
         raise ParamsError(format_validation_error(err, source)) from None
 
 
+def missing_settings(data: dict[str, Any]) -> list[str]:
+    """The dotted keys of every setting that the settings mapping ``data`` leaves out."""
+    given = flatten(data)
+    return sorted(k for k in flatten(Params().model_dump(mode="json")) if k not in given)
+
+
 def load_params(
     path: str | Path = PARAMS_FILE,
     profile: str | None = None,
     overrides: dict[str, Any] | None = None,
 ) -> Params:
-    """Load ``params.yaml``, then merge a profile and dotted overrides, and validate."""
+    """Load ``params.yaml``, then merge a profile and dotted overrides, and validate. The file
+    must hold every setting (it is the defaults: the code's field defaults never fill a gap
+    in it); profiles and overrides change parts of it."""
     path = Path(path)
     data = read_yaml(path)
+    missing = missing_settings(data)
+    if missing:
+        sections = sorted({k.split(".")[0] for k in missing})
+        raise ParamsError(f"{path}: {len(missing)} settings missing (sections {', '.join(sections)}: "
+                          f"{', '.join(missing[:8])}{', ...' if len(missing) > 8 else ''}); every setting must be in "
+                          f"the file: start from the project's params.yaml or `assemlm params > {path.name}`")
     source = str(path)
     if profile:
         data = deep_merge(data, unflatten(profile_overrides(profile, path.resolve().parent)))

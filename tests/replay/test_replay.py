@@ -5,12 +5,13 @@ back its logged poses; damaged and empty recordings are reported, never silently
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from assemlm.cli import main
-from assemlm.config import LogsConfig, Params
+from assemlm.config import PROJECT_ROOT, LogsConfig, Params, write_overrides
 from assemlm.logs.events import parse_event
 from assemlm.logs.writer import RobotLogWriter
 from assemlm.model.encoders import EncoderConfig
@@ -164,7 +165,8 @@ def test_the_cli_replays_paths_into_a_folder(tmp_path, monkeypatch):
     logs = tmp_path / "real_logs"
     write_untagged(logs / "plug.mcap", "mcap")
     (logs / "plug.mcap.annotations.yaml").write_text(ANNOTATIONS)
-    (tmp_path / "params.yaml").write_text("logs:\n  plots: false\n")
+    shutil.copy(PROJECT_ROOT / "params.yaml", tmp_path / "params.yaml")
+    write_overrides(tmp_path / "params.yaml", {"logs.plots": False})
     monkeypatch.chdir(tmp_path)
     assert main(["replay", "real_logs/plug.mcap", "--out", "here", "--params", "params.yaml"]) == 0
     assert json.loads((tmp_path / "here/tables.json").read_text())["real"]["success"]["assemlm"] == \
