@@ -14,7 +14,7 @@ export PREFECT_SERVER_ANALYTICS_ENABLED := false
 export PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS := 120
 export DO_NOT_TRACK := 1
 
-.PHONY: setup run test serve stop dvc-yaml bench clean-venv
+.PHONY: setup run test lint format serve stop dvc-yaml bench clean-venv
 
 setup: $(STAMP)
 
@@ -36,6 +36,15 @@ run: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+# ruff (settings in pyproject.toml): the whole tree lint-clean and formatted.
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: setup
+	$(VENV)/bin/ruff check --fix .
+	$(VENV)/bin/ruff format .
 
 dvc-yaml: setup
 	assemlm dvc-yaml

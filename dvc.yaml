@@ -11,6 +11,7 @@ stages:
     - src/assemlm/assets
     - src/assemlm/geometry
     - src/assemlm/seeding.py
+    - src/assemlm/registry.py
     outs:
     - data/assets
     metrics:
@@ -60,7 +61,7 @@ stages:
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
     - src/assemlm/bench/loaders.py
-    - src/assemlm/eval/methods.py
+    - src/assemlm/steps.py
     - src/assemlm/seeding.py
     outs:
     - models/warmup:
@@ -84,7 +85,7 @@ stages:
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
     - src/assemlm/bench/loaders.py
-    - src/assemlm/eval/methods.py
+    - src/assemlm/steps.py
     - src/assemlm/seeding.py
     outs:
     - models/warmup_dgcnn:
@@ -110,7 +111,7 @@ stages:
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
     - src/assemlm/bench/loaders.py
-    - src/assemlm/eval/methods.py
+    - src/assemlm/steps.py
     - src/assemlm/seeding.py
     outs:
     - models/sft:
@@ -136,7 +137,7 @@ stages:
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
     - src/assemlm/bench/loaders.py
-    - src/assemlm/eval/methods.py
+    - src/assemlm/steps.py
     - src/assemlm/seeding.py
     outs:
     - models/sft_ablations:
@@ -164,6 +165,7 @@ stages:
     - models/sft_ablations
     - src/assemlm/eval
     - src/assemlm/model
+    - src/assemlm/steps.py
     - src/assemlm/geometry
     - src/assemlm/bench/shards.py
     outs:
@@ -318,7 +320,7 @@ stages:
     - src/assemlm/assets/procedural
     - src/assemlm/bench
     - src/assemlm/model
-    - src/assemlm/predict.py
+    - src/assemlm/predict
     outs:
     - reports/sim:
         persist: true

@@ -72,8 +72,7 @@ INSTRUCTIONS = (
 )
 
 #: name -> (kind, batch key); the batches come from the command line / params.
-ROWS = ("predict_cache_b1", "predict_cache_b16", "predict_nocache_b1", "predict_nocache_b16",
-        "train_sft", "train_b8")
+ROWS = ("predict_cache_b1", "predict_cache_b16", "predict_nocache_b1", "predict_nocache_b16", "train_sft", "train_b8")
 
 
 # ----------------------------------------------------------------------------- worker side
@@ -84,8 +83,17 @@ def make_samples(params, args: argparse.Namespace, count: int) -> list[PoseSampl
 
         dataset = BenchDataset(PROJECT_ROOT / "data" / "bench", "train")
         items = [dataset[i % len(dataset)] for i in range(count)]
-        return [PoseSample(it["fixed_cloud"], it["moving_cloud"], it["manual_before"], it["manual_after"],
-                           it["instruction"], it["pose_bins"]) for it in items]
+        return [
+            PoseSample(
+                it["fixed_cloud"],
+                it["moving_cloud"],
+                it["manual_before"],
+                it["manual_after"],
+                it["instruction"],
+                it["pose_bins"],
+            )
+            for it in items
+        ]
     rng = np.random.default_rng(0)
     side = params.bench.manual_size
 
@@ -96,7 +104,9 @@ def make_samples(params, args: argparse.Namespace, count: int) -> list[PoseSampl
         PoseSample(
             rng.standard_normal((args.points, 3)).astype(np.float32),
             rng.standard_normal((args.points, 3)).astype(np.float32),
-            image(), image(), INSTRUCTIONS[i % len(INSTRUCTIONS)],
+            image(),
+            image(),
+            INSTRUCTIONS[i % len(INSTRUCTIONS)],
             rng.integers(0, NUM_POSE_BINS, POSE_LENGTH),
         )
         for i in range(count)
@@ -104,8 +114,7 @@ def make_samples(params, args: argparse.Namespace, count: int) -> list[PoseSampl
 
 
 def prompt_only(samples: list[PoseSample]) -> list[PoseSample]:
-    return [PoseSample(s.fixed_cloud, s.moving_cloud, s.manual_before, s.manual_after, s.instruction)
-            for s in samples]
+    return [PoseSample(s.fixed_cloud, s.moving_cloud, s.manual_before, s.manual_after, s.instruction) for s in samples]
 
 
 @torch.no_grad()
@@ -152,6 +161,7 @@ def worker(args: argparse.Namespace) -> None:
             def step() -> None:
                 decode_without_cache(model, processor(prompts))
         else:
+
             def step() -> None:
                 decode_poses(model, processor(prompts), mode="constrained")
 
@@ -182,9 +192,15 @@ def measure(args: argparse.Namespace, row: str, batch: int, repeats: int) -> dic
         "--repeats", str(repeats), "--points", str(args.points), "--threads", str(args.threads),
         "--source", args.source,
     ], f"{row} (batch {batch})")  # fmt: skip
-    return out | {"row": row, "batch": batch, "repeats": repeats,
-                  "ms_per_sample": 1000 * out["seconds"] / batch, "samples_per_s": batch / out["seconds"],
-                  "peak_mb": out["peak_kib"] / 1024, "rise_mb": (out["peak_kib"] - out["before_kib"]) / 1024}
+    return out | {
+        "row": row,
+        "batch": batch,
+        "repeats": repeats,
+        "ms_per_sample": 1000 * out["seconds"] / batch,
+        "samples_per_s": batch / out["seconds"],
+        "peak_mb": out["peak_kib"] / 1024,
+        "rise_mb": (out["peak_kib"] - out["before_kib"]) / 1024,
+    }
 
 
 def main() -> None:
@@ -194,8 +210,12 @@ def main() -> None:
     parser.add_argument("--baseline-repeats", type=int, default=3, help="for the slow no-cache baseline")
     parser.add_argument("--points", type=int, default=params.bench.points, help="N per cloud (synthetic inputs)")
     parser.add_argument("--quick", action="store_true", help="few repeats (3, baseline 2): a smoke run")
-    parser.add_argument("--source", choices=["synthetic", "bench"], default="synthetic",
-                        help="synthetic inputs or the first samples of data/bench's train split")
+    parser.add_argument(
+        "--source",
+        choices=["synthetic", "bench"],
+        default="synthetic",
+        help="synthetic inputs or the first samples of data/bench's train split",
+    )
     parser.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--json", type=Path, metavar="OUT", help="also write the figures as JSON to OUT")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -224,10 +244,14 @@ def main() -> None:
         f"{m.tokens_per_cloud} point tokens per cloud, encoder {m.encoder} f = {m.encoder_width} k = {m.knn}); "
         f"torch {torch.__version__}, float32, torch.set_num_threads({args.threads}) (os.cpu_count() = {os.cpu_count()})"
     )
-    print(f"median of {args.repeats} timed calls after one warm-up ({args.baseline_repeats} for the no-cache "
-          f"baseline); peak = ru_maxrss of a fresh subprocess per row (in brackets: rise during the run)")
-    header = (f"{'measurement':30s} {'batch':>5s} {'seq':>4s} {'ms/sample':>10s} {'samples/s':>10s} "
-              f"{'proc ms/smp':>11s} {'peak MB':>15s}")
+    print(
+        f"median of {args.repeats} timed calls after one warm-up ({args.baseline_repeats} for the no-cache "
+        f"baseline); peak = ru_maxrss of a fresh subprocess per row (in brackets: rise during the run)"
+    )
+    header = (
+        f"{'measurement':30s} {'batch':>5s} {'seq':>4s} {'ms/sample':>10s} {'samples/s':>10s} "
+        f"{'proc ms/smp':>11s} {'peak MB':>15s}"
+    )
     print(header)
     print("-" * len(header))
     rows: dict[str, dict] = {}
@@ -236,8 +260,11 @@ def main() -> None:
         r["label"] = label
         rows[key] = r
         proc_ms = f"{1000 * r['processor_seconds'] / batch:11.2f}" if "processor_seconds" in r else f"{'':11s}"
-        print(f"{label:30s} {batch:5d} {r['prompt_len']:4d} {r['ms_per_sample']:10.2f} {r['samples_per_s']:10.2f} "
-              f"{proc_ms} {r['peak_mb']:7.0f} [{r['rise_mb']:5.0f}]", flush=True)
+        print(
+            f"{label:30s} {batch:5d} {r['prompt_len']:4d} {r['ms_per_sample']:10.2f} {r['samples_per_s']:10.2f} "
+            f"{proc_ms} {r['peak_mb']:7.0f} [{r['rise_mb']:5.0f}]",
+            flush=True,
+        )
 
     def per_sample(key: str) -> float:
         return rows[key]["ms_per_sample"]
@@ -251,23 +278,39 @@ def main() -> None:
     }
     agree = {k: rows[k]["tokens_agree"] for k in ("predict_nocache_b1", "predict_nocache_b16")}
     print()
-    print(f"KV-cache speed-up (no-cache time / cached time, per sample): batch 1 {ratios['kv_speedup_b1']:.2f}x, "
-          f"batch 16 {ratios['kv_speedup_b16']:.2f}x  (tokens agree with the cached decoding: "
-          f"{agree['predict_nocache_b1']:.0%} / {agree['predict_nocache_b16']:.0%})")
-    print(f"batch 16 / batch 1 time per sample: {ratios['b16_vs_b1_per_sample']:.2f} with the KV cache "
-          f"({1 / ratios['b16_vs_b1_per_sample']:.2f}x throughput), "
-          f"{ratios['b16_vs_b1_per_sample_nocache']:.2f} without")
-    print(f"SFT train batch 8 / batch {sft_batch} time per sample: {ratios['train_b8_vs_sft_per_sample']:.2f} "
-          f"({1 / ratios['train_b8_vs_sft_per_sample']:.2f}x throughput)")
+    print(
+        f"KV-cache speed-up (no-cache time / cached time, per sample): batch 1 {ratios['kv_speedup_b1']:.2f}x, "
+        f"batch 16 {ratios['kv_speedup_b16']:.2f}x  (tokens agree with the cached decoding: "
+        f"{agree['predict_nocache_b1']:.0%} / {agree['predict_nocache_b16']:.0%})"
+    )
+    print(
+        f"batch 16 / batch 1 time per sample: {ratios['b16_vs_b1_per_sample']:.2f} with the KV cache "
+        f"({1 / ratios['b16_vs_b1_per_sample']:.2f}x throughput), "
+        f"{ratios['b16_vs_b1_per_sample_nocache']:.2f} without"
+    )
+    print(
+        f"SFT train batch 8 / batch {sft_batch} time per sample: {ratios['train_b8_vs_sft_per_sample']:.2f} "
+        f"({1 / ratios['train_b8_vs_sft_per_sample']:.2f}x throughput)"
+    )
     print(f"model parameters: {rows['predict_cache_b1']['params']:,}")
 
     if args.json:
         report = {
-            "settings": {"source": args.source, "points": args.points, "manual_size": params.bench.manual_size,
-                         "repeats": args.repeats, "baseline_repeats": args.baseline_repeats,
-                         "threads": args.threads, "cpu_count": os.cpu_count(), "torch": torch.__version__,
-                         "python": platform.python_version(), "sft_batch_size": sft_batch},
-            "rows": rows, "ratios": ratios, "tokens_agree": agree,
+            "settings": {
+                "source": args.source,
+                "points": args.points,
+                "manual_size": params.bench.manual_size,
+                "repeats": args.repeats,
+                "baseline_repeats": args.baseline_repeats,
+                "threads": args.threads,
+                "cpu_count": os.cpu_count(),
+                "torch": torch.__version__,
+                "python": platform.python_version(),
+                "sft_batch_size": sft_batch,
+            },
+            "rows": rows,
+            "ratios": ratios,
+            "tokens_agree": agree,
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=2) + "\n")

@@ -150,7 +150,9 @@ def main() -> None:
                 f"train peak {peak_gb:4.2f} GB vs {REFERENCE_PEAK_GB} GB"
             )
         if base in rows and variant != base:
-            parts.append(f"vs plain: forward {fwd_rate / rate(base, 0):5.2f}x, forward+backward {train_rate / rate(base, 1):5.2f}x")
+            parts.append(
+                f"vs plain: forward {fwd_rate / rate(base, 0):5.2f}x, forward+backward {train_rate / rate(base, 1):5.2f}x"
+            )
         if parts:
             print(f"{variant:34s} " + "; ".join(parts))
     if "vn_dgcnn" in rows and "dgcnn" in rows:

@@ -27,12 +27,8 @@ def main() -> None:
     same = np.array_equal(fast, farthest_point_sampling_reference(points, args.samples))
 
     t_fast = median_seconds(lambda: farthest_point_sampling(points, args.samples), args.repeats)
-    t_vanilla = median_seconds(
-        lambda: fpsample.fps_sampling(points, args.samples, start_idx=0), args.repeats
-    )
-    t_ref = median_seconds(
-        lambda: farthest_point_sampling_reference(points, args.samples), max(1, args.repeats // 2)
-    )
+    t_vanilla = median_seconds(lambda: fpsample.fps_sampling(points, args.samples, start_idx=0), args.repeats)
+    t_ref = median_seconds(lambda: farthest_point_sampling_reference(points, args.samples), max(1, args.repeats // 2))
     print(f"FPS {args.points} -> {args.samples} points (median of {args.repeats})")
     print(f"  farthest_point_sampling (fpsample kdline): {t_fast * 1e3:8.2f} ms")
     print(f"  fpsample.fps_sampling (vanilla, fallback): {t_vanilla * 1e3:8.2f} ms")

@@ -35,8 +35,8 @@ from assemlm.assets.ingest import ingest
 from assemlm.assets.store import iter_object_dirs, read_object
 from assemlm.bench.fanout import prefect_api
 from assemlm.bench.generate import generate, object_steps, part_clouds
-from assemlm.bench.render import manual_steps
 from assemlm.bench.order import assembly_order
+from assemlm.bench.render import manual_steps
 from assemlm.bench.shards import rows_to_table
 from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.geometry.sampling import farthest_point_sampling, farthest_point_sampling_reference
@@ -69,9 +69,11 @@ def measure(params, object_dirs: list[Path]) -> dict[str, float]:
 
 def report(name: str, m: dict[str, float]) -> float:
     rate = m["steps"] / m["seconds"]
-    print(f"{name}: {m['steps']} steps in {m['seconds']:.2f} s = {rate:.1f} steps/s on one core "
-          f"({m['seconds'] / m['steps'] * 1e3:.1f} ms/step; manuals {m['render_s'] / m['seconds']:.0%} of it); "
-          f"{m['bytes'] / m['steps'] / 1024:.1f} KiB/step in Parquet")
+    print(
+        f"{name}: {m['steps']} steps in {m['seconds']:.2f} s = {rate:.1f} steps/s on one core "
+        f"({m['seconds'] / m['steps'] * 1e3:.1f} ms/step; manuals {m['render_s'] / m['seconds']:.0%} of it); "
+        f"{m['bytes'] / m['steps'] / 1024:.1f} KiB/step in Parquet"
+    )
     return rate
 
 
@@ -88,14 +90,18 @@ def main() -> None:
     if args.instances:
         overrides["assets.procedural.instances_per_category"] = args.instances
     tiny = load_params(PROJECT_ROOT / "params.yaml", overrides=overrides)
-    paper = load_params(PROJECT_ROOT / "params.yaml", overrides=overrides | {"bench.manual_size": 576, "bench.points": 1024})
+    paper = load_params(
+        PROJECT_ROOT / "params.yaml", overrides=overrides | {"bench.manual_size": 576, "bench.points": 1024}
+    )
     with tempfile.TemporaryDirectory() as tmp:
         store = Path(tmp) / "assets"
         ingest(tiny, store, progress=False)
         dirs = iter_object_dirs(store)
         print(f"{len(dirs)} procedural objects ({len(tiny.assets.procedural.categories)} categories); one core\n")
         tiny_rate = report(f"tiny  ({tiny.bench.manual_size} px, N={tiny.bench.points})", measure(tiny, dirs))
-        print(f"  target >= {TARGET_STEPS_PER_S:.0f} steps/s per core: {'meets' if tiny_rate >= TARGET_STEPS_PER_S else 'misses'}")
+        print(
+            f"  target >= {TARGET_STEPS_PER_S:.0f} steps/s per core: {'meets' if tiny_rate >= TARGET_STEPS_PER_S else 'misses'}"
+        )
         m = measure(paper, dirs)
         paper_rate = report(f"paper ({paper.bench.manual_size} px, N={paper.bench.points})", m)
 
@@ -106,21 +112,27 @@ def main() -> None:
             manifest = generate(tiny, store, Path(tmp) / "bench", progress=False)
             wall = time.perf_counter() - start
         steps = sum(shard["rows"] for shard in manifest["shards"])
-        print(f"\ngenerate() tiny, 1 worker, end to end: {steps} steps in {wall:.1f} s = {steps / wall:.1f} steps/s "
-              f"(incl. worker spawn, {len(manifest['shards'])} Prefect shard tasks, shard writes); "
-              f"+ {server_s:.1f} s to start a temporary Prefect server when none is configured")
+        print(
+            f"\ngenerate() tiny, 1 worker, end to end: {steps} steps in {wall:.1f} s = {steps / wall:.1f} steps/s "
+            f"(incl. worker spawn, {len(manifest['shards'])} Prefect shard tasks, shard writes); "
+            f"+ {server_s:.1f} s to start a temporary Prefect server when none is configured"
+        )
 
     for n in (tiny.bench.points, paper.bench.points):
         points = np.random.default_rng(0).standard_normal((tiny.bench.surface_samples, 3))
         fast = median_seconds(lambda: farthest_point_sampling(points, n), 5)
         ref = median_seconds(lambda: farthest_point_sampling_reference(points, n), 3)
-        print(f"FPS {len(points)} -> {n}: library {fast * 1e3:.1f} ms vs numpy reference {ref * 1e3:.1f} ms = {ref / fast:.1f}x")
+        print(
+            f"FPS {len(points)} -> {n}: library {fast * 1e3:.1f} ms vs numpy reference {ref * 1e3:.1f} ms = {ref / fast:.1f}x"
+        )
 
     core_hours = PAPER_STEPS / paper_rate / 3600
     disk_gb = PAPER_STEPS * m["bytes"] / m["steps"] / 1e9
-    print(f"\npaper scale, {PAPER_STEPS:,} steps = {PAPER_SAMPLES:,} samples (x 3 styles x 2 instruction kinds), "
-          f"at the measured paper-size rate: {core_hours:.1f} core-hours, {disk_gb:.1f} GB of shards "
-          f"(one row per step holds all six images and both instructions)")
+    print(
+        f"\npaper scale, {PAPER_STEPS:,} steps = {PAPER_SAMPLES:,} samples (x 3 styles x 2 instruction kinds), "
+        f"at the measured paper-size rate: {core_hours:.1f} core-hours, {disk_gb:.1f} GB of shards "
+        f"(one row per step holds all six images and both instructions)"
+    )
 
 
 if __name__ == "__main__":

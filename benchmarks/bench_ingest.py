@@ -50,8 +50,15 @@ STEPS = (
     (ingest_module, "write_object", "write"),
 )
 LOAD_STEP = "load/generate"
-ORDER = (LOAD_STEP, "part checks + repairs", "canonical frame", "contact check",
-         "interpenetration check", "write", "other")
+ORDER = (
+    LOAD_STEP,
+    "part checks + repairs",
+    "canonical frame",
+    "contact check",
+    "interpenetration check",
+    "write",
+    "other",
+)
 PAPER_WORKERS = 16
 
 
@@ -126,26 +133,33 @@ def parallel_ingest(params: Any) -> float:
 
 def print_report(wall: float, times: StepTimes, report: Any, paper: Any) -> None:
     n = len(report.accepted) + len(report.rejected)
-    print(f"ingest: {n} objects ({len(report.accepted)} accepted, {len(report.rejected)} rejected, "
-          f"{sum(a.n_parts for a in report.accepted)} parts) in {wall:.2f} s on {os.cpu_count()} CPUs")
+    print(
+        f"ingest: {n} objects ({len(report.accepted)} accepted, {len(report.rejected)} rejected, "
+        f"{sum(a.n_parts for a in report.accepted)} parts) in {wall:.2f} s on {os.cpu_count()} CPUs"
+    )
     print(f"  throughput: {n / wall:.2f} objects/s ({wall / n * 1e3:.0f} ms per object), serial")
     print("  share of time per step:")
     for step in ORDER:
         seconds = times.seconds.get(step, 0.0)
         calls = times.calls.get(step, 0)
-        print(f"    {step:<24s} {100 * seconds / wall:5.1f}%  {seconds:7.2f} s"
-              + (f"  ({calls} calls)" if calls else ""))
+        print(
+            f"    {step:<24s} {100 * seconds / wall:5.1f}%  {seconds:7.2f} s" + (f"  ({calls} calls)" if calls else "")
+        )
     print("  time per object by category (ingest_one, mean):")
     for category, seconds in sorted(times.per_category.items()):
         print(f"    {category:<24s} {sum(seconds) / len(seconds) * 1e3:7.0f} ms  ({len(seconds)} objects)")
     categories = paper.assets.procedural.categories
     count = paper.assets.procedural.instances_per_category * len(categories)
     serial = count * wall / n
-    print(f"EXTRAPOLATION (not measured) to profiles/paper.yaml: {paper.assets.procedural.instances_per_category}"
-          f" instances x {len(categories)} categories = {count} objects, assuming this run's mix and cost per object:")
+    print(
+        f"EXTRAPOLATION (not measured) to profiles/paper.yaml: {paper.assets.procedural.instances_per_category}"
+        f" instances x {len(categories)} categories = {count} objects, assuming this run's mix and cost per object:"
+    )
     print(f"    serial:                        {serial / 60:8.1f} min")
-    print(f"    {PAPER_WORKERS} workers, perfect scaling:  {serial / PAPER_WORKERS / 60:8.1f} min "
-          f"({count / serial * PAPER_WORKERS:.1f} objects/s)")
+    print(
+        f"    {PAPER_WORKERS} workers, perfect scaling:  {serial / PAPER_WORKERS / 60:8.1f} min "
+        f"({count / serial * PAPER_WORKERS:.1f} objects/s)"
+    )
 
 
 def main() -> None:
@@ -165,8 +179,10 @@ def main() -> None:
     print_report(*min(runs, key=lambda r: r[0]), paper)
     serial = min(r[0] for r in runs)
     parallel = min(parallel_ingest(params) for _ in range(max(1, args.repeats)))
-    print(f"measured with assets.workers = {params.assets.workers}: {parallel:.2f} s, "
-          f"{serial / parallel:.2f}x the serial run")
+    print(
+        f"measured with assets.workers = {params.assets.workers}: {parallel:.2f} s, "
+        f"{serial / parallel:.2f}x the serial run"
+    )
 
 
 if __name__ == "__main__":

@@ -67,8 +67,14 @@ def warmup_rung(params, pairs: PosePairs, rung: str, loss: str, steps: int, lr: 
     cfg = params.warmup.model_copy(update={"rotation_loss": loss, "lr": lr, "warmup_steps": min(100, steps // 10)})
     config = WarmupPoseConfig.from_params(params)
     _, result = overfit_warmup(pairs, config, cfg, steps, seed=params.seed)
-    return {"rung": rung, "loss": loss, "n": len(pairs.t), "steps": steps, "seconds": round(result.seconds, 1),
-            "identity_rmse_t": identity_rmse(pairs)} | result.metrics
+    return {
+        "rung": rung,
+        "loss": loss,
+        "n": len(pairs.t),
+        "steps": steps,
+        "seconds": round(result.seconds, 1),
+        "identity_rmse_t": identity_rmse(pairs),
+    } | result.metrics
 
 
 def sft_rung(rung: str, bench: Path, n: int, steps: int, lr: float) -> dict:
@@ -84,11 +90,25 @@ def sft_rung(rung: str, bench: Path, n: int, steps: int, lr: float) -> dict:
     else:
         fixed, moving = (rng.normal(size=(params.bench.points, 3)).astype(np.float32) for _ in range(2))
         before = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
-        samples = [PoseSample(fixed, moving, before, rng.integers(0, 255, (64, 64, 3), dtype=np.uint8),
-                              "Put the part in place.", rng.integers(0, NUM_POSE_BINS, POSE_LENGTH)) for _ in range(n)]
+        samples = [
+            PoseSample(
+                fixed,
+                moving,
+                before,
+                rng.integers(0, 255, (64, 64, 3), dtype=np.uint8),
+                "Put the part in place.",
+                rng.integers(0, NUM_POSE_BINS, POSE_LENGTH),
+            )
+            for _ in range(n)
+        ]
     result = overfit_sft(model, processor, samples, steps, lr=lr)
-    return {"rung": rung, "n": len(samples), "steps": steps, "seconds": round(result.seconds, 1),
-            "final_loss": result.final_loss} | result.metrics
+    return {
+        "rung": rung,
+        "n": len(samples),
+        "steps": steps,
+        "seconds": round(result.seconds, 1),
+        "final_loss": result.final_loss,
+    } | result.metrics
 
 
 def main() -> None:
@@ -100,8 +120,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500, help="optimizer steps of rungs 2-4")
     parser.add_argument("--pair-steps", type=int, default=600)
     parser.add_argument("--lr", type=float, default=2e-3)
-    parser.add_argument("--losses", nargs="+", default=["geodesic", "symmetric"], choices=["geodesic", "symmetric"],
-                        help="rotation losses of rungs 2-4")
+    parser.add_argument(
+        "--losses",
+        nargs="+",
+        default=["geodesic", "symmetric"],
+        choices=["geodesic", "symmetric"],
+        help="rotation losses of rungs 2-4",
+    )
     parser.add_argument("--sft-steps", type=int, default=600)
     parser.add_argument("--sft-samples", type=int, default=32)
     parser.add_argument("--threads", type=int, default=2)
@@ -127,16 +152,22 @@ def main() -> None:
         subset = rung_pairs(pairs, categories, rung, args.category)
         for loss in ("geodesic",) if rung == "pair" else args.losses:
             keep(warmup_rung(params, subset, rung, loss, steps, args.lr))
-    print("\n| rung | loss | steps in set | optimizer steps | s | rot. err mean / median | sym. rot. err mean / median "
-          "| RMSE(T) | identity RMSE(T) | SR | exact answers |\n|" + "---|" * 11)
+    print(
+        "\n| rung | loss | steps in set | optimizer steps | s | rot. err mean / median | sym. rot. err mean / median "
+        "| RMSE(T) | identity RMSE(T) | SR | exact answers |\n|" + "---|" * 11
+    )
     for r in rows:
         if "exact" in r:
-            print(f"| {r['rung']} | token CE | {r['n']} | {r['steps']} | {r['seconds']} | | | | | | "
-                  f"{100 * r['exact']:.1f}% |")
+            print(
+                f"| {r['rung']} | token CE | {r['n']} | {r['steps']} | {r['seconds']} | | | | | | "
+                f"{100 * r['exact']:.1f}% |"
+            )
         else:
-            print(f"| {r['rung']} | {r['loss']} | {r['n']} | {r['steps']} | {r['seconds']} | {r['geodesic_deg']:.1f} / "
-                  f"{r['geodesic_deg_median']:.1f} | {r['symmetric_deg']:.1f} / {r['symmetric_deg_median']:.1f} | "
-                  f"{r['rmse_t']:.4f} | {r['identity_rmse_t']:.4f} | {100 * r['sr']:.1f}% | |")
+            print(
+                f"| {r['rung']} | {r['loss']} | {r['n']} | {r['steps']} | {r['seconds']} | {r['geodesic_deg']:.1f} / "
+                f"{r['geodesic_deg_median']:.1f} | {r['symmetric_deg']:.1f} / {r['symmetric_deg_median']:.1f} | "
+                f"{r['rmse_t']:.4f} | {r['identity_rmse_t']:.4f} | {100 * r['sr']:.1f}% | |"
+            )
 
 
 if __name__ == "__main__":

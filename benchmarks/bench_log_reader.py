@@ -36,11 +36,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from timing import run_worker
 
 from assemlm.logs.reader import open_recording
 from assemlm.logs.schema import default_typestore
 from assemlm.logs.writer import COMPRESSIONS, RobotLogWriter
+from timing import run_worker
 
 SPEED_TARGET, MEMORY_TARGET = 0.8, 0.10
 TICK_NS, STEP_TICKS = 16_666_667, 600  # 60 Hz; a step every 10 s
@@ -57,13 +57,16 @@ def write_recording(path: Path, fmt: str, messages: int) -> int:
             stamp = (k + 1) * TICK_NS
             if k % STEP_TICKS == 0:
                 step = k // STEP_TICKS
-                w.episode(stamp - 3, {"event": "step_start", "step": step, "part": "peg",
-                                      "perturbation": np.eye(4).tolist()})
+                w.episode(
+                    stamp - 3, {"event": "step_start", "step": step, "part": "peg", "perturbation": np.eye(4).tolist()}
+                )
                 w.cloud(stamp - 2, "fixed", cloud, "world")
                 w.cloud(stamp - 2, "moving", cloud, "world")
                 w.predicted_pose(stamp - 1, np.eye(4), "fixed_input")
-                w.episode(stamp - 1, {"event": "step_end", "step": step, "part": "peg", "success": True,
-                                      "reason": "", "errors": {}})
+                w.episode(
+                    stamp - 1,
+                    {"event": "step_end", "step": step, "part": "peg", "success": True, "reason": "", "errors": {}},
+                )
                 written += 5
             written += write_tick(w, k, stamp)
     return written
@@ -162,9 +165,12 @@ def mib(p: dict) -> str:
 def report(fmt: str, f: dict, scale: int) -> dict:
     ratio = f["reader_msg_per_s"] / f["rosbags_msg_per_s"]
     growth = [b["peak_kib"] / a["peak_kib"] - 1 for a, b in (f["reader_peaks"], f["rosbags_peaks"])]
-    print(f"{fmt:16s} {f['reader_msg_per_s']:10.0f} {f['rosbags_msg_per_s']:10.0f} {ratio:6.2f} "
-          f"{mib(f['reader_peaks'][0])} {mib(f['reader_peaks'][1])} {growth[0]:+7.1%} "
-          f"{mib(f['rosbags_peaks'][0])} {mib(f['rosbags_peaks'][1])} {growth[1]:+7.1%}", flush=True)
+    print(
+        f"{fmt:16s} {f['reader_msg_per_s']:10.0f} {f['rosbags_msg_per_s']:10.0f} {ratio:6.2f} "
+        f"{mib(f['reader_peaks'][0])} {mib(f['reader_peaks'][1])} {growth[0]:+7.1%} "
+        f"{mib(f['rosbags_peaks'][0])} {mib(f['rosbags_peaks'][1])} {growth[1]:+7.1%}",
+        flush=True,
+    )
     return {"speed_ratio": ratio, "reader_peak_growth": growth[0], "rosbags_peak_growth": growth[1]}
 
 
@@ -182,11 +188,15 @@ def main() -> None:
     if args.worker:
         worker(args)
         return
-    print(f"recordings of ~{args.messages:,} and ~{args.messages * args.scale:,} twin-like messages; speed: median of "
-          f"{args.repeats} reads of the smaller; peak RSS MiB of a fresh process [rise during the read]")
-    print(f"{'format':16s} {'reader/s':>10s} {'rosbags/s':>10s} {'ratio':>6s} {'reader peak':>13s} "
-          f"{'x' + str(args.scale):>13s} {'growth':>7s} {'rosbags peak':>13s} {'x' + str(args.scale):>13s} "
-          f"{'growth':>7s}")
+    print(
+        f"recordings of ~{args.messages:,} and ~{args.messages * args.scale:,} twin-like messages; speed: median of "
+        f"{args.repeats} reads of the smaller; peak RSS MiB of a fresh process [rise during the read]"
+    )
+    print(
+        f"{'format':16s} {'reader/s':>10s} {'rosbags/s':>10s} {'ratio':>6s} {'reader peak':>13s} "
+        f"{'x' + str(args.scale):>13s} {'growth':>7s} {'rosbags peak':>13s} {'x' + str(args.scale):>13s} "
+        f"{'growth':>7s}"
+    )
     figures = {}
     with tempfile.TemporaryDirectory() as tmp:
         for fmt in args.formats:
@@ -195,9 +205,11 @@ def main() -> None:
     print()
     for fmt, f in figures.items():
         speed, memory = f["speed_ratio"] >= SPEED_TARGET, abs(f["reader_peak_growth"]) <= MEMORY_TARGET
-        print(f"{fmt}: speed {f['speed_ratio']:.2f}x AnyReader (target >= {SPEED_TARGET}) -> "
-              f"{'met' if speed else 'NOT met'}; peak memory x{args.scale} messages {f['reader_peak_growth']:+.1%} "
-              f"(target within {MEMORY_TARGET:.0%}) -> {'met' if memory else 'NOT met'}")
+        print(
+            f"{fmt}: speed {f['speed_ratio']:.2f}x AnyReader (target >= {SPEED_TARGET}) -> "
+            f"{'met' if speed else 'NOT met'}; peak memory x{args.scale} messages {f['reader_peak_growth']:+.1%} "
+            f"(target within {MEMORY_TARGET:.0%}) -> {'met' if memory else 'NOT met'}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
 

@@ -56,8 +56,10 @@ def run(meshes, camera, size: int, repeats: int) -> None:
         t = median_seconds(lambda: R.encode_png(style(R.render_state(meshes, order, order[-1], camera, size))), repeats)
         ratio = BLENDER_SECONDS[name] / t
         png_kb = len(R.encode_png(style(r))) / 1024
-        print(f"  {name:13s} {t * 1e3:7.1f} ms/image incl. render+PNG ({png_kb:.0f} KiB) = "
-              f"{t / BLENDER_SECONDS[name]:.5f} x Blender {BLENDER_SECONDS[name]} s ({ratio:.0f}x faster)")
+        print(
+            f"  {name:13s} {t * 1e3:7.1f} ms/image incl. render+PNG ({png_kb:.0f} KiB) = "
+            f"{t / BLENDER_SECONDS[name]:.5f} x Blender {BLENDER_SECONDS[name]} s ({ratio:.0f}x faster)"
+        )
 
     def three_styles():
         rr = R.render_state(meshes, order, order[-1], camera, size)
@@ -66,8 +68,10 @@ def run(meshes, camera, size: int, repeats: int) -> None:
     total = median_seconds(three_styles, repeats)
     styles_only = median_seconds(lambda: [R.encode_png(im) for im in R.all_styles(r).values()], repeats)
     verdict = "meets" if total <= TARGET_TOTAL_S else "misses"
-    print(f"  all three styles of one state, PNG-encoded: {total * 1e3:.1f} ms incl. render "
-          f"({styles_only * 1e3:.1f} ms styles+PNG from a render); target {TARGET_TOTAL_S * 1e3:.0f} ms at 576 px: {verdict}")
+    print(
+        f"  all three styles of one state, PNG-encoded: {total * 1e3:.1f} ms incl. render "
+        f"({styles_only * 1e3:.1f} ms styles+PNG from a render); target {TARGET_TOTAL_S * 1e3:.0f} ms at 576 px: {verdict}"
+    )
 
 
 if __name__ == "__main__":

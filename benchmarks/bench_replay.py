@@ -25,12 +25,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from bench_log_reader import alternating_medians, read_with_rosbags, rss_kib, write_tick
-from timing import run_worker
 
 from assemlm.config import LogsConfig
 from assemlm.logs.writer import RobotLogWriter
 from assemlm.replay.stage import replay_recording
+from bench_log_reader import alternating_medians, read_with_rosbags, rss_kib, write_tick
+from timing import run_worker
 
 SPEED_TARGET, MEMORY_TARGET = 0.8, 0.10
 TICK_NS, STEP_TICKS, TRIAL_STEPS = 16_666_667, 600, 3
@@ -47,19 +47,38 @@ def write_trials(path: Path, messages: int) -> int:
             if k % STEP_TICKS == 0:
                 step = (k // STEP_TICKS) % TRIAL_STEPS
                 if k:  # the step before ends, and with it a trial
-                    w.episode(stamp - 6, {"event": "step_end", "step": (step - 1) % TRIAL_STEPS, "part": "can",
-                                          "success": True, "reason": "", "errors": {}})
+                    w.episode(
+                        stamp - 6,
+                        {
+                            "event": "step_end",
+                            "step": (step - 1) % TRIAL_STEPS,
+                            "part": "can",
+                            "success": True,
+                            "reason": "",
+                            "errors": {},
+                        },
+                    )
                     written += 1
                 if step == 0:
                     if k:
                         w.episode(stamp - 5, {"event": "trial_end", "success": True, "steps_done": TRIAL_STEPS})
                         written += 1
                     trial += 1
-                    w.episode(stamp - 4, {"event": "trial_start", "task": "store_cans", "seed": trial,
-                                          "method": "oracle", "steps": TRIAL_STEPS, "simulated": True})
+                    w.episode(
+                        stamp - 4,
+                        {
+                            "event": "trial_start",
+                            "task": "store_cans",
+                            "seed": trial,
+                            "method": "oracle",
+                            "steps": TRIAL_STEPS,
+                            "simulated": True,
+                        },
+                    )
                     written += 1
-                w.episode(stamp - 3, {"event": "step_start", "step": step, "part": "can",
-                                      "perturbation": np.eye(4).tolist()})
+                w.episode(
+                    stamp - 3, {"event": "step_start", "step": step, "part": "can", "perturbation": np.eye(4).tolist()}
+                )
                 w.cloud(stamp - 2, "fixed", cloud, "canonical")
                 w.cloud(stamp - 2, "moving", cloud, "canonical")
                 w.predicted_pose(stamp - 2, np.eye(4), "canonical")
@@ -109,14 +128,20 @@ def main() -> None:
         assert read_with_rosbags(small) == counts[0] and replay_once(small) == trials(args.messages)
         seconds = alternating_medians(small, args.repeats, RUNS)
         rates = {name: counts[0] / s for name, s in seconds.items()}
-        peaks = [run_worker(__file__, ["--run", "replay", "--path", str(p)], f"replay of {p}")["peak_kib"]
-                 for p in (small, large)]
+        peaks = [
+            run_worker(__file__, ["--run", "replay", "--path", str(p)], f"replay of {p}")["peak_kib"]
+            for p in (small, large)
+        ]
     ratio, growth = rates["replay"] / rates["rosbags"], peaks[1] / peaks[0] - 1
-    print(f"{counts[0]:,} and {counts[1]:,} messages; replay {rates['replay']:,.0f} msg/s, rosbags AnyReader "
-          f"{rates['rosbags']:,.0f} msg/s: ratio {ratio:.2f} (target >= {SPEED_TARGET}) -> "
-          f"{'met' if ratio >= SPEED_TARGET else 'NOT met'}")
-    print(f"replay peak RSS {peaks[0] / 1024:.0f} MiB, x{args.scale}: {peaks[1] / 1024:.0f} MiB ({growth:+.1%}; "
-          f"target within {MEMORY_TARGET:.0%}) -> {'met' if abs(growth) <= MEMORY_TARGET else 'NOT met'}")
+    print(
+        f"{counts[0]:,} and {counts[1]:,} messages; replay {rates['replay']:,.0f} msg/s, rosbags AnyReader "
+        f"{rates['rosbags']:,.0f} msg/s: ratio {ratio:.2f} (target >= {SPEED_TARGET}) -> "
+        f"{'met' if ratio >= SPEED_TARGET else 'NOT met'}"
+    )
+    print(
+        f"replay peak RSS {peaks[0] / 1024:.0f} MiB, x{args.scale}: {peaks[1] / 1024:.0f} MiB ({growth:+.1%}; "
+        f"target within {MEMORY_TARGET:.0%}) -> {'met' if abs(growth) <= MEMORY_TARGET else 'NOT met'}"
+    )
     sys.stdout.flush()
 
 

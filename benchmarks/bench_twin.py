@@ -74,27 +74,35 @@ def main() -> None:
         rows = run_trials(params, workdir)
         total = time.perf_counter() - start
         baseline = unrecorded(params, workdir, args.method, min(args.baseline_seeds, seeds))
-    print(f"{args.method}: {len(params.sim.tasks)} tasks x {seeds} seeds, recorded, 1 process "
-          f"(the tasks' parts decomposed first: {decomposition:.1f} s, cold cache)\n")
+    print(
+        f"{args.method}: {len(params.sim.tasks)} tasks x {seeds} seeds, recorded, 1 process "
+        f"(the tasks' parts decomposed first: {decomposition:.1f} s, cold cache)\n"
+    )
     print(f"{'task':14s} {'successes':>9s} {'wall s':>8s} {'sim s':>8s} {'infer s':>8s} {'record s':>8s}")
     figures: dict = {"total_s": total, "decomposition_s": decomposition, "tasks": {}}
     for name in params.sim.tasks:
         mine = [r for r in rows if r["task"] == name]
         sums = {k: sum(r[k] for r in mine) for k in ("wall_s", "sim_s", "inference_s", "record_s")}
         figures["tasks"][name] = sums | {"successes": sum(r["success"] for r in mine)}
-        print(f"{name:14s} {sum(r['success'] for r in mine):4d}/{len(mine):<4d} {sums['wall_s']:8.1f} "
-              f"{sums['sim_s']:8.1f} {sums['inference_s']:8.2f} {sums['record_s']:8.1f}")
+        print(
+            f"{name:14s} {sum(r['success'] for r in mine):4d}/{len(mine):<4d} {sums['wall_s']:8.1f} "
+            f"{sums['sim_s']:8.1f} {sums['inference_s']:8.2f} {sums['record_s']:8.1f}"
+        )
     parts = {k: sum(t[k] for t in figures["tasks"].values()) for k in ("sim_s", "inference_s", "record_s")}
-    print(f"\ntotal {total:.0f} s = simulation {parts['sim_s']:.0f} s + inference {parts['inference_s']:.1f} s "
-          f"+ recording {parts['record_s']:.0f} s (and set-up)")
+    print(
+        f"\ntotal {total:.0f} s = simulation {parts['sim_s']:.0f} s + inference {parts['inference_s']:.1f} s "
+        f"+ recording {parts['record_s']:.0f} s (and set-up)"
+    )
     n = min(args.baseline_seeds, seeds)
     recorded = sum(r["wall_s"] for r in rows if r["seed"] < n)
     ratio = recorded / sum(baseline.values())
     print(f"recorded / unrecorded, seeds 0..{n - 1}: {ratio:.2f}x")
     full = total * 30 / seeds
-    print(f"target: a 4 x 30 table in at most {TARGET_S / 60:.0f} min: "
-          f"{'measured' if seeds == 30 else 'scaled from ' + str(seeds) + ' seeds'} {full / 60:.1f} min -> "
-          f"{'met' if full <= TARGET_S else 'NOT met'}")
+    print(
+        f"target: a 4 x 30 table in at most {TARGET_S / 60:.0f} min: "
+        f"{'measured' if seeds == 30 else 'scaled from ' + str(seeds) + ' seeds'} {full / 60:.1f} min -> "
+        f"{'met' if full <= TARGET_S else 'NOT met'}"
+    )
     figures |= {"baseline_s": baseline, "recorded_over_unrecorded": ratio}
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))

@@ -48,8 +48,20 @@ from assemlm.sim.convex import ConvexCache  # noqa: E402
 from assemlm.sim.runner import Placement, StepJob, run_checks  # noqa: E402
 from assemlm.sim.scene import canonical_placement  # noqa: E402
 
-COLUMNS = ["sample_id", "object_id", "source", "category", "macro_category", "moving_part", "fixed_parts",
-           "fixed_part_names", "A_f", "b_f", "A_m", "b_m"]
+COLUMNS = [
+    "sample_id",
+    "object_id",
+    "source",
+    "category",
+    "macro_category",
+    "moving_part",
+    "fixed_parts",
+    "fixed_part_names",
+    "A_f",
+    "b_f",
+    "A_m",
+    "b_m",
+]
 
 
 def steps(count: int, placements: int) -> list[StepJob]:
@@ -59,10 +71,21 @@ def steps(count: int, placements: int) -> list[StepJob]:
     rng = np.random.default_rng(0)
     jobs = []
     for r in picked:
-        job = StepJob("test", r["sample_id"], r["source"], r["object_id"], r["category"], r["macro_category"],
-                      r["moving_part"], list(r["fixed_parts"]), list(r["fixed_part_names"]))
-        frames = [np.asarray(r[k], dtype=np.float64).reshape((3, 3) if k[0] == "A" else 3)
-                  for k in ("A_f", "b_f", "A_m", "b_m")]
+        job = StepJob(
+            "test",
+            r["sample_id"],
+            r["source"],
+            r["object_id"],
+            r["category"],
+            r["macro_category"],
+            r["moving_part"],
+            list(r["fixed_parts"]),
+            list(r["fixed_part_names"]),
+        )
+        frames = [
+            np.asarray(r[k], dtype=np.float64).reshape((3, 3) if k[0] == "A" else 3)
+            for k in ("A_f", "b_f", "A_m", "b_m")
+        ]
         poses = [("label", np.eye(3), np.zeros(3)), ("identity", *canonical_placement(np.eye(3), np.zeros(3), *frames))]
         poses += [(f"off-{share:.0%}", np.eye(3), share * rng.normal(size=3) / np.sqrt(3)) for share in (0.02, 0.1)]
         for name, Q, c in poses[:placements]:
@@ -84,18 +107,26 @@ def decompose_all(jobs, cfg, cache_dir: Path) -> dict:
             if not got.cached:
                 seconds.append(got.seconds)
                 hulls.append(len(got.hulls))
-    return {"parts": len(seconds), "median_s": statistics.median(seconds) if seconds else 0.0,
-            "max_s": max(seconds, default=0.0), "total_s": sum(seconds),
-            "median_hulls": statistics.median(hulls) if hulls else 0}
+    return {
+        "parts": len(seconds),
+        "median_s": statistics.median(seconds) if seconds else 0.0,
+        "max_s": max(seconds, default=0.0),
+        "total_s": sum(seconds),
+        "median_hulls": statistics.median(hulls) if hulls else 0,
+    }
 
 
 def timed(jobs, cfg, cache_dir: Path) -> dict:
     start = time.perf_counter()
     rows = run_checks(jobs, cfg, ROOT / "data/assets", cache_dir)
     seconds = time.perf_counter() - start
-    return {"placements": len(rows), "seconds": seconds, "per_s": len(rows) / seconds,
-            "per_s_core": len(rows) / seconds / cfg.workers,
-            "label_pass": float(np.mean([r["passed"] for r in rows if r["method"] == "label"]))}
+    return {
+        "placements": len(rows),
+        "seconds": seconds,
+        "per_s": len(rows) / seconds,
+        "per_s_core": len(rows) / seconds / cfg.workers,
+        "label_pass": float(np.mean([r["passed"] for r in rows if r["method"] == "label"])),
+    }
 
 
 def main() -> None:
@@ -113,14 +144,17 @@ def main() -> None:
         warm_dir, cold_dir = Path(tmp) / "warm", Path(tmp) / "cold"
         results = {"decompose (cold)": decompose_all(jobs, one, warm_dir)}
         results["verify, warm cache, convex statics"] = timed(jobs, one, warm_dir)
-        results["verify, warm cache, mesh statics"] = timed(jobs, one.model_copy(update={"static_shapes": "mesh"}),
-                                                             warm_dir)
+        results["verify, warm cache, mesh statics"] = timed(
+            jobs, one.model_copy(update={"static_shapes": "mesh"}), warm_dir
+        )
         results["verify, cold cache"] = timed(jobs, one, cold_dir)
         results["verify, 2 workers"] = timed(jobs, one.model_copy(update={"workers": 2}), warm_dir)
     d = results["decompose (cold)"]
     print(f"{len(jobs)} steps x {args.placements} placements (tiny profile test split)\n")
-    print(f"decompose (cold): {d['parts']} parts, median {d['median_s']:.2f} s, max {d['max_s']:.2f} s, "
-          f"total {d['total_s']:.1f} s, median {d['median_hulls']} hulls per part")
+    print(
+        f"decompose (cold): {d['parts']} parts, median {d['median_s']:.2f} s, max {d['max_s']:.2f} s, "
+        f"total {d['total_s']:.1f} s, median {d['median_hulls']} hulls per part"
+    )
     print(f"{'row':40s} {'placements/s':>12s} {'per core':>9s} {'seconds':>8s} {'label pass':>10s}")
     for name, r in results.items():
         if "per_s" in r:

@@ -28,8 +28,9 @@ def run_worker(script: str, args: list[str], what: str) -> dict:
     with ``benchmarks/`` importable; returns the JSON object on its last stdout line."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parent), env.get("PYTHONPATH", "")])
-    proc = subprocess.run([sys.executable, script, "--worker", *args], capture_output=True, text=True, env=env,
-                          check=False)
+    proc = subprocess.run(
+        [sys.executable, script, "--worker", *args], capture_output=True, text=True, env=env, check=False
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"{what} failed:\n{proc.stderr}")
     return json.loads(proc.stdout.strip().splitlines()[-1])

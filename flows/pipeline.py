@@ -26,8 +26,8 @@ from prefect.artifacts import create_table_artifact
 from prefect.runtime import flow_run
 
 from assemlm import tracking
-from assemlm.config import flatten, load_params, profile_overrides, write_overrides
-from assemlm.stages import STAGE_BY_NAME, stage_order
+from assemlm.config import flatten, profile_overrides, write_overrides
+from assemlm.stages import STAGE_BY_NAME, load_stage_params, stage_order
 
 DEFAULT_WORKDIR = Path(__file__).resolve().parents[1]
 
@@ -43,9 +43,7 @@ def _env(parent_run_id: str) -> dict[str, str]:
 
 def _dvc(args: list[str], workdir: Path, env: dict[str, str]) -> str:
     """Run a DVC command; its output goes to the task log; a failure raises with the output."""
-    proc = subprocess.run(
-        [sys.executable, "-m", "dvc", *args], cwd=workdir, env=env, capture_output=True, text=True
-    )
+    proc = subprocess.run([sys.executable, "-m", "dvc", *args], cwd=workdir, env=env, capture_output=True, text=True)
     output = proc.stdout + proc.stderr
     if proc.returncode != 0:
         raise RuntimeError(f"`dvc {' '.join(args)}` failed in {workdir} (exit {proc.returncode}):\n{output}")
@@ -90,7 +88,7 @@ def pipeline(
     """
     root = Path(workdir or os.environ.get("ASSEMLM_ROOT") or DEFAULT_WORKDIR).resolve()
     changes = profile_overrides(profile, root) | (overrides or {})
-    params = load_params(root / "params.yaml", overrides=changes)  # fails before anything runs
+    params = load_stage_params(root / "params.yaml", overrides=changes)  # fails before anything runs
     unknown = sorted(set(stages or ()) - set(STAGE_BY_NAME))
     if unknown:
         raise ValueError(f"stages: no stage {unknown} (registered: {stage_order()})")

@@ -112,4 +112,3 @@ def bench(assets: Path, prefect_harness, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bench") / "bench"
     generate(small_params(), assets, out, progress=False)
     return out
-

@@ -13,9 +13,19 @@ from assemlm.compare import RunRow, differing
 
 def test_differing_keys():
     rows = [
-        RunRow("a", "evaluate", "evaluate", "workspace", 1, {"seed": "0", "bench.points": "256"}, {"sr": 0.5, "n": 10.0}),
+        RunRow(
+            "a", "evaluate", "evaluate", "workspace", 1, {"seed": "0", "bench.points": "256"}, {"sr": 0.5, "n": 10.0}
+        ),
         RunRow("b", "evaluate", "evaluate", "exp-1", 2, {"seed": "0", "bench.points": "128"}, {"sr": 0.7, "n": 10.0}),
-        RunRow("c", "evaluate", "evaluate", "exp-2", 3, {"seed": "0", "bench.points": "128", "extra": "1"}, {"sr": 0.5, "n": 10.0}),
+        RunRow(
+            "c",
+            "evaluate",
+            "evaluate",
+            "exp-2",
+            3,
+            {"seed": "0", "bench.points": "128", "extra": "1"},
+            {"sr": 0.5, "n": 10.0},
+        ),
     ]
     assert differing(rows) == (["bench.points", "extra"], ["sr"])
     assert differing(rows, metrics_pattern="^n$") == (["bench.points", "extra"], [])

@@ -22,6 +22,7 @@ from assemlm.config import (
     write_overrides,
 )
 from assemlm.geometry.losses import TRANSLATION_LOSSES
+from assemlm.stages import load_stage_params
 
 PARAMS = PROJECT_ROOT / "params.yaml"
 
@@ -30,9 +31,19 @@ def test_params_yaml_is_the_tiny_default():
     params = load_params(PARAMS)
     assert params == Params.model_validate(yaml.safe_load(PARAMS.read_text()))
     assert params.bench.points == 256
-    assert params.eval.methods == ["identity", "oracle-quantized", "symmetry-floor", "mirror-symmetry-floor",
-                                   "slot-ambiguity", "nearest-neighbours", "geometry-only", "geometry-only-dgcnn",
-                                   "assemlm", "assemlm-expected", "assemlm-free"]
+    assert params.eval.methods == [
+        "identity",
+        "oracle-quantized",
+        "symmetry-floor",
+        "mirror-symmetry-floor",
+        "slot-ambiguity",
+        "nearest-neighbours",
+        "geometry-only",
+        "geometry-only-dgcnn",
+        "assemlm",
+        "assemlm-expected",
+        "assemlm-free",
+    ]
 
 
 def test_params_yaml_sets_every_setting_explicitly():
@@ -72,8 +83,6 @@ def test_paper_profile_evaluates_every_ablation_it_trains():
         ({"bench.perturbation": "big"}, "bench.perturbation", "'so3' or 'local'"),
         ({"bench.num_shards": 12}, "bench.num_shards", "multiple of 8"),
         ({"bench.pointz": 3}, "bench.pointz", "unknown key"),
-        ({"eval.methods": ["nope"]}, "eval.methods", "allowed: ["),
-        ({"assets.procedural.categories": ["sofa"]}, "assets.procedural.categories", "allowed: ["),
         ({"warmup.lr": "fast"}, "warmup.lr", "valid number"),
         ({"bench.surface_samples": 100}, "bench", "must be >= points"),
         ({"warmup.contact_loss_weight": 1.0}, "warmup", "needs head: points"),
@@ -86,6 +95,36 @@ def test_bad_values_name_the_key(override, key, hint):
         load_params(PARAMS, overrides=override)
     message = str(info.value)
     assert f"  {key}" in message and hint in message, message
+
+
+@pytest.mark.parametrize(
+    ("override", "key", "hint"),
+    [
+        ({"eval.methods": ["nope"]}, "eval.methods", "unknown methods ['nope']; allowed: ["),
+        ({"eval.methods": ["identity", "identity"]}, "eval.methods", "listed twice"),
+        ({"warmup.head": "cnn"}, "warmup.head", "unknown head ['cnn']; allowed: ['frames', 'kabsch', 'mlp', 'points']"),
+        ({"assets.procedural.categories": ["sofa"]}, "assets.procedural.categories", "allowed: ["),
+        ({"assets.sources": [{"adapter": "nope", "path": "x"}]}, "assets.sources.0.adapter", "unknown adapter"),
+        (
+            {"assets.sources": [{"adapter": "procedural", "path": "x", "source": "p"}]},
+            "assets.sources.0.adapter",
+            "unknown adapter",
+        ),
+        (
+            {"assets.sources": [{"adapter": "ikea_manual", "path": "x", "options": {"bogus": 1}}]},
+            "assets.sources.0.options",
+            "bogus: unknown key",
+        ),
+    ],
+)
+def test_unregistered_names_name_the_key(override, key, hint):
+    """Names looked up in the stages' registries are checked by the stages (config imports no
+    plug-in), all at once when the pipeline's params are loaded."""
+    load_params(PARAMS, overrides=override)  # the schema alone does not know the registries
+    with pytest.raises(ParamsError) as info:
+        load_stage_params(PARAMS, overrides=override)
+    message = str(info.value)
+    assert message.startswith(f"{PARAMS}: invalid settings") and f"  {key}" in message and hint in message, message
 
 
 def test_bad_yaml_and_missing_file_name_the_file(tmp_path: Path):
@@ -104,8 +143,9 @@ def test_a_key_given_twice_is_an_error_naming_it_and_its_line(tmp_path: Path):
     twice.write_text(PARAMS.read_text().replace("  epochs: 3\n", "  epochs: 3\n  epochs: 9\n", 1))
     with pytest.raises(ParamsError, match=r"found the key 'epochs' twice") as err:
         load_params(twice)
-    assert str(twice) in str(err.value) and f"line {PARAMS.read_text().split(chr(10)).index('  epochs: 3') + 2}" \
-        in str(err.value)
+    assert str(twice) in str(err.value) and f"line {PARAMS.read_text().split(chr(10)).index('  epochs: 3') + 2}" in str(
+        err.value
+    )
     profile = tmp_path / "mine.yaml"
     profile.write_text("bench:\n  points: 128\nbench:\n  points: 64\n")
     with pytest.raises(ParamsError, match="found the key 'bench' twice"):
@@ -117,7 +157,9 @@ def test_a_params_file_without_every_setting_is_an_error(tmp_path: Path, text, m
     """The file is the defaults: a missing section, key or an empty file is refused by name
     (the code's field defaults, which differ, never fill the gap)."""
     path = tmp_path / "params.yaml"
-    without_sft_lr = PARAMS.read_text().replace("  lr: 0.001                 # AdamW peak, cosine decay (tiny", "  # (tiny", 1)
+    without_sft_lr = PARAMS.read_text().replace(
+        "  lr: 0.001                 # AdamW peak, cosine decay (tiny", "  # (tiny", 1
+    )
     path.write_text(without_sft_lr if text is None else text)
     with pytest.raises(ParamsError, match=r"settings missing") as err:
         load_params(path)

@@ -58,18 +58,27 @@ def test_release_cards_describe_the_evaluated_weights(reproduced: Path):
     for method, source in (("geometry-only", "models/warmup/model"), ("assemlm", "models/sft/model")):
         folder = reproduced / "models/release" / method
         record = json.loads((folder / "release.json").read_text())
-        assert record["weights_sha256"] == file_sha256(reproduced / source / "model.safetensors") \
+        assert (
+            record["weights_sha256"]
+            == file_sha256(reproduced / source / "model.safetensors")
             == file_sha256(folder / "model.safetensors")
+        )
         assert record["profile"] == "tiny" and record["data_content_hash"] == manifest["content_hash"]
         assert record["evaluation"]["test"][method] == tables["test"][method]["All"]
         card = (folder / "README.md").read_text()
         assert manifest["content_hash"] in card and "| identity |" in card and "## Intended use and limits" in card
         assert f"{100 * tables['test'][method]['All']['sr']:.1f}%" in card
     client, _ = mlflow_runs(reproduced)
-    versions = [v for v in client.search_model_versions("name = 'assemlm'")
-                if v.tags.get(WEIGHTS_TAG) == file_sha256(reproduced / "models/sft/model/model.safetensors")]
-    assert versions and max(versions, key=lambda v: int(v.version)).description == \
-        (reproduced / "models/release/assemlm/README.md").read_text()
+    versions = [
+        v
+        for v in client.search_model_versions("name = 'assemlm'")
+        if v.tags.get(WEIGHTS_TAG) == file_sha256(reproduced / "models/sft/model/model.safetensors")
+    ]
+    assert (
+        versions
+        and max(versions, key=lambda v: int(v.version)).description
+        == (reproduced / "models/release/assemlm/README.md").read_text()
+    )
 
 
 def test_second_repro_is_a_no_op(reproduced: Path):
@@ -150,7 +159,8 @@ def test_dvc_plots_show_draws_the_per_category_bars(reproduced: Path, tmp_path: 
         assert csvs == sorted(f"{split}-{m}.csv" for split in splits for m in methods)
         assert (plots / metric / "test-identity.csv").read_text().splitlines()[0] == f"category,{metric}"
     assert {p.name for p in plots.glob("*.png")} == {
-        f"{split}-{kind}.png" for split in splits for kind in ("rmse_t", "scd", "predictions")}
+        f"{split}-{kind}.png" for split in splits for kind in ("rmse_t", "scd", "predictions")
+    }
     run([*DVC, "plots", "show", "-o", str(tmp_path / "html")], reproduced)
     html = (tmp_path / "html" / "index.html").read_text()
     assert "RMSE(T) per category" in html and "SCD per category" in html

@@ -34,7 +34,9 @@ def test_order_puts_producers_first():
 
 
 def test_cli_lists_stages_and_checks_dvc_yaml():
-    out = subprocess.run([sys.executable, "-m", "assemlm.cli", "stages"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "assemlm.cli", "stages"], capture_output=True, text=True, check=True
+    ).stdout
     for name in STAGE_BY_NAME:
         assert name in out
     check = subprocess.run(
@@ -47,7 +49,9 @@ def test_dvc_yaml_check_fails_when_stale(tmp_path):
     stale = tmp_path / "dvc.yaml"
     stale.write_text(dvc_yaml_text().replace("assemlm evaluate", "assemlm evaluate --old"))
     check = subprocess.run(
-        [sys.executable, "-m", "assemlm.cli", "dvc-yaml", "--check", "--output", str(stale)], capture_output=True, text=True
+        [sys.executable, "-m", "assemlm.cli", "dvc-yaml", "--check", "--output", str(stale)],
+        capture_output=True,
+        text=True,
     )
     assert check.returncode == 1 and "differs" in check.stderr
 

@@ -1,14 +1,15 @@
 """``assemlm``: one sub-command per registered stage, plus project helpers.
 
-    assemlm stages                  list the stages (the registry)
-    assemlm <stage>                 run a stage with ./params.yaml (what dvc.yaml calls)
-    assemlm dvc-yaml [--check]      write (or check) dvc.yaml from the registry
-    assemlm params [--profile P] [-S key=value ...] [--dvc-args]
-                                    validate settings and print them (or as dvc -S args)
-    assemlm assets list|preview|fetch   look into the asset store (see assemlm.assets.cli)
-    assemlm bench preview|stats         look into the AssemBench shards (see assemlm.bench.cli)
-    assemlm compare [--stage S] [--last N] [--metrics REGEX] [--json]
-                                    MLflow runs side by side: the params and metrics that differ
+assemlm stages                  list the stages (the registry)
+assemlm <stage>                 run a stage with ./params.yaml (what dvc.yaml calls)
+assemlm dvc-yaml [--check]      write (or check) dvc.yaml from the registry
+assemlm results [--check]       write (or check) docs/results.md from metrics/ and the released models
+assemlm params [--profile P] [-S key=value ...] [--dvc-args]
+                                validate settings and print them (or as dvc -S args)
+assemlm assets list|preview|fetch   look into the asset store (see assemlm.assets.cli)
+assemlm bench preview|stats         look into the AssemBench shards (see assemlm.bench.cli)
+assemlm compare [--stage S] [--last N] [--metrics REGEX] [--json]
+                                MLflow runs side by side: the params and metrics that differ
 """
 
 from __future__ import annotations
@@ -26,10 +27,10 @@ from rich.table import Table
 from assemlm.assets.cli import add_assets_commands
 from assemlm.bench.cli import add_bench_commands
 from assemlm.compare import add_compare_command
-from assemlm.config import PARAMS_FILE, ParamsError, flatten, load_params, profile_overrides
+from assemlm.config import PARAMS_FILE, ParamsError, flatten, profile_overrides
 from assemlm.emptiness import ALLOW_EMPTY_ENV
-from assemlm.predict import add_predict_command
-from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, run_stage, stage_order
+from assemlm.predict.cli import add_predict_command
+from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, load_stage_params, run_stage, stage_order
 
 err = Console(stderr=True)
 
@@ -91,12 +92,24 @@ def cmd_stage(args: argparse.Namespace) -> int:
     if args.allow_empty:
         os.environ[ALLOW_EMPTY_ENV] = "1"
     params_path = params_file(args.params).resolve()
-    params = load_params(params_path)
+    params = load_stage_params(params_path)
     if getattr(args, "paths", None):
         from assemlm.replay.stage import replay_paths
 
         return replay_paths(args, params)
     run_stage(args.command, params, workdir=params_path.parent, tracking_root=workspace_root(params_path.parent))
+    return 0
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    from assemlm.results import write_results
+    from assemlm.workspace import workspace_root
+
+    up_to_date, path = write_results(workspace_root(Path.cwd()), check=args.check)
+    if not up_to_date:
+        err.print(f"[red]{path} differs from the committed metrics; run `assemlm results`[/red]")
+        return 1
+    print(f"{path} {'matches the metrics' if args.check else 'written'}")
     return 0
 
 
@@ -117,7 +130,7 @@ def cmd_dvc_yaml(args: argparse.Namespace) -> int:
 def cmd_params(args: argparse.Namespace) -> int:
     overrides = dict(parse_override(o) for o in args.set)
     path = params_file(args.params)
-    params = load_params(path, profile=args.profile, overrides=overrides)
+    params = load_stage_params(path, profile=args.profile, overrides=overrides)
     if args.dvc_args:
         chosen = (profile_overrides(args.profile, path.resolve().parent) if args.profile else {}) | overrides
         print(" ".join(f"-S {shlex.quote(f'{k}={hydra_value(v)}')}" for k, v in chosen.items()))
@@ -128,16 +141,20 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="assemlm", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="assemlm", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("stages", help="list the registered stages").set_defaults(func=cmd_stages)
     for name in stage_order():
         p = sub.add_parser(name, help=STAGE_BY_NAME[name].description)
         p.add_argument("--params", help="settings file (default: params.yaml of the workspace)")
-        p.add_argument("--allow-empty", action="store_true",
-                       help=f"accept an empty output (a source with no accepted object, a split with no steps); "
-                            f"also {ALLOW_EMPTY_ENV}=1")
+        p.add_argument(
+            "--allow-empty",
+            action="store_true",
+            help=f"accept an empty output (a source with no accepted object, a split with no steps); "
+            f"also {ALLOW_EMPTY_ENV}=1",
+        )
         if name == "replay":
             from assemlm.replay.cli import add_replay_arguments
 
@@ -147,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true", help="only check that dvc.yaml is up to date")
     p.add_argument("--output", default="dvc.yaml")
     p.set_defaults(func=cmd_dvc_yaml)
+    p = sub.add_parser("results", help="write docs/results.md from metrics/*.json and the released models")
+    p.add_argument("--check", action="store_true", help="only check that docs/results.md is up to date")
+    p.set_defaults(func=cmd_results)
     p = sub.add_parser("params", help="validate and print the settings")
     p.add_argument("--params", help="settings file (default: params.yaml of the workspace)")
     p.add_argument("--profile", help="merge profile <name> (profiles/<name>.yaml, or a YAML file) over params.yaml")

@@ -37,6 +37,7 @@ def differing(rows: list[RunRow], metrics_pattern: str | None = None) -> tuple[l
     """The param keys and metric keys (sorted) whose values are not the same in every run (a
     key missing from some run counts as differing); metrics filtered by ``metrics_pattern``
     (a regular expression searched in the key) when given."""
+
     def keys_that_differ(maps: list[dict[str, Any]]) -> list[str]:
         keys = set().union(*maps) if maps else set()
         return sorted(k for k in keys if len({repr(m.get(k)) for m in maps}) > 1)
@@ -62,8 +63,9 @@ def load_runs(tracking_uri: str, experiment: str, stage: str | None, last: int, 
         if found is None:
             raise ValueError(f"no MLflow experiment {experiment!r} at {tracking_uri}: run a stage first")
         query = f"tags.stage = '{stage}'" if stage else ""
-        runs = client.search_runs([found.experiment_id], filter_string=query, max_results=last,
-                                  order_by=["attributes.start_time DESC"])
+        runs = client.search_runs(
+            [found.experiment_id], filter_string=query, max_results=last, order_by=["attributes.start_time DESC"]
+        )
     rows = [
         RunRow(
             run_id=r.info.run_id,
@@ -86,8 +88,14 @@ def comparison(rows: list[RunRow], metrics_pattern: str | None = None) -> dict[s
         "params": params,
         "metrics": metrics,
         "runs": [
-            {"run_id": r.run_id, "name": r.name, "stage": r.stage, "dvc_experiment": r.dvc_experiment,
-             "params": {k: r.params.get(k) for k in params}, "metrics": {k: r.metrics.get(k) for k in metrics}}
+            {
+                "run_id": r.run_id,
+                "name": r.name,
+                "stage": r.stage,
+                "dvc_experiment": r.dvc_experiment,
+                "params": {k: r.params.get(k) for k in params},
+                "metrics": {k: r.metrics.get(k) for k in metrics},
+            }
             for r in rows
         ],
     }
@@ -106,8 +114,9 @@ def print_table(result: dict[str, Any], console: Console) -> None:
     table = Table(title=f"{len(result['runs'])} MLflow runs: the params and metrics that differ")
     table.add_column("key", overflow="fold", min_width=24)
     for run in result["runs"]:
-        table.add_column(f"{run['name']} {run['run_id'][:8]}\n{run['stage']} / {run['dvc_experiment']}",
-                         justify="right")
+        table.add_column(
+            f"{run['name']} {run['run_id'][:8]}\n{run['stage']} / {run['dvc_experiment']}", justify="right"
+        )
     for key in result["params"]:
         table.add_row(f"[cyan]{key}[/cyan]", *(_cell(run["params"][key]) for run in result["runs"]))
     for key in result["metrics"]:

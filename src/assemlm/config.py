@@ -4,7 +4,10 @@
 Other profiles (``profiles/<name>.yaml``) are partial override files with the same
 structure; they are merged over ``params.yaml`` and validated by the same models.
 
-Every model forbids unknown keys, so a typo stops the run with the key's dotted path.
+Every model forbids unknown keys, so a typo stops the run with the key's dotted path. Names
+that plug-in registries define (procedural categories, source adapters, evaluated methods,
+pose heads) are checked by the stages that use them, and all at once by
+:func:`assemlm.stages.load_stage_params`: this module imports no plug-in.
 """
 
 from __future__ import annotations
@@ -30,16 +33,6 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _registered(names: list[str], registry: dict[str, Any], what: str) -> list[str]:
-    """``names`` when each is a key of ``registry`` (imported lazily by the caller) once."""
-    unknown = [n for n in names if n not in registry]
-    if unknown:
-        raise ValueError(f"unknown {what} {unknown}; allowed: {sorted(registry)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"{what} listed twice: {names}")
-    return names
-
-
 # ----------------------------------------------------------------------------- assets
 class ProceduralConfig(_Section):
     categories: list[str] = Field(
@@ -47,13 +40,6 @@ class ProceduralConfig(_Section):
         description="Registered procedural generators to run (see `assemlm.assets.procedural`); [] for none.",
     )
     instances_per_category: int = Field(default=10, ge=1, le=1_000_000)
-
-    @field_validator("categories")
-    @classmethod
-    def _known_categories(cls, names: list[str]) -> list[str]:
-        from assemlm.assets.procedural import GENERATORS
-
-        return _registered(names, GENERATORS, "categories")
 
 
 class SourceConfig(_Section):
@@ -70,18 +56,6 @@ class SourceConfig(_Section):
         "null: what the adapter or each object.yaml declares, else by hash.",
     )
 
-    @model_validator(mode="after")
-    def _known_adapter(self) -> SourceConfig:
-        from assemlm.assets.adapters import ADAPTERS
-
-        file_adapters = {k: a for k, a in ADAPTERS.items() if a.needs_path}
-        _registered([self.adapter], file_adapters, "adapter")
-        try:
-            file_adapters[self.adapter].options(self.options)
-        except ValidationError as err:
-            raise ValueError(f"options for adapter {self.adapter!r}: {format_validation_error(err, 'options')}") from None
-        return self
-
     @property
     def source_name(self) -> str:
         return self.source or self.adapter
@@ -90,9 +64,7 @@ class SourceConfig(_Section):
 class AssetsConfig(_Section):
     procedural: ProceduralConfig = ProceduralConfig()
     sources: list[SourceConfig] = Field(default=[], description="File-based sources, ingested in order.")
-    contact_tau: float = Field(
-        default=0.06, gt=0, le=1, description="Contact distance (canonical units), DESIGN 3.3."
-    )
+    contact_tau: float = Field(default=0.06, gt=0, le=1, description="Contact distance (canonical units), DESIGN 3.3.")
     workers: int = Field(default=2, ge=1, le=512, description="Processes ingesting objects in parallel.")
 
     @model_validator(mode="after")
@@ -169,9 +141,7 @@ class BenchConfig(_Section):
     @model_validator(mode="after")
     def _enough_samples(self) -> BenchConfig:
         if self.surface_samples < self.points:
-            raise ValueError(
-                f"surface_samples ({self.surface_samples}) must be >= points ({self.points})"
-            )
+            raise ValueError(f"surface_samples ({self.surface_samples}) must be >= points ({self.points})")
         return self
 
 
@@ -184,9 +154,7 @@ class PoseConfig(_Section):
 
 # ----------------------------------------------------------------------------- model / training
 class ModelConfig(_Section):
-    backbone: str = Field(
-        default="tiny", description="'tiny' (random small Qwen3-VL) or a local dir / hub id."
-    )
+    backbone: str = Field(default="tiny", description="'tiny' (random small Qwen3-VL) or a local dir / hub id.")
     encoder: Literal["vn_dgcnn", "dgcnn"] = "vn_dgcnn"
     encoder_width: int = Field(default=64, ge=8, le=4096, description="f (paper: 1024).")
     encoder_channels: int = Field(
@@ -203,16 +171,35 @@ class ModelConfig(_Section):
     use_warmup: bool = True
 
 
-class WarmupConfig(_Section):
+class TrainingLoopConfig(_Section):
+    """The settings of the one training loop (:mod:`assemlm.training.trainer`) that the warm-up
+    and SFT sections share; each adds its own epochs, batch size and learning rate."""
+
+    weight_decay: float = Field(default=0.0, ge=0, le=1)
+    warmup_steps: int = Field(default=0, ge=0, description="Linear learning-rate ramp (optimizer steps).")
+    grad_clip: float | None = Field(default=1.0, gt=0, description="Max gradient norm (null: off).")
+    val_fraction: float = Field(
+        default=0.1, ge=0, lt=1, description="Share of train objects (stable id hash) held out for validation."
+    )
+    val_every: int = Field(default=100, ge=1, description="Validate every this many optimizer steps (and at the end).")
+    checkpoint_every: int = Field(default=100, ge=1, description="Checkpoint every this many optimizer steps.")
+    keep_checkpoints: int = Field(default=2, ge=1, le=1000, description="Newest checkpoints kept.")
+    log_every: int = Field(default=10, ge=1, description="Log the training loss every this many steps.")
+    num_workers: int = Field(default=0, ge=0, le=64, description="DataLoader worker processes.")
+
+
+class WarmupConfig(TrainingLoopConfig):
     """The geometry warm-up stage (DESIGN 5, stage 1): encoder + pose head, pose loss."""
 
-    head: Literal["mlp", "kabsch", "frames", "points"] = Field(
+    head: str = Field(
         default="mlp",
-        description="mlp (the paper's) | kabsch (equivariant SVD read-out) | frames (equivariant, "
-        "two-vector frames) | points (equivariant read-out of per-point features).",
+        description="A registered pose head (assemlm.model.heads): mlp (the paper's) | kabsch (equivariant SVD "
+        "read-out) | frames (equivariant, two-vector frames) | points (equivariant read-out of per-point features).",
     )
     hidden: int = Field(default=256, ge=8, le=16_384, description="MLP head hidden width.")
-    vectors: int = Field(default=16, ge=3, le=1024, description="Matched vectors (kabsch head) or anchors (points head).")
+    vectors: int = Field(
+        default=16, ge=3, le=1024, description="Matched vectors (kabsch head) or anchors (points head)."
+    )
     point_descriptors: int = Field(default=8, ge=1, le=64, description="VN combinations per point (points head).")
     global_axes: bool = Field(
         default=False,
@@ -221,7 +208,9 @@ class WarmupConfig(_Section):
         "it lies in the whole part, not only around it.",
     )
     cross_attention: int = Field(
-        default=0, ge=0, le=64,
+        default=0,
+        ge=0,
+        le=64,
         description="Points head: attention heads by which each fixed point reads the moving cloud's "
         "point descriptors (0: off; the moving part then enters only through pooled descriptors).",
     )
@@ -246,9 +235,6 @@ class WarmupConfig(_Section):
     epochs: int = Field(default=2, ge=1, le=10_000)
     batch_size: int = Field(default=8, ge=1, le=4096, description="Per process.")
     lr: float = Field(default=1e-3, gt=0, le=1, description="Peak AdamW learning rate (cosine decay).")
-    weight_decay: float = Field(default=0.0, ge=0, le=1)
-    warmup_steps: int = Field(default=0, ge=0, description="Linear learning-rate ramp (optimizer steps).")
-    grad_clip: float | None = Field(default=1.0, gt=0, description="Max gradient norm (null: off).")
     translation_loss: Literal["l1", "euclidean"] = Field(
         default="l1",
         description="l1 (per-axis mean absolute error, the paper's) | euclidean (the distance: "
@@ -263,14 +249,17 @@ class WarmupConfig(_Section):
         "nearest to the prediction: a symmetric part has many correct rotations).",
     )
     contact_loss_weight: float = Field(
-        default=0.0, ge=0,
+        default=0.0,
+        ge=0,
         description="Points head: weight of a per-point contact loss (each point of both clouds "
         "predicts its closeness exp(-d / contact_radius) to the other part in the assembled pose; "
         "binary cross-entropy), dense supervision beside the pose loss; the fixed points' contact "
         "logits also feed the translation read-out. 0: off (the paper's warm-up).",
     )
     contact_radius: float = Field(
-        default=0.05, gt=0, le=1,
+        default=0.05,
+        gt=0,
+        le=1,
         description="Length scale of the contact targets (canonical units; about the point spacing).",
     )
     augment: Literal["so3", "yaw", "none"] = Field(
@@ -278,14 +267,6 @@ class WarmupConfig(_Section):
         description="Per-sample rotation of the input clouds (label updated exactly): so3: each "
         "cloud its own uniform rotation; yaw: one rotation about z for both (keeps up; `local`).",
     )
-    val_fraction: float = Field(
-        default=0.1, ge=0, lt=1, description="Share of train objects (stable id hash) held out for validation."
-    )
-    val_every: int = Field(default=100, ge=1, description="Validate every this many optimizer steps (and at the end).")
-    checkpoint_every: int = Field(default=100, ge=1, description="Checkpoint every this many optimizer steps.")
-    keep_checkpoints: int = Field(default=2, ge=1, le=1000, description="Newest checkpoints kept.")
-    log_every: int = Field(default=10, ge=1, description="Log the training loss every this many steps.")
-    num_workers: int = Field(default=0, ge=0, le=64, description="DataLoader worker processes.")
 
     @model_validator(mode="after")
     def _contact_needs_points_head(self) -> WarmupConfig:
@@ -298,27 +279,18 @@ class WarmupConfig(_Section):
 SFT_ABLATIONS = ("no_manual", "no_instruction", "no_deepstack", "dgcnn", "no_warmup")
 
 
-class SFTConfig(_Section):
+class SFTConfig(TrainingLoopConfig):
     """Stage 2 (DESIGN 5): the whole model, cross-entropy on the 9 pose tokens only."""
 
     epochs: int = Field(default=1, ge=1, le=10_000)
     batch_size: int = Field(default=2, ge=1, le=4096, description="Per device (paper: 4).")
     grad_accum: int = Field(default=1, ge=1, le=1024, description="Batches per optimizer step.")
     lr: float = Field(default=2e-5, gt=0, le=1, description="Peak AdamW learning rate (cosine decay).")
-    weight_decay: float = Field(default=0.0, ge=0, le=1)
-    warmup_steps: int = Field(default=0, ge=0, description="Linear learning-rate ramp (optimizer steps).")
-    grad_clip: float | None = Field(default=1.0, gt=0, description="Max gradient norm (null: off).")
     manual_style: Literal["freestyle", "non_freestyle", "lineart"] = "freestyle"
     instruction: Literal["vague", "precise"] = "vague"
     bf16: bool = Field(default=False, description="bf16 mixed precision (where the device supports it).")
     gradient_checkpointing: bool = False
-    val_fraction: float = Field(default=0.1, ge=0, lt=1, description="Share of train objects held out for validation.")
     val_samples: int = Field(default=64, ge=1, description="Validation steps decoded (the first ones, fixed).")
-    val_every: int = Field(default=100, ge=1, description="Validate every this many optimizer steps (and at the end).")
-    checkpoint_every: int = Field(default=100, ge=1)
-    keep_checkpoints: int = Field(default=2, ge=1, le=1000)
-    log_every: int = Field(default=10, ge=1)
-    num_workers: int = Field(default=0, ge=0, le=64)
     ablations: list[Literal[SFT_ABLATIONS]] = Field(  # type: ignore[valid-type]
         default=[], description=f"Ablation models the sft_ablations stage trains (of {list(SFT_ABLATIONS)})."
     )
@@ -328,9 +300,20 @@ class SFTConfig(_Section):
 # ----------------------------------------------------------------------------- eval / sim / logs
 class EvalConfig(_Section):
     methods: list[str] = Field(
-        default=["identity", "oracle-quantized", "symmetry-floor", "mirror-symmetry-floor", "slot-ambiguity",
-                 "nearest-neighbours", "geometry-only", "geometry-only-dgcnn", "assemlm",
-                 "assemlm-expected", "assemlm-free"], min_length=1
+        default=[
+            "identity",
+            "oracle-quantized",
+            "symmetry-floor",
+            "mirror-symmetry-floor",
+            "slot-ambiguity",
+            "nearest-neighbours",
+            "geometry-only",
+            "geometry-only-dgcnn",
+            "assemlm",
+            "assemlm-expected",
+            "assemlm-free",
+        ],
+        min_length=1,
     )
     success_threshold: float = Field(default=0.02, gt=0, description="SR counts SCD below this.")
     rotated_test: bool = Field(
@@ -339,26 +322,26 @@ class EvalConfig(_Section):
         "uniformly and independently (labels carried exactly), for the equivariance comparison.",
     )
 
-    @field_validator("methods")
-    @classmethod
-    def _known_methods(cls, names: list[str]) -> list[str]:
-        from assemlm.eval.methods import METHODS
-
-        return _registered(names, METHODS, "methods")
-
 
 class DecompositionConfig(_Section):
     """Convex decomposition of moving parts (:mod:`assemlm.sim.convex`)."""
 
     method: Literal["auto", "coacd", "vhacd"] = Field(
-        default="auto", description="CoACD, V-HACD (vhacdx), or auto: axis-layered solids cut exactly into prisms, "
-                                    "else CoACD up to coacd_max_faces triangles, V-HACD above.")
+        default="auto",
+        description="CoACD, V-HACD (vhacdx), or auto: axis-layered solids cut exactly into prisms, "
+        "else CoACD up to coacd_max_faces triangles, V-HACD above.",
+    )
     threshold: float = Field(default=0.05, gt=0, le=1, description="CoACD concavity threshold.")
     max_hulls: int = Field(default=32, ge=1, le=256)
-    coacd_max_faces: int = Field(default=4000, ge=0, le=10_000_000,
-                                 description="auto: larger concave components go to V-HACD (CoACD takes minutes).")
-    convex_ratio: float = Field(default=0.999, gt=0, le=1,
-                                description="A part filling this share of its hull is its hull.")
+    coacd_max_faces: int = Field(
+        default=4000,
+        ge=0,
+        le=10_000_000,
+        description="auto: larger concave components go to V-HACD (CoACD takes minutes).",
+    )
+    convex_ratio: float = Field(
+        default=0.999, gt=0, le=1, description="A part filling this share of its hull is its hull."
+    )
 
 
 class TwinConfig(_Section):
@@ -367,20 +350,29 @@ class TwinConfig(_Section):
 
     max_trans: float = Field(default=0.1, ge=0, le=1, description="Horizontal shift (canonical units).")
     max_rot_deg: float = Field(default=10.0, ge=0, le=180)
-    lift_m: float = Field(default=0.03, ge=0, le=1,
-                          description="The held part's lowest point is this far above every standing part.")
-    approach_m: float = Field(default=0.02, gt=0, le=1,
-                              description="The descent to the predicted pose starts this far above the standing parts.")
+    lift_m: float = Field(
+        default=0.03, ge=0, le=1, description="The held part's lowest point is this far above every standing part."
+    )
+    approach_m: float = Field(
+        default=0.02,
+        gt=0,
+        le=1,
+        description="The descent to the predicted pose starts this far above the standing parts.",
+    )
     speed: float = Field(default=0.5, gt=0, le=1, description="Free moves: share of the joint velocity limits.")
     descent_speed_m_s: float = Field(default=0.02, gt=0, le=1)
-    grasp_force_n: float = Field(default=30.0, gt=0, le=1e4,
-                                 description="The grasp's hold: a part pressed harder slips in the hand.")
+    grasp_force_n: float = Field(
+        default=30.0, gt=0, le=1e4, description="The grasp's hold: a part pressed harder slips in the hand."
+    )
     settle_s: float = Field(default=0.5, ge=0, le=60, description="Simulated after release and retreat.")
-    methods: list[str] = Field(default=["identity", "oracle", "geometry-only", "assemlm"], min_length=1,
-                               description="Twin methods run (identity, oracle, geometry-only, assemlm, "
-                                           "geometry-only-ft, assemlm-ft).")
+    methods: list[str] = Field(
+        default=["identity", "oracle", "geometry-only", "assemlm"],
+        min_length=1,
+        description="Twin methods run (identity, oracle, geometry-only, assemlm, geometry-only-ft, assemlm-ft).",
+    )
     clouds: Literal["depth", "mesh"] = Field(
-        default="depth", description="The model's input clouds: simulated depth cameras, or samples of the meshes.")
+        default="depth", description="The model's input clouds: simulated depth cameras, or samples of the meshes."
+    )
     depth_cameras: int = Field(default=3, ge=1, le=16, description="Depth cameras evenly around the object.")
     depth_px: int = Field(default=256, ge=16, le=2048, description="Each depth image's side (pixels).")
     depth_noise_m: float = Field(default=0.0005, ge=0, le=0.1, description="Range noise (standard deviation, m).")
@@ -391,7 +383,8 @@ class FinetuneConfig(_Section):
     paper: 330 epochs at batch 4)."""
 
     methods: list[Literal["geometry-only", "assemlm"]] = Field(
-        default=[], description="Models fine-tuned per task (twin methods <name>-ft); [] for none.")
+        default=[], description="Models fine-tuned per task (twin methods <name>-ft); [] for none."
+    )
     instances: int = Field(default=8, ge=1, le=100_000, description="Objects of the task's set (the paper's first).")
     warmup_epochs: int = Field(default=20, ge=1, le=10_000)
     sft_epochs: int = Field(default=3, ge=1, le=10_000)
@@ -407,20 +400,28 @@ class SimConfig(_Section):
         default=["insert_plug", "store_cans", "insert_flower", "build_blocks"], min_length=1
     )
     splits: list[Literal["test", "test_so3", "zeroshot"]] = Field(
-        default=["test", "zeroshot"], min_length=1, description="Evaluated splits whose predictions are verified.")
+        default=["test", "zeroshot"], min_length=1, description="Evaluated splits whose predictions are verified."
+    )
     methods: list[str] | None = Field(default=None, description="Methods verified; null: every evaluated one.")
-    unitless_scale_m: float = Field(default=1.0, gt=0, le=100,
-                                    description="Object size (m) used for sources without a unit (scale_m null).")
+    unitless_scale_m: float = Field(
+        default=1.0, gt=0, le=100, description="Object size (m) used for sources without a unit (scale_m null)."
+    )
     density_kg_m3: float = Field(default=700.0, gt=0, le=50_000)
     friction: float = Field(default=0.8, ge=0, le=10)
     time_step_s: float = Field(default=1 / 240, gt=0, le=0.05)
     solver_iterations: int = Field(default=50, ge=1, le=1000)
     collision_margin_m: float = Field(default=0.0001, ge=0, le=0.01)
-    contact_slop_m: float = Field(default=0.0005, ge=0, le=0.01,
-                                  description="Overlap the solver leaves unresolved (parts meeting at zero clearance).")
+    contact_slop_m: float = Field(
+        default=0.0005,
+        ge=0,
+        le=0.01,
+        description="Overlap the solver leaves unresolved (parts meeting at zero clearance).",
+    )
     static_shapes: Literal["convex", "mesh"] = Field(
-        default="convex", description="convex: assembled parts above exact_static_faces triangles as convex pieces; "
-                                      "mesh: all as exact (concave) triangle meshes.")
+        default="convex",
+        description="convex: assembled parts above exact_static_faces triangles as convex pieces; "
+        "mesh: all as exact (concave) triangle meshes.",
+    )
     exact_static_faces: int = Field(default=5000, ge=0, le=10_000_000)
     penetration_share: float = Field(default=0.01, ge=0, le=1)
     penetration_floor_m: float = Field(default=0.001, ge=0, le=1)
@@ -434,8 +435,9 @@ class SimConfig(_Section):
     insertion_time_s: float = Field(default=0.15, gt=0, le=60)
     hold_time_s: float = Field(default=0.05, ge=0, le=60)
     insertion_force_n: float = Field(default=20.0, gt=0, le=1e6)
-    insertion_force_weights: float = Field(default=3.0, ge=0, le=1e3,
-                                           description="The force limit is at least this many part weights.")
+    insertion_force_weights: float = Field(
+        default=3.0, ge=0, le=1e3, description="The force limit is at least this many part weights."
+    )
     reach_share: float = Field(default=0.01, ge=0, le=1)
     reach_floor_m: float = Field(default=0.001, ge=0, le=1)
     reach_deg: float = Field(default=3.0, gt=0, le=180)
@@ -448,18 +450,78 @@ class SimConfig(_Section):
 
 #: The ``sim`` settings each stage reads (its DVC params; the twin's are also the fingerprint of
 #: its finished trials): the physics both share, then each one's own.
-_PHYSICS_SETTINGS = ("sim.density_kg_m3", "sim.friction", "sim.time_step_s", "sim.solver_iterations",
-                     "sim.collision_margin_m", "sim.contact_slop_m", "sim.decomposition")
-VERIFY_SETTINGS = (*_PHYSICS_SETTINGS, "sim.splits", "sim.methods", "sim.unitless_scale_m", "sim.static_shapes",
-                   "sim.exact_static_faces", "sim.penetration_share", "sim.penetration_floor_m", "sim.contact_share",
-                   "sim.contact_floor_m", "sim.settle_time_s", "sim.drift_share", "sim.drift_floor_m",
-                   "sim.max_tilt_deg", "sim.approach_share", "sim.insertion_time_s", "sim.hold_time_s",
-                   "sim.insertion_force_n", "sim.insertion_force_weights", "sim.reach_share", "sim.reach_floor_m",
-                   "sim.reach_deg", "sim.pictures", "sim.workers")
+_PHYSICS_SETTINGS = (
+    "sim.density_kg_m3",
+    "sim.friction",
+    "sim.time_step_s",
+    "sim.solver_iterations",
+    "sim.collision_margin_m",
+    "sim.contact_slop_m",
+    "sim.decomposition",
+)
+VERIFY_SETTINGS = (
+    *_PHYSICS_SETTINGS,
+    "sim.splits",
+    "sim.methods",
+    "sim.unitless_scale_m",
+    "sim.static_shapes",
+    "sim.exact_static_faces",
+    "sim.penetration_share",
+    "sim.penetration_floor_m",
+    "sim.contact_share",
+    "sim.contact_floor_m",
+    "sim.settle_time_s",
+    "sim.drift_share",
+    "sim.drift_floor_m",
+    "sim.max_tilt_deg",
+    "sim.approach_share",
+    "sim.insertion_time_s",
+    "sim.hold_time_s",
+    "sim.insertion_force_n",
+    "sim.insertion_force_weights",
+    "sim.reach_share",
+    "sim.reach_floor_m",
+    "sim.reach_deg",
+    "sim.pictures",
+    "sim.workers",
+)
 #: The twin's model inputs: the clouds' size and the manuals and instructions (twin.prompts).
-TWIN_SETTINGS = (*_PHYSICS_SETTINGS, "sim.trials", "sim.tasks", "sim.twin", "seed", "bench.points",
-                 "bench.surface_samples", "bench.manual_size", "bench.instructions", "assets.contact_tau",
-                 "sft.manual_style", "sft.instruction")
+TWIN_SETTINGS = (
+    *_PHYSICS_SETTINGS,
+    "sim.trials",
+    "sim.tasks",
+    "sim.twin",
+    "seed",
+    "bench.points",
+    "bench.surface_samples",
+    "bench.manual_size",
+    "bench.instructions",
+    "assets.contact_tau",
+    "sft.manual_style",
+    "sft.instruction",
+)
+
+#: The settings AssemBench's bytes depend on (the generate stage's DVC params and its shards'
+#: fingerprint). Not bench.workers / bench.dask_address: where it runs changes no byte.
+GENERATE_SETTINGS = (
+    "seed",
+    "assets.contact_tau",
+    "bench.points",
+    "bench.surface_samples",
+    "bench.perturbation",
+    "bench.local",
+    "bench.test_fraction",
+    "bench.num_shards",
+    "bench.manual_size",
+    "bench.instructions",
+    "pose",
+)
+#: A warm-up's settings but the encoder (``model.encoder``, which each warm-up stage sets):
+#: its DVC params with the encoder's, and its resume fingerprint with the encoder's kind.
+WARMUP_SETTINGS = ("seed", "model.encoder_width", "model.encoder_channels", "model.knn", "warmup")
+#: What every SFT run reads (its DVC params and resume fingerprint). Not
+#: eval.success_threshold: it only sets how validation counts SR, and must not retrain.
+SFT_SETTINGS = ("seed", "model", "sft", "pose", "bench.manual_size")
 
 #: What a released model depends on (recorded with it by the release stage).
 RELEASE_SETTINGS = ("profile", "seed", "assets", "bench", "pose", "model", "warmup", "sft")
@@ -469,10 +531,12 @@ class LogsConfig(_Section):
     """Robot-log replay (DESIGN 8; :mod:`assemlm.replay`)."""
 
     dir: str = Field(default="real_logs", description="Recordings to replay (repo-relative).")
-    fk_tolerance_m: float = Field(default=0.005, gt=0, le=1,
-                                  description="A joint-7 generation fits when its FK is this close to the logged pose.")
-    reinfer_model: str | None = Field(default="models/sft/model",
-                                      description="Model re-inferred on the logged inputs (null: none).")
+    fk_tolerance_m: float = Field(
+        default=0.005, gt=0, le=1, description="A joint-7 generation fits when its FK is this close to the logged pose."
+    )
+    reinfer_model: str | None = Field(
+        default="models/sft/model", description="Model re-inferred on the logged inputs (null: none)."
+    )
     plots: bool = Field(default=True, description="A figure per episode (TCP path, wrench, gripper).")
 
 
@@ -491,7 +555,8 @@ class OrchestrationConfig(_Section):
 
 class Params(_Section):
     profile: str = Field(
-        default="tiny", pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+        default="tiny",
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
         description="The profile these settings are (each profile file sets it): named on the model cards of "
         "the release stage.",
     )
@@ -533,6 +598,12 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         suffix = "" if isinstance(got, dict) else f" (got {got!r})"
         lines.append(f"  {key}: {e['msg']}{suffix}")
     return "\n".join(lines)
+
+
+def settings_error(source: str, problems: list[str]) -> ParamsError:
+    """The error for ``key: problem`` lines found after validation (names no registry knows),
+    in the form of :func:`format_validation_error`."""
+    return ParamsError("\n".join([f"{source}: invalid settings", *(f"  {p}" for p in problems)]))
 
 
 def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -581,8 +652,9 @@ def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
         if key in seen:
-            raise yaml.constructor.ConstructorError("while reading a mapping", node.start_mark,
-                                                    f"found the key {key!r} twice", key_node.start_mark)
+            raise yaml.constructor.ConstructorError(
+                "while reading a mapping", node.start_mark, f"found the key {key!r} twice", key_node.start_mark
+            )
         seen.add(key)
     return yaml.SafeLoader.construct_mapping(loader, node, deep)
 
@@ -661,9 +733,11 @@ def load_params(
     missing = missing_settings(data)
     if missing:
         sections = sorted({k.split(".")[0] for k in missing})
-        raise ParamsError(f"{path}: {len(missing)} settings missing (sections {', '.join(sections)}: "
-                          f"{', '.join(missing[:8])}{', ...' if len(missing) > 8 else ''}); every setting must be in "
-                          f"the file: start from the project's params.yaml or `assemlm params > {path.name}`")
+        raise ParamsError(
+            f"{path}: {len(missing)} settings missing (sections {', '.join(sections)}: "
+            f"{', '.join(missing[:8])}{', ...' if len(missing) > 8 else ''}); every setting must be in "
+            f"the file: start from the project's params.yaml or `assemlm params > {path.name}`"
+        )
     source = str(path)
     if profile:
         data = deep_merge(data, unflatten(profile_overrides(profile, path.resolve().parent)))

@@ -27,6 +27,7 @@ def require_output(problems: list[str], hint: str) -> list[str]:
     unless there are none or empty outputs are allowed; returns ``problems`` (for warnings)."""
     if problems and not empty_allowed():
         lines = "\n  ".join(problems)
-        raise EmptyOutputError(f"empty output:\n  {lines}\n{hint} (set {ALLOW_EMPTY_ENV}=1 or pass --allow-empty "
-                               "if this is intended)")
+        raise EmptyOutputError(
+            f"empty output:\n  {lines}\n{hint} (set {ALLOW_EMPTY_ENV}=1 or pass --allow-empty if this is intended)"
+        )
     return problems

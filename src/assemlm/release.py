@@ -24,15 +24,27 @@ from assemlm.fileio import file_sha256, write_json_atomic, write_text_atomic
 RELEASE_DIR = "models/release"
 #: method -> (the model directory, the stage metrics of its training, what it is).
 RELEASED = {
-    "geometry-only": ("models/warmup/model", "metrics/warmup.json",
-                      "the geometry warm-up model (point encoder + pose head): the geometry-only baseline"),
-    "assemlm": ("models/sft/model", "metrics/sft.json",
-                "AssemLM: the Qwen3-VL backbone with the warm-up point encoder, trained by SFT on the 9 pose tokens"),
+    "geometry-only": (
+        "models/warmup/model",
+        "metrics/warmup.json",
+        "the geometry warm-up model (point encoder + pose head): the geometry-only baseline",
+    ),
+    "assemlm": (
+        "models/sft/model",
+        "metrics/sft.json",
+        "AssemLM: the Qwen3-VL backbone with the warm-up point encoder, trained by SFT on the 9 pose tokens",
+    ),
 }
 #: Columns of the card's tables: metric key -> title.
-CARD_COLUMNS = {"rmse_t": "RMSE(T)", "scd": "SCD", "sr": "SR", "geodesic_deg": "rot. err mean",
-                "geodesic_deg_median": "rot. err median", "symmetric_deg": "sym. rot. err mean",
-                "symmetric_deg_median": "sym. rot. err median"}
+CARD_COLUMNS = {
+    "rmse_t": "RMSE(T)",
+    "scd": "SCD",
+    "sr": "SR",
+    "geodesic_deg": "rot. err mean",
+    "geodesic_deg_median": "rot. err median",
+    "symmetric_deg": "sym. rot. err mean",
+    "symmetric_deg_median": "sym. rot. err median",
+}
 CARD_SPLITS = {"test": "test", "test_so3": "test, both clouds rotated uniformly", "zeroshot": "zero-shot (IKEA-Manual)"}
 
 
@@ -40,8 +52,11 @@ def release_record(method: str, params: Params, workdir: Path, tables: dict[str,
     """``release.json`` of one released model (see the module docstring)."""
     model_dir, metrics_file, what = RELEASED[method]
     manifest = json.loads((workdir / "data/bench/manifest.json").read_text())
-    rows = {split: {m: by_method[m]["All"] for m in (method, "identity") if m in by_method}
-            for split, by_method in tables.items() if method in by_method}
+    rows = {
+        split: {m: by_method[m]["All"] for m in (method, "identity") if m in by_method}
+        for split, by_method in tables.items()
+        if method in by_method
+    }
     return {
         "method": method,
         "what": what,
@@ -67,9 +82,17 @@ def model_card(record: dict[str, Any]) -> str:
     profile = record["profile"]
     remake = "`dvc repro`" if profile == "tiny" else f"`dvc exp run $(assemlm params --profile {profile} --dvc-args)`"
     lines = [
-        "---", "library_name: assemlm", f"tags: [assembly, 6d-pose, point-cloud, {method}]", "---", "",
-        f"# {method} ({profile})", "", f"{record['what'][0].upper()}{record['what'][1:]}.", "",
-        "## How it was made", "",
+        "---",
+        "library_name: assemlm",
+        f"tags: [assembly, 6d-pose, point-cloud, {method}]",
+        "---",
+        "",
+        f"# {method} ({profile})",
+        "",
+        f"{record['what'][0].upper()}{record['what'][1:]}.",
+        "",
+        "## How it was made",
+        "",
         f"- Profile: {profile}; every setting the model depends on is in `release.json` (`params`).",
         f"- Remake: {remake} in a clone of the project (add `-S` overrides where `release.json` differs from the "
         "profile); an interrupted run resumes from its checkpoints.",
@@ -78,23 +101,35 @@ def model_card(record: dict[str, Any]) -> str:
         f"- Training: {training.get('steps')} optimizer steps on {training.get('train_samples')} steps "
         f"({training.get('val_samples')} held out for validation), {training.get('train_time_s')} s on "
         f"{training.get('processes')} processes; {training.get('parameters')} parameters.",
-        f"- Weights: `model.safetensors`, sha256 `{record['weights_sha256']}`.", "",
-        "## Evaluation", "",
-        "\"All\" rows of `reports/eval/tables.json`, canonical units; the symmetric rotation error is taken "
-        "against the nearest rotation the moving part's self-symmetries allow.", "",
+        f"- Weights: `model.safetensors`, sha256 `{record['weights_sha256']}`.",
+        "",
+        "## Evaluation",
+        "",
+        '"All" rows of `reports/eval/tables.json`, canonical units; the symmetric rotation error is taken '
+        "against the nearest rotation the moving part's self-symmetries allow.",
+        "",
     ]
     for split, rows in record["evaluation"].items():
-        lines += [f"{CARD_SPLITS.get(split, split)} ({next(iter(rows.values()))['n']} steps):", "",
-                  "| method | " + " | ".join(CARD_COLUMNS.values()) + " |", "|" + "---|" * (len(CARD_COLUMNS) + 1)]
-        lines += ["| " + " | ".join([m] + [_cell(k, row[k]) if k in row else "" for k in CARD_COLUMNS]) + " |"
-                  for m, row in rows.items()]
+        lines += [
+            f"{CARD_SPLITS.get(split, split)} ({next(iter(rows.values()))['n']} steps):",
+            "",
+            "| method | " + " | ".join(CARD_COLUMNS.values()) + " |",
+            "|" + "---|" * (len(CARD_COLUMNS) + 1),
+        ]
+        lines += [
+            "| " + " | ".join([m] + [_cell(k, row[k]) if k in row else "" for k in CARD_COLUMNS]) + " |"
+            for m, row in rows.items()
+        ]
         lines.append("")
     lines += [
-        "## Overfit ladder", "",
+        "## Overfit ladder",
+        "",
         "That the training can memorise: `tests/training/test_overfit.py` (one asymmetric pair under SO(3); "
         "SFT answers, also from the manual alone) and `benchmarks/bench_ladder.py` (one category, the "
-        "asymmetric steps, everything).", "",
-        "## Intended use and limits", "",
+        "asymmetric steps, everything).",
+        "",
+        "## Intended use and limits",
+        "",
         "Research on part-assembly pose prediction from point clouds (and, for AssemLM, manual images and an "
         "instruction), in canonical units (longest side of the assembly 1) and the fixed part's input frame. "
         "Trained on "
@@ -123,8 +158,11 @@ def release(params: Params, workdir: Path) -> dict[str, Any]:
         shutil.copytree(workdir / RELEASED[method][0], tmp / method)
         write_json_atomic(tmp / method / "release.json", record)
         write_text_atomic(tmp / method / "README.md", model_card(record))
-        summary[method] = {"weights_sha256": record["weights_sha256"], "profile": record["profile"],
-                           "test": record["evaluation"].get("test", {}).get(method, {})}
+        summary[method] = {
+            "weights_sha256": record["weights_sha256"],
+            "profile": record["profile"],
+            "test": record["evaluation"].get("test", {}).get(method, {}),
+        }
     shutil.rmtree(out, ignore_errors=True)
     tmp.replace(out)
     return summary
@@ -139,8 +177,13 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     if mlflow.active_run() is not None:
         mlflow.log_artifacts(str(workdir / RELEASE_DIR), artifact_path="release")
         if "assemlm" in summary:
-            print(describe_version(params.sft.registered_model, summary["assemlm"]["weights_sha256"],
-                                   (workdir / RELEASE_DIR / "assemlm/README.md").read_text()))
+            print(
+                describe_version(
+                    params.sft.registered_model,
+                    summary["assemlm"]["weights_sha256"],
+                    (workdir / RELEASE_DIR / "assemlm/README.md").read_text(),
+                )
+            )
     return summary
 
 
@@ -152,8 +195,9 @@ def describe_version(name: str, weights_sha256: str, card: str) -> str:
     from assemlm.training.registry import WEIGHTS_TAG
 
     client = MlflowClient()
-    versions = [v for v in client.search_model_versions(f"name = '{name}'")
-                if v.tags.get(WEIGHTS_TAG) == weights_sha256]
+    versions = [
+        v for v in client.search_model_versions(f"name = '{name}'") if v.tags.get(WEIGHTS_TAG) == weights_sha256
+    ]
     if not versions:
         return f"no version of {name!r} holds these weights: no registry description set"
     version = max(versions, key=lambda v: int(v.version))

@@ -16,8 +16,19 @@ from typing import Any
 
 import yaml
 
-from assemlm.config import RELEASE_SETTINGS, TWIN_SETTINGS, VERIFY_SETTINGS, Params
+from assemlm.config import (
+    GENERATE_SETTINGS,
+    RELEASE_SETTINGS,
+    SFT_SETTINGS,
+    TWIN_SETTINGS,
+    VERIFY_SETTINGS,
+    WARMUP_SETTINGS,
+    Params,
+    load_params,
+    settings_error,
+)
 from assemlm.fileio import write_json_atomic
+from assemlm.registry import unknown_names
 
 #: ``run(params, workdir) -> metrics``: writes the stage's outs under ``workdir``; the returned
 #: metrics are written to the stage's metrics file and logged to MLflow by :func:`run_stage`.
@@ -52,7 +63,7 @@ _WARMUP_DEPS = (
     "src/assemlm/geometry",
     "src/assemlm/bench/shards.py",
     "src/assemlm/bench/loaders.py",
-    "src/assemlm/eval/methods.py",
+    "src/assemlm/steps.py",
     "src/assemlm/seeding.py",
 )
 
@@ -63,7 +74,7 @@ def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], descr
         name=name,
         function=f"assemlm.training.warmup:{function}",
         description=description,
-        params=("seed", *encoder_keys, "model.encoder_width", "model.encoder_channels", "model.knn", "warmup"),
+        params=(*WARMUP_SETTINGS[:1], *encoder_keys, *WARMUP_SETTINGS[1:]),
         deps=_WARMUP_DEPS,
         outs=(f"models/{name}",),
         metrics=f"metrics/{name}.json",
@@ -73,9 +84,6 @@ def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], descr
 
 
 _SFT_DEPS = ("models/warmup", "models/warmup_dgcnn", *_WARMUP_DEPS)
-#: What every SFT run reads (also its resume fingerprint). Not eval.success_threshold: it only
-#: sets how validation counts SR, and changing it must not retrain.
-_SFT_PARAMS = ("seed", "model", "sft", "pose", "bench.manual_size")
 
 
 def _sft_stage(name: str, function: str, out: str, description: str) -> Stage:
@@ -83,7 +91,7 @@ def _sft_stage(name: str, function: str, out: str, description: str) -> Stage:
         name=name,
         function=f"assemlm.training.sft:{function}",
         description=description,
-        params=_SFT_PARAMS,
+        params=SFT_SETTINGS,
         deps=_SFT_DEPS,
         outs=(out,),
         metrics=f"metrics/{name}.json",
@@ -98,7 +106,13 @@ STAGES: tuple[Stage, ...] = (
         function="assemlm.assets.ingest:run_stage",
         description="Build the asset store (canonical frame) from the configured sources.",
         params=("seed", "assets"),
-        deps=("data/raw", "src/assemlm/assets", "src/assemlm/geometry", "src/assemlm/seeding.py"),
+        deps=(
+            "data/raw",
+            "src/assemlm/assets",
+            "src/assemlm/geometry",
+            "src/assemlm/seeding.py",
+            "src/assemlm/registry.py",
+        ),
         outs=("data/assets",),
         metrics="metrics/ingest.json",
     ),
@@ -106,12 +120,7 @@ STAGES: tuple[Stage, ...] = (
         name="generate",
         function="assemlm.bench.generate:run_stage",
         description="AssemBench steps: order, clouds, labels, manuals, instructions -> Parquet shards.",
-        # Not bench.workers / bench.dask_address: where it runs changes no byte of the output.
-        params=(
-            "seed", "assets.contact_tau", "bench.points", "bench.surface_samples",
-            "bench.perturbation", "bench.local", "bench.test_fraction", "bench.num_shards",
-            "bench.manual_size", "bench.instructions", "pose",
-        ),
+        params=GENERATE_SETTINGS,
         deps=(
             "data/assets",
             "src/assemlm/bench",
@@ -124,30 +133,55 @@ STAGES: tuple[Stage, ...] = (
         persist=True,
     ),
     _warmup_stage(
-        "warmup", "run_stage", ("model.encoder",),
+        "warmup",
+        "run_stage",
+        ("model.encoder",),
         "Geometry warm-up: point encoder + pose head on the train clouds (resumes after a kill).",
     ),
     _warmup_stage(
-        "warmup_dgcnn", "run_dgcnn_stage", (),
+        "warmup_dgcnn",
+        "run_dgcnn_stage",
+        (),
         "The same warm-up with the plain DGCNN encoder (the w/o-equivariance ablation).",
     ),
     _sft_stage(
-        "sft", "run_stage", "models/sft",
+        "sft",
+        "run_stage",
+        "models/sft",
         "SFT of AssemLM on the pose tokens (resumes after a kill); registers the MLflow candidate.",
     ),
     _sft_stage(
-        "sft_ablations", "run_ablations_stage", "models/sft_ablations",
+        "sft_ablations",
+        "run_ablations_stage",
+        "models/sft_ablations",
         "The SFT ablation models listed in sft.ablations (none in the tiny profile).",
     ),
     Stage(
         name="evaluate",
         function="assemlm.eval.evaluate:run_stage",
         description="Metric tables (DESIGN 6) of every method in eval.methods on the test split.",
-        params=("seed", "pose", "eval", "model.decoding", "model.expected_value_decoding", "sft.manual_style",
-                "sft.instruction", "sft.registered_model"),
-        deps=("data/bench", "models/warmup", "models/warmup_dgcnn", "models/sft", "models/sft_ablations",
-              "src/assemlm/eval", "src/assemlm/model",
-              "src/assemlm/geometry", "src/assemlm/bench/shards.py"),
+        params=(
+            "seed",
+            "pose",
+            "eval",
+            "model.decoding",
+            "model.expected_value_decoding",
+            "sft.manual_style",
+            "sft.instruction",
+            "sft.registered_model",
+        ),
+        deps=(
+            "data/bench",
+            "models/warmup",
+            "models/warmup_dgcnn",
+            "models/sft",
+            "models/sft_ablations",
+            "src/assemlm/eval",
+            "src/assemlm/model",
+            "src/assemlm/steps.py",
+            "src/assemlm/geometry",
+            "src/assemlm/bench/shards.py",
+        ),
         outs=("reports/eval",),
         metrics="metrics/eval.json",
         plots=("reports/plots",),
@@ -157,8 +191,15 @@ STAGES: tuple[Stage, ...] = (
         function="assemlm.release:run_stage",
         description="The trained models as released models, each with its model card (README.md) and release.json.",
         params=(*RELEASE_SETTINGS, "eval.methods"),
-        deps=("data/bench", "models/warmup", "models/sft", "reports/eval", "metrics/warmup.json", "metrics/sft.json",
-              "src/assemlm/release.py"),
+        deps=(
+            "data/bench",
+            "models/warmup",
+            "models/sft",
+            "reports/eval",
+            "metrics/warmup.json",
+            "metrics/sft.json",
+            "src/assemlm/release.py",
+        ),
         outs=("models/release",),
         metrics="metrics/release.json",
     ),
@@ -166,10 +207,17 @@ STAGES: tuple[Stage, ...] = (
         name="verify",
         function="assemlm.sim.verify:run_stage",
         description="Physical verification (DESIGN 12): every evaluated pose checked in pybullet; physics SR "
-                    "beside geometric SR.",
+        "beside geometric SR.",
         params=VERIFY_SETTINGS,
-        deps=("reports/eval", "data/bench", "data/assets", "src/assemlm/sim", "src/assemlm/geometry",
-              "src/assemlm/bench/shards.py", "src/assemlm/assets/store.py"),
+        deps=(
+            "reports/eval",
+            "data/bench",
+            "data/assets",
+            "src/assemlm/sim",
+            "src/assemlm/geometry",
+            "src/assemlm/bench/shards.py",
+            "src/assemlm/assets/store.py",
+        ),
         # The decomposition cache (data/sim) is kept between runs; verify rewrites its reports.
         outs=("reports/verify", "data/sim"),
         metrics="metrics/verify.json",
@@ -180,10 +228,18 @@ STAGES: tuple[Stage, ...] = (
         name="finetune",
         function="assemlm.twin.finetune:run_stage",
         description="The trained models fine-tuned on each real task's own generated data (sim.finetune), for the "
-                    "twin's -ft methods.",
+        "twin's -ft methods.",
         params=("seed", "assets.contact_tau", "bench", "model", "pose", "warmup", "sft", "sim.tasks", "sim.finetune"),
-        deps=("models/warmup", "models/sft", "src/assemlm/twin/finetune.py", "src/assemlm/assets", "src/assemlm/bench",
-              "src/assemlm/training", "src/assemlm/model", "src/assemlm/geometry"),
+        deps=(
+            "models/warmup",
+            "models/sft",
+            "src/assemlm/twin/finetune.py",
+            "src/assemlm/assets",
+            "src/assemlm/bench",
+            "src/assemlm/training",
+            "src/assemlm/model",
+            "src/assemlm/geometry",
+        ),
         outs=("data/finetune", "models/finetune"),
         metrics="metrics/finetune.json",
         persist=True,
@@ -193,11 +249,20 @@ STAGES: tuple[Stage, ...] = (
         name="twin",
         function="assemlm.twin.stage:run_stage",
         description="The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the "
-                    "paper's figures.",
+        "paper's figures.",
         params=TWIN_SETTINGS,
-        deps=("models/warmup", "models/sft", "models/finetune", "src/assemlm/twin", "src/assemlm/sim",
-              "src/assemlm/geometry", "src/assemlm/assets/procedural", "src/assemlm/bench", "src/assemlm/model",
-              "src/assemlm/predict.py"),
+        deps=(
+            "models/warmup",
+            "models/sft",
+            "models/finetune",
+            "src/assemlm/twin",
+            "src/assemlm/sim",
+            "src/assemlm/geometry",
+            "src/assemlm/assets/procedural",
+            "src/assemlm/bench",
+            "src/assemlm/model",
+            "src/assemlm/predict",
+        ),
         # finished trials are kept (trials.jsonl) so that a killed run resumes; the stage
         # starts over itself when the settings that decide outcomes change
         outs=("reports/sim", "data/twin", "real_logs/sim"),
@@ -208,7 +273,7 @@ STAGES: tuple[Stage, ...] = (
         name="replay",
         function="assemlm.replay.stage:run_stage",
         description="Robot recordings (real_logs: MCAP, rosbag2, ROS 1) replayed offline into the twin's success "
-                    "tables, FK checks and re-inference (DESIGN 8).",
+        "tables, FK checks and re-inference (DESIGN 8).",
         params=("logs",),
         deps=("real_logs", "models/sft", "src/assemlm/replay", "src/assemlm/logs", "src/assemlm/twin"),
         outs=("reports/replay",),
@@ -219,6 +284,23 @@ STAGES: tuple[Stage, ...] = (
 STAGE_BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
 
 
+def load_stage_params(path: Path, profile: str | None = None, overrides: dict[str, Any] | None = None) -> Params:
+    """:func:`~assemlm.config.load_params`, then the names the stages look up in their
+    registries (procedural categories, source adapters and their options, evaluated
+    methods, the warm-up's pose head) checked at once, so that a typo fails before any stage runs, not when the
+    stage that reads it is reached."""
+    from assemlm.assets.ingest import setting_problems as asset_problems
+    from assemlm.eval.methods import setting_problems as method_problems
+    from assemlm.model.heads import HEADS
+
+    params = load_params(path, profile=profile, overrides=overrides)
+    problems = asset_problems(params.assets) + method_problems(params.eval.methods)
+    problems += unknown_names("warmup.head", [params.warmup.head], HEADS, "head")
+    if problems:
+        raise settings_error(str(path), problems)
+    return params
+
+
 def stage_order() -> list[str]:
     """Stage names in dependency order (each stage's deps come from earlier outs)."""
     produced: dict[str, str] = {out: s.name for s in STAGES for out in s.outs}
@@ -226,8 +308,12 @@ def stage_order() -> list[str]:
     pending = list(STAGES)
     while pending:
         for stage in pending:
-            upstream = {name for d in stage.deps for out, name in produced.items() if d == out or
-                        out.startswith(d.rstrip("/") + "/")}  # a dependency on a folder holding another's out
+            upstream = {
+                name
+                for d in stage.deps
+                for out, name in produced.items()
+                if d == out or out.startswith(d.rstrip("/") + "/")
+            }  # a dependency on a folder holding another's out
             if upstream <= set(ordered):
                 ordered.append(stage.name)
                 pending.remove(stage)
@@ -246,12 +332,24 @@ def upstream_of(name: str) -> list[str]:
 #: ``dvc plots show`` views (top-level ``plots`` of dvc.yaml): each folder's CSVs (one per
 #: split and method, see :mod:`assemlm.eval.plots`) as one bar chart with a series per file.
 PLOT_DEFINITIONS = [
-    {f"reports/plots/{metric}": {"x": metric, "y": "category", "template": "bar_horizontal",
-                                 "title": f"{title} per category"}}
+    {
+        f"reports/plots/{metric}": {
+            "x": metric,
+            "y": "category",
+            "template": "bar_horizontal",
+            "title": f"{title} per category",
+        }
+    }
     for metric, title in (("rmse_t", "RMSE(T)"), ("scd", "SCD"))
 ] + [
-    {f"reports/verify_plots/{metric}": {"x": metric, "y": "category", "template": "bar_horizontal",
-                                        "title": f"{title} per category (verify)"}}
+    {
+        f"reports/verify_plots/{metric}": {
+            "x": metric,
+            "y": "category",
+            "template": "bar_horizontal",
+            "title": f"{title} per category (verify)",
+        }
+    }
     for metric, title in (("sr", "Geometric SR"), ("physics_sr", "Physics SR"))
 ]
 

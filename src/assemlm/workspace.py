@@ -25,10 +25,9 @@ def workspace_root(start: Path | None = None) -> Path:
 
 def git_revision(root: Path) -> str:
     """``HEAD``'s commit (with ``-dirty`` when tracked files changed), or ``unknown``."""
+
     def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", *args], cwd=root, capture_output=True, text=True, check=True
-        ).stdout.strip()
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
 
     try:
         rev = git("rev-parse", "HEAD")

@@ -1,8 +1,8 @@
 """Fixture in the assumed BiAssembly layout (2 objects, y-up) with its split file::
 
-    Mug/5b0c679e/fractured_0/piece_0.obj, piece_1.obj, piece_0.urdf, piece_1.urdf
-    Vase/1/mode_2/piece_0.obj, piece_1.obj
-    data_classify.json: {"Mug": {"5b0c679e": "Test1"}, "Vase": {"1": "Train"}}
+Mug/5b0c679e/fractured_0/piece_0.obj, piece_1.obj, piece_0.urdf, piece_1.urdf
+Vase/1/mode_2/piece_0.obj, piece_1.obj
+data_classify.json: {"Mug": {"5b0c679e": "Test1"}, "Vase": {"1": "Train"}}
 """
 
 from __future__ import annotations

@@ -61,12 +61,15 @@ def ingest_source(adapter: str, root: Path, out: Path, workers: int | None = Non
     from assemlm.assets.store import iter_object_dirs, read_object
     from assemlm.config import PROJECT_ROOT, load_params
 
-    overrides = {"assets.procedural.categories": [],
-                 "assets.sources": [{"adapter": adapter, "path": str(root), "options": options}]}
+    overrides = {
+        "assets.procedural.categories": [],
+        "assets.sources": [{"adapter": adapter, "path": str(root), "options": options}],
+    }
     if workers is not None:
         overrides["assets.workers"] = workers
-    report = ingest(load_params(PROJECT_ROOT / "params.yaml", overrides=overrides), out, progress=False,
-                    workdir=root.parent)
+    report = ingest(
+        load_params(PROJECT_ROOT / "params.yaml", overrides=overrides), out, progress=False, workdir=root.parent
+    )
     stored = {}
     for obj_dir in iter_object_dirs(out):
         record, meshes = read_object(obj_dir)

@@ -34,7 +34,7 @@ EXTENTS = {
     "totem_cap": (0.02, 0.03, 0.05),
 }
 
-BENCH_TABLE = '''
+BENCH_TABLE = """
 import numpy as np
 
 from furniture_bench.utils.pose import get_mat
@@ -57,9 +57,9 @@ class BenchTable(Furniture):
         ]
         self.assembled_rel_poses[(0, 2)] = self.assembled_rel_poses[(0, 1)]
         self.should_be_assembled = [(0, 2), (0, 1)]
-'''
+"""
 
-TOTEM = '''
+TOTEM = """
 import numpy as np
 
 from furniture_bench.utils.pose import get_mat
@@ -80,9 +80,9 @@ class Totem(Furniture):
         self.assembled_rel_poses[(0, 1)] = [get_mat([0, -0.03, 0], [0, 0, -np.pi / 2])]
         self.assembled_rel_poses[(1, 2)] = [get_mat([0, 0, 0], [0, 0, 0]) @ get_mat([0.03, 0, 0], [0, 0, 0])]
         self.should_be_assembled = [(0, 1), (1, 2)]
-'''
+"""
 
-ONE_PIECE = '''
+ONE_PIECE = """
 from furniture_bench.furniture.totem import Totem
 
 
@@ -90,17 +90,17 @@ class OnePiece(Totem):
     def __init__(self):
         super().__init__()
         self.should_be_assembled = [(0, 1)]
-'''
+"""
 
-FURNITURE_BASE = '''
+FURNITURE_BASE = """
 class Furniture:
     def __init__(self):
         self.parts = []
         self.assembled_rel_poses = {}
         self.should_be_assembled = []
-'''
+"""
 
-CONFIG = '''
+CONFIG = """
 import numpy as np
 from typing import Any, Dict
 
@@ -124,9 +124,9 @@ config: Dict[str, Any] = {
         },
     },
 }
-'''
+"""
 
-URDF = '''<?xml version="1.0"?>
+URDF = """<?xml version="1.0"?>
 <robot name="{name}">
     <link name="{name}">
         <visual>
@@ -136,7 +136,7 @@ URDF = '''<?xml version="1.0"?>
         </visual>
     </link>
 </robot>
-'''
+"""
 
 
 def obj_text(extents: tuple[float, float, float]) -> str:
@@ -149,7 +149,8 @@ def members(modules: dict[str, str] | None = None) -> dict[str, str]:
     modules (``name`` -> source) for tests of broken inputs."""
     out = {
         "furniture_bench-0.1.dist-info/METADATA": (
-            "Metadata-Version: 2.1\nName: furniture-bench\nVersion: 0.1\n\nFixture.\n"),
+            "Metadata-Version: 2.1\nName: furniture-bench\nVersion: 0.1\n\nFixture.\n"
+        ),
         "furniture_bench-0.1.dist-info/LICENSE": "MIT License\n\nCopyright (c) 2023 fixture\n",
         "furniture_bench/__init__.py": "",
         "furniture_bench/config.py": CONFIG,
@@ -164,7 +165,8 @@ def members(modules: dict[str, str] | None = None) -> dict[str, str]:
         # bench_table's URDFs say ../mesh (one level short), like the real wheel's square_table.
         up = "../" if furniture == "bench_table" else "../../"
         out[f"furniture_bench/assets/furniture/urdf/{furniture}/{name}.urdf"] = URDF.format(
-            name=name, filename=f"{up}mesh/{furniture}/{name}.obj")
+            name=name, filename=f"{up}mesh/{furniture}/{name}.obj"
+        )
         out[f"furniture_bench/assets/furniture/mesh/{furniture}/{name}.obj"] = obj_text(extents)
     for name, source in (modules or {}).items():
         out[f"furniture_bench/furniture/{name}.py"] = source
@@ -189,6 +191,7 @@ def build(root: Path) -> dict:
 def expected_bounds() -> dict[str, np.ndarray]:
     """(2, 3) bounds of every part in the adapter's output frame (metres; base part at the
     origin, then turned upright by -90 degrees about x: (x, y, z) -> (x, z, -y))."""
+
     def box(centre, extents):
         c, e = np.asarray(centre, float), np.asarray(extents, float) / 2
         return np.stack([c - e, c + e])

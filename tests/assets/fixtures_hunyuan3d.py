@@ -77,37 +77,68 @@ def hunyuan_like(part: FixturePart) -> trimesh.Trimesh:
 
 
 def tasks() -> list[FixtureTask]:
-    blocks = FixtureTask("blocks", {
-        "category": "blocks",
-        "macro_category": "daily",
-        "license": "CC0-1.0",
-        "parts": [
-            {"file": "base.glb", "name": "base", "size_cm": [6.0, 4.0, 2.0], "pose": {"position_cm": [0, 0, 1.0]}},
-            {"file": "top.glb", "name": "top", "size_cm": [3.0, 2.0, 1.5],
-             "pose": {"position_cm": [0.5, 0, 2.75], "rpy_deg": [0, 0, 90]}},
+    blocks = FixtureTask(
+        "blocks",
+        {
+            "category": "blocks",
+            "macro_category": "daily",
+            "license": "CC0-1.0",
+            "parts": [
+                {"file": "base.glb", "name": "base", "size_cm": [6.0, 4.0, 2.0], "pose": {"position_cm": [0, 0, 1.0]}},
+                {
+                    "file": "top.glb",
+                    "name": "top",
+                    "size_cm": [3.0, 2.0, 1.5],
+                    "pose": {"position_cm": [0.5, 0, 2.75], "rpy_deg": [0, 0, 90]},
+                },
+            ],
+        },
+        [
+            FixturePart(
+                "base",
+                subdivided_box((6, 4, 2)),
+                (((3.8, 0, 0), 0.15), ((-3.6, 1, 0.5), 0.15), ((0, 2.7, 0), 0.1)),
+                (0, 0, 1),
+            ),
+            FixturePart("top", subdivided_box((3, 2, 1.5)), (((0, 0, 1.4), 0.08),), (1.5, 0, 0), (40, 90, 200)),
         ],
-    }, [
-        FixturePart("base", subdivided_box((6, 4, 2)),
-                    (((3.8, 0, 0), 0.15), ((-3.6, 1, 0.5), 0.15), ((0, 2.7, 0), 0.1)), (0, 0, 1)),
-        FixturePart("top", subdivided_box((3, 2, 1.5)), (((0, 0, 1.4), 0.08),), (1.5, 0, 0), (40, 90, 200)),
-    ])
+    )
     half_turn = np.radians(30) / 2  # quaternion of 30 degrees about z
-    peg_board = FixtureTask("peg_board", {
-        "category": "peg_board",
-        "macro_category": "daily",
-        "order": [0, 1],
-        "parts": [
-            {"file": "parts/plate.glb", "name": "plate", "size_cm": [5.0, 5.0, 1.0],
-             "pose": {"position_cm": [0, 0, 0.5]}},
-            {"file": "parts/peg.glb", "name": "peg", "size_cm": 3.0,
-             "pose": {"position_cm": [1.0, 1.0, 2.5],
-                      "quaternion_wxyz": [float(np.cos(half_turn)), 0.0, 0.0, float(np.sin(half_turn))]}},
+    peg_board = FixtureTask(
+        "peg_board",
+        {
+            "category": "peg_board",
+            "macro_category": "daily",
+            "order": [0, 1],
+            "parts": [
+                {
+                    "file": "parts/plate.glb",
+                    "name": "plate",
+                    "size_cm": [5.0, 5.0, 1.0],
+                    "pose": {"position_cm": [0, 0, 0.5]},
+                },
+                {
+                    "file": "parts/peg.glb",
+                    "name": "peg",
+                    "size_cm": 3.0,
+                    "pose": {
+                        "position_cm": [1.0, 1.0, 2.5],
+                        "quaternion_wxyz": [float(np.cos(half_turn)), 0.0, 0.0, float(np.sin(half_turn))],
+                    },
+                },
+            ],
+        },
+        [
+            FixturePart("plate", subdivided_box((5, 5, 1)), (((0, 0, 2.0), 0.2), ((3.5, 3.5, 0), 0.1)), (0, 0, -0.5)),
+            FixturePart(
+                "peg",
+                trimesh.creation.cylinder(radius=0.5, height=3.0, sections=16),
+                (((0, 0, 2.3), 0.05), ((0.9, 0, -1.0), 0.05)),
+                None,
+                (30, 160, 60),
+            ),
         ],
-    }, [
-        FixturePart("plate", subdivided_box((5, 5, 1)), (((0, 0, 2.0), 0.2), ((3.5, 3.5, 0), 0.1)), (0, 0, -0.5)),
-        FixturePart("peg", trimesh.creation.cylinder(radius=0.5, height=3.0, sections=16),
-                    (((0, 0, 2.3), 0.05), ((0.9, 0, -1.0), 0.05)), None, (30, 160, 60)),
-    ])
+    )
     return [blocks, peg_board]
 
 

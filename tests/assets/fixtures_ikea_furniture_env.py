@@ -85,15 +85,25 @@ def write_table(objects: Path) -> Path:
     """The table model: legs 200 x 20 x 20 file units along x (0.4 m tall once placed), top
     600 x 400 x 40 (metres: z from 0.40 to 0.44)."""
     leg = box((200.0, 20.0, 20.0), (0.0, 0.0, 0.0))
-    return write_model(objects, "table_fixture_0001", TABLE_XML, {
-        "leg1.stl": leg, "leg2.stl": leg, "top.stl": box((600.0, 400.0, 40.0), (0.0, 0.0, 0.0))})
+    return write_model(
+        objects,
+        "table_fixture_0001",
+        TABLE_XML,
+        {"leg1.stl": leg, "leg2.stl": leg, "top.stl": box((600.0, 400.0, 40.0), (0.0, 0.0, 0.0))},
+    )
 
 
 def write_chair(objects: Path) -> Path:
     """The swivel chair: foot z 0..0.05 m, column 0.05..0.45, seat 0.45..0.5 (ASCII STL)."""
-    path = write_model(objects, "swivel_chair_0002", CHAIR_XML, {
-        "foot.stl": box((500.0, 500.0, 50.0), (0.0, 0.0, 0.0)),
-        "column.stl": box((60.0, 60.0, 400.0), (0.0, 0.0, 0.0))})
+    path = write_model(
+        objects,
+        "swivel_chair_0002",
+        CHAIR_XML,
+        {
+            "foot.stl": box((500.0, 500.0, 50.0), (0.0, 0.0, 0.0)),
+            "column.stl": box((60.0, 60.0, 400.0), (0.0, 0.0, 0.0)),
+        },
+    )
     seat = box((450.0, 450.0, 50.0), (0.0, 0.0, 0.0)).export(file_type="stl_ascii")
     (objects / "swivel_chair_0002" / "seat.stl").write_text(seat)
     return path

@@ -24,10 +24,16 @@ def node(node_id: int, name: str, objs: list[str] | None = None, children: list[
     return out
 
 
-CHAIR = [node(0, "chair", children=[
-    node(1, "chair_base", children=[node(3, "leg", ["original-1"]), node(4, "leg", ["original-2"])]),
-    node(2, "chair_seat", ["new-0"]),
-])]
+CHAIR = [
+    node(
+        0,
+        "chair",
+        children=[
+            node(1, "chair_base", children=[node(3, "leg", ["original-1"]), node(4, "leg", ["original-2"])]),
+            node(2, "chair_seat", ["new-0"]),
+        ],
+    )
+]
 MUG = [node(0, "mug", children=[node(1, "body", ["original-1"]), node(2, "handle", ["original-3"])])]
 
 
@@ -40,13 +46,25 @@ def write_object(root: Path, anno_id: str, category: str, result: list, objs: di
 
 
 def build(root: Path) -> dict:
-    write_object(root, "1001", "Chair", CHAIR, {
-        "original-1": box((0.05, 0.4, 0.05), (-0.2, 0.2, 0.0)),
-        "original-2": box((0.05, 0.4, 0.05), (0.2, 0.2, 0.0)),
-        "new-0": box((0.5, 0.05, 0.4), (0.0, 0.425, 0.0)),
-    })
-    write_object(root, "2002", "Mug", MUG, {
-        "original-1": box((0.1, 0.12, 0.1), (0.0, 0.06, 0.0)),
-        "original-3": box((0.04, 0.08, 0.02), (0.07, 0.06, 0.0)),
-    })
+    write_object(
+        root,
+        "1001",
+        "Chair",
+        CHAIR,
+        {
+            "original-1": box((0.05, 0.4, 0.05), (-0.2, 0.2, 0.0)),
+            "original-2": box((0.05, 0.4, 0.05), (0.2, 0.2, 0.0)),
+            "new-0": box((0.5, 0.05, 0.4), (0.0, 0.425, 0.0)),
+        },
+    )
+    write_object(
+        root,
+        "2002",
+        "Mug",
+        MUG,
+        {
+            "original-1": box((0.1, 0.12, 0.1), (0.0, 0.06, 0.0)),
+            "original-3": box((0.04, 0.08, 0.02), (0.07, 0.06, 0.0)),
+        },
+    )
     return {"options": {}, "objects": 2}

@@ -23,16 +23,14 @@ def params_for(instances: int = 2, categories: list[str] | None = None, seed: in
 
 
 def tree_bytes(root: Path) -> dict[str, bytes]:
-    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file()}
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def test_same_params_byte_identical_tree(tmp_path: Path) -> None:
     ingest(params_for(), tmp_path / "a", progress=False)
     ingest(params_for(), tmp_path / "b", progress=True)
     a, b = tree_bytes(tmp_path / "a"), tree_bytes(tmp_path / "b")
-    assert len(a) == 2 + sum(1 + len(json.loads(v)["parts"]) for k, v in a.items()
-                             if k.endswith("object.json"))
+    assert len(a) == 2 + sum(1 + len(json.loads(v)["parts"]) for k, v in a.items() if k.endswith("object.json"))
     assert a == b
     ingest(params_for(seed=1), tmp_path / "c", progress=False)
     assert tree_bytes(tmp_path / "c") != a
@@ -58,12 +56,10 @@ def test_store_content_and_report(tmp_path: Path) -> None:
     assert summary["objects_accepted"] == 6 and summary["objects_rejected"] == 0
     assert summary["parts"] == sum(a.n_parts for a in report.accepted)
     assert summary["per_category"]["procedural"]["four_leg_table"] == {"accepted": 2, "rejected": 0}
-    assert json.loads((tmp_path / "report.json").read_text())["accepted"][0]["id"] == (
-        "peg_in_hole_00000"
+    assert json.loads((tmp_path / "report.json").read_text())["accepted"][0]["id"] == ("peg_in_hole_00000")
+    assert (
+        "| four_leg_table_00001 | procedural | four_leg_table | furniture | 5 |" in (tmp_path / "report.md").read_text()
     )
-    assert "| four_leg_table_00001 | procedural | four_leg_table | furniture | 5 |" in (
-        tmp_path / "report.md"
-    ).read_text()
 
 
 def far_apart(rng: np.random.Generator) -> list[tuple[str, trimesh.Trimesh]]:

@@ -53,8 +53,7 @@ def test_empty_mesh() -> None:
 
 
 def test_zero_area_part() -> None:
-    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]],
-                           process=False)
+    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]], process=False)
     result = check_parts([box((0, 0, 0.1)), flat], ["a", "line"])
     assert "part 'line' (index 1): zero surface area" in result.reasons
     assert "part 'line' (index 1): removed 1 degenerate faces" in result.repairs

@@ -23,8 +23,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:.*encountered in divide:RuntimeW
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("store")
-    params = validate({"seed": 0, "assets": {"procedural": {"categories": CATEGORIES,
-                                                            "instances_per_category": 2}}})
+    params = validate({"seed": 0, "assets": {"procedural": {"categories": CATEGORIES, "instances_per_category": 2}}})
     report = ingest(params, root, progress=False)
     assert len(report.accepted) == 6
     return root
@@ -45,8 +44,11 @@ def run(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str, str]:
 def test_list_table_by_source_and_category(store: Path, capsys) -> None:
     status, out, _ = run(capsys, "list", "--store", str(store))
     assert status == 0
-    rows = {line.split("│")[2].strip(): [c.strip() for c in line.split("│")[1:-1]]
-            for line in out.splitlines() if line.startswith("│")}
+    rows = {
+        line.split("│")[2].strip(): [c.strip() for c in line.split("│")[1:-1]]
+        for line in out.splitlines()
+        if line.startswith("│")
+    }
     assert rows["peg_in_hole"] == ["procedural", "peg_in_hole", "daily", "2", "4"]
     assert rows["broken_box"][2:4] == ["fragment", "2"]
     assert rows["store_cans"] == ["procedural", "store_cans", "daily", "2", "10"]
@@ -56,15 +58,19 @@ def test_list_table_by_source_and_category(store: Path, capsys) -> None:
 def test_category_rows_count_objects_and_parts(store: Path) -> None:
     rows = category_rows(stored_objects(store))
     assert [(r.category, r.macro_category, r.objects) for r in rows] == [
-        ("broken_box", "fragment", 2), ("peg_in_hole", "daily", 2), ("store_cans", "daily", 2)]
+        ("broken_box", "fragment", 2),
+        ("peg_in_hole", "daily", 2),
+        ("store_cans", "daily", 2),
+    ]
     assert rows[1].parts == 4 and rows[2].parts == 10
 
 
 # ----------------------------------------------------------------------------- preview
 def test_preview_png_size_colours_and_legend(store: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "cans.png"
-    status, stdout, _ = run(capsys, "preview", "store_cans_00001", "--out", str(out),
-                            "--size", "480x320", "--store", str(store))
+    status, stdout, _ = run(
+        capsys, "preview", "store_cans_00001", "--out", str(out), "--size", "480x320", "--store", str(store)
+    )
     assert status == 0 and f"wrote {out}" in stdout
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     image = Image.open(out)

@@ -131,8 +131,10 @@ def face_index_out_of_range_obj(root: Path) -> None:
 
 
 def face_index_out_of_range_ply(root: Path) -> None:
-    header = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-              "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n")
+    header = (
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
     good_a_and(root / "face_index_out_of_range_ply", "b.ply", header + "0 0 1\n1 0 1\n0 1 1\n3 0 1 99\n")
 
 
@@ -187,17 +189,22 @@ def archive_dotdot(root: Path) -> None:
 
 
 def archive_absolute(root: Path) -> None:
-    tar_with(root / "archive_absolute.tar", [
-        tar_file("archive_absolute/a.obj", obj_text(pair()[0]).encode()),
-        tar_file("/tmp/evil.obj", obj_text(pair()[1]).encode()),
-    ])
+    tar_with(
+        root / "archive_absolute.tar",
+        [
+            tar_file("archive_absolute/a.obj", obj_text(pair()[0]).encode()),
+            tar_file("/tmp/evil.obj", obj_text(pair()[1]).encode()),
+        ],
+    )
 
 
 def archive_symlink_out(root: Path) -> None:
     link = tarfile.TarInfo("archive_symlink_out/b.obj")
     link.type, link.linkname = tarfile.SYMTYPE, "../../../../etc/passwd"
-    tar_with(root / "archive_symlink_out.tar", [
-        tar_file("archive_symlink_out/a.obj", obj_text(pair()[0]).encode()), (link, None)])
+    tar_with(
+        root / "archive_symlink_out.tar",
+        [tar_file("archive_symlink_out/a.obj", obj_text(pair()[0]).encode()), (link, None)],
+    )
 
 
 def archive_corrupt(root: Path) -> None:
@@ -211,27 +218,51 @@ BROKEN = [
     Broken("zero_area_part", zero_area_part, "part 'b' (index 1): zero surface area", "zero_area_part"),
     Broken("single_part", single_part, "fewer than 2 parts (1)", "single_part"),
     Broken("far_part", far_part, "disconnected: part 'b' (index 1)", "far_part"),
-    Broken("interpenetrating", interpenetrating,
-           "interpenetration: part 'a' (index 0) and part 'b' (index 1) overlap by 50.00%", "interpenetrating"),
+    Broken(
+        "interpenetrating",
+        interpenetrating,
+        "interpenetration: part 'a' (index 0) and part 'b' (index 1) overlap by 50.00%",
+        "interpenetrating",
+    ),
     Broken("truncated_binary_ply", truncated_binary_ply, "unreadable PLY file", "truncated_binary_ply/b.ply"),
     Broken("truncated_binary_stl", truncated_binary_stl, "b.stl: ", "truncated_binary_stl/b.stl"),
     Broken("garbage_obj", garbage_obj, "holds no triangle meshes", "garbage_obj/b.obj"),
     Broken("unknown_extension", unknown_extension, "unknown file in an object folder", "unknown_extension/b.fbx"),
-    Broken("face_index_out_of_range_obj", face_index_out_of_range_obj,
-           "unreadable OBJ file (IndexError", "face_index_out_of_range_obj/b.obj"),
-    Broken("face_index_out_of_range_ply", face_index_out_of_range_ply,
-           "part 'b' (index 1): face indices out of range for 3 vertices", "face_index_out_of_range_ply"),
+    Broken(
+        "face_index_out_of_range_obj",
+        face_index_out_of_range_obj,
+        "unreadable OBJ file (IndexError",
+        "face_index_out_of_range_obj/b.obj",
+    ),
+    Broken(
+        "face_index_out_of_range_ply",
+        face_index_out_of_range_ply,
+        "part 'b' (index 1): face indices out of range for 3 vertices",
+        "face_index_out_of_range_ply",
+    ),
     Broken("non_utf8_obj", non_utf8_obj, "unreadable OBJ file", "non_utf8_obj/b.obj"),
     Broken("no_meshes", no_meshes, "no part meshes in the folder", "no_meshes"),
     Broken("yaml_unknown_key", yaml_unknown_key, "key 'colour': unknown key", "yaml_unknown_key/object.yaml"),
-    Broken("yaml_wrong_type", yaml_wrong_type, "key 'macro_category': Input should be 'daily'",
-           "yaml_wrong_type/object.yaml"),
+    Broken(
+        "yaml_wrong_type",
+        yaml_wrong_type,
+        "key 'macro_category': Input should be 'daily'",
+        "yaml_wrong_type/object.yaml",
+    ),
     Broken("yaml_not_yaml", yaml_not_yaml, "not valid YAML", "yaml_not_yaml/object.yaml"),
     Broken("yaml_not_utf8", yaml_not_utf8, "not valid YAML", "yaml_not_utf8/object.yaml"),
-    Broken("order_not_permutation", order_not_permutation, "key 'order': [0, 0] must name each of the 2 parts once",
-           "order_not_permutation/object.yaml"),
-    Broken("part_names_count", part_names_count, "key 'part_names': 1 names for 2 part files",
-           "part_names_count/object.yaml"),
+    Broken(
+        "order_not_permutation",
+        order_not_permutation,
+        "key 'order': [0, 0] must name each of the 2 parts once",
+        "order_not_permutation/object.yaml",
+    ),
+    Broken(
+        "part_names_count",
+        part_names_count,
+        "key 'part_names': 1 names for 2 part files",
+        "part_names_count/object.yaml",
+    ),
     Broken("mixed_gltf_and_obj", mixed_gltf_and_obj, "glTF/GLB parts mixed with other formats", "mixed_gltf_and_obj"),
     Broken("archive_dotdot", archive_dotdot, "member '../evil.obj': path with '..'", "archive_dotdot.zip"),
     Broken("archive_absolute", archive_absolute, "member '/tmp/evil.obj': absolute path", "archive_absolute.tar"),
@@ -275,10 +306,13 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Ingest
     good_inputs(root)
     for case in BROKEN:
         case.build(root)
-    params = load_params(PROJECT_ROOT / "params.yaml", overrides={
-        "assets.procedural.categories": [],
-        "assets.sources": [{"adapter": "folder", "path": "input", "source": "corpus"}],
-    })
+    params = load_params(
+        PROJECT_ROOT / "params.yaml",
+        overrides={
+            "assets.procedural.categories": [],
+            "assets.sources": [{"adapter": "folder", "path": "input", "source": "corpus"}],
+        },
+    )
     store = base / "store"
     return root, store, ingest(params, store, progress=False, workdir=base)
 
@@ -313,7 +347,10 @@ def test_good_objects_land_beside_the_broken_ones(corpus) -> None:
     for obj_dir in stored:
         record, meshes = read_object(obj_dir)
         assert len(meshes) == 2 and all(m.is_watertight for m in meshes)
-        lo, hi = np.concatenate([m.vertices for m in meshes]).min(0), np.concatenate([m.vertices for m in meshes]).max(0)
+        lo, hi = (
+            np.concatenate([m.vertices for m in meshes]).min(0),
+            np.concatenate([m.vertices for m in meshes]).max(0),
+        )
         assert abs((hi - lo).max() - 1) < 1e-9 and abs(lo[2]) < 1e-9
     assert read_object(store / "corpus" / "good_glb")[0].original_up == "y"
     assert not (root.parent / "evil.obj").exists()  # nothing escaped the archives
@@ -333,12 +370,16 @@ def test_safe_repairs_recorded_and_object_accepted(corpus) -> None:
     renamed: dict[str, list[str]] = {}
     for r in report.repairs:  # the parts are named 'a', 'b': the ingestion names them from the geometry
         (renamed if r.repair.endswith("(from its geometry)") else repairs).setdefault(r.object_id, []).append(r.repair)
-    assert renamed["repairable"] == ["part 0 'a' named 'block_lower' (from its geometry)",
-                                     "part 1 'b' named 'block_upper' (from its geometry)"]
+    assert renamed["repairable"] == [
+        "part 0 'a' named 'block_lower' (from its geometry)",
+        "part 1 'b' named 'block_upper' (from its geometry)",
+    ]
     assert {k: sorted(v) for k, v in repairs.items()} == {
         "good_stl_off": ["part 'a' (index 0): merged 28 duplicate vertices"],  # STL never shares
-        "repairable": ["part 'b' (index 1): merged 28 duplicate vertices",
-                       "part 'b' (index 1): removed 1 degenerate faces"],
+        "repairable": [
+            "part 'b' (index 1): merged 28 duplicate vertices",
+            "part 'b' (index 1): removed 1 degenerate faces",
+        ],
     }
     _, meshes = read_object(store / "corpus" / "repairable")
     assert len(meshes[1].vertices) == 8 and len(meshes[1].faces) == 12 and meshes[1].is_watertight

@@ -173,7 +173,7 @@ def test_rest_contacts_touch_and_nothing_overlaps(category: str, seed: int) -> N
         assert parts[upper].bounding_box()[2] >= parts[lower].bounding_box()[2]
     names = list(parts)
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             shared = (parts[a] ^ parts[b]).volume()
             assert shared <= 1e-6 * min(parts[a].volume(), parts[b].volume()), (a, b, shared)
 
@@ -194,8 +194,9 @@ def test_radial_offset_gives_the_gap_between_same_phase_polygons() -> None:
     for segments in (16, 32, 48):
         shaft = Manifold.cylinder(0.01, 0.005, 0.005, circular_segments=segments)
         r = 0.005 + radial_offset(0.0004, segments)
-        tube = Manifold.cylinder(0.01, r + 0.002, r + 0.002, circular_segments=segments) - \
-            Manifold.cylinder(0.03, r, r, circular_segments=segments).translate((0, 0, -0.01))
+        tube = Manifold.cylinder(0.01, r + 0.002, r + 0.002, circular_segments=segments) - Manifold.cylinder(
+            0.03, r, r, circular_segments=segments
+        ).translate((0, 0, -0.01))
         assert shaft.min_gap(tube, 0.01) == pytest.approx(0.0004, abs=1e-12)
 
 
@@ -245,8 +246,7 @@ def test_plate_rack_holds_one_or_two_plates() -> None:
 
 def test_ingestion_accepts_every_daily_category(tmp_path: Path) -> None:
     names = list(NAMES)
-    params = validate({"seed": 3, "assets": {"procedural": {
-        "categories": names, "instances_per_category": 2}}})
+    params = validate({"seed": 3, "assets": {"procedural": {"categories": names, "instances_per_category": 2}}})
     report = ingest(params, tmp_path, progress=False)
     assert [r.reason for r in report.rejected] == []
     assert report.repairs == []  # stored exactly as generated (no sliver faces to drop)

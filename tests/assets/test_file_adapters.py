@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from assemlm.assets.adapters import ADAPTERS, AdapterError
 from assemlm.assets.adapters._layouts import natural_key, safe_id
@@ -39,8 +40,12 @@ from tests.conftest import SHARED_DATA
 
 MINE = ["biassembly", "breaking_bad", "folder", "ikea_manual", "partnet", "twobytwo"]
 FIXTURES = {
-    "biassembly": fixtures_biassembly, "breaking_bad": fixtures_breaking_bad, "folder": fixtures_folder,
-    "ikea_manual": fixtures_ikea_manual, "partnet": fixtures_partnet, "twobytwo": fixtures_twobytwo,
+    "biassembly": fixtures_biassembly,
+    "breaking_bad": fixtures_breaking_bad,
+    "folder": fixtures_folder,
+    "ikea_manual": fixtures_ikea_manual,
+    "partnet": fixtures_partnet,
+    "twobytwo": fixtures_twobytwo,
 }
 IKEA_SAMPLE = SHARED_DATA / "ikea_manual_sample"
 
@@ -125,17 +130,20 @@ def test_unknown_file_in_an_object_folder_is_an_error_naming_it(tmp_path: Path):
     assert load_one("folder", tmp_path, "obj").names == ["a", "b"]
 
 
-@pytest.mark.parametrize(("text", "key", "problem"), [
-    ("colour: red\n", "colour", "unknown key"),
-    ("units: furlong\n", "units", "Input should be"),
-    ("up: x\n", "up", "Input should be 'z' or 'y'"),
-    ("macro_category: toys\n", "macro_category", "Input should be"),
-    ("order: [0, 0]\n", "order", "must name each of the 2 parts once"),
-    ("order: [a.obj, c.obj]\n", "order", "no part file 'c.obj'"),
-    ("order: [0, 5]\n", "order", "index 5 out of range"),
-    ("part_names: [one]\n", "part_names", "1 names for 2 part files"),
-    ("part_names: {z.obj: zed}\n", "part_names", "no part files ['z.obj']"),
-])
+@pytest.mark.parametrize(
+    ("text", "key", "problem"),
+    [
+        ("colour: red\n", "colour", "unknown key"),
+        ("units: furlong\n", "units", "Input should be"),
+        ("up: x\n", "up", "Input should be 'z' or 'y'"),
+        ("macro_category: toys\n", "macro_category", "Input should be"),
+        ("order: [0, 0]\n", "order", "must name each of the 2 parts once"),
+        ("order: [a.obj, c.obj]\n", "order", "no part file 'c.obj'"),
+        ("order: [0, 5]\n", "order", "index 5 out of range"),
+        ("part_names: [one]\n", "part_names", "1 names for 2 part files"),
+        ("part_names: {z.obj: zed}\n", "part_names", "no part files ['z.obj']"),
+    ],
+)
 def test_bad_object_yaml_names_the_file_and_the_key(tmp_path: Path, text: str, key: str, problem: str):
     two_boxes(tmp_path / "obj")
     (tmp_path / "obj" / "object.yaml").write_text(text)
@@ -158,9 +166,9 @@ def test_object_yaml_that_is_not_a_mapping_or_not_yaml(tmp_path: Path):
 
 def test_options_are_validated_with_unknown_keys_refused():
     for name in MINE:
-        with pytest.raises(Exception, match="Extra inputs are not permitted"):
+        with pytest.raises(ValidationError, match="Extra inputs are not permitted"):
             ADAPTERS[name].options({"no_such_option": 1})
-    with pytest.raises(Exception):
+    with pytest.raises(ValidationError, match="units"):
         ADAPTERS["folder"].options({"units": -1})
 
 
@@ -202,16 +210,19 @@ def part_bytes() -> dict[str, bytes]:
     return {"obj/a.obj": a.export(file_type="obj").encode(), "obj/b.obj": b.export(file_type="obj").encode()}
 
 
-@pytest.mark.parametrize(("make", "member", "problem"), [
-    (lambda p: zip_with(p / "x.zip", {**part_bytes(), "../evil.obj": b"x"}), "../evil.obj", "path with '..'"),
-    (lambda p: zip_with(p / "x.zip", {**part_bytes(), "obj/../../evil.obj": b"x"}), "obj/../../evil.obj", "'..'"),
-    (lambda p: tar_with(p / "x.tar.gz", {**part_bytes(), f"{p.parent}/evil.obj": b"x"}), "{}/evil.obj", "absolute"),
-    (lambda p: zip_with(p / "x.zip", {**part_bytes(), "C:\\evil.obj": b"x"}), "C:\\evil.obj", "absolute path"),
-    (lambda p: tar_with(p / "x.tar.gz", part_bytes(), {"obj/c.obj": "/etc/passwd"}), "obj/c.obj", "points outside"),
-    (lambda p: tar_with(p / "x.tar.gz", part_bytes(), {"obj/c.obj": "../../c.obj"}), "obj/c.obj", "points outside"),
-    (lambda p: tar_with(p / "x.tar.gz", part_bytes(), {"obj/c.obj": "../x"}, hard=True), "obj/c.obj", "hard link"),
-    (lambda p: zip_with(p / "x.zip", part_bytes(), {"obj/c.obj": "../../../etc/passwd"}), "obj/c.obj", "symlink"),
-])
+@pytest.mark.parametrize(
+    ("make", "member", "problem"),
+    [
+        (lambda p: zip_with(p / "x.zip", {**part_bytes(), "../evil.obj": b"x"}), "../evil.obj", "path with '..'"),
+        (lambda p: zip_with(p / "x.zip", {**part_bytes(), "obj/../../evil.obj": b"x"}), "obj/../../evil.obj", "'..'"),
+        (lambda p: tar_with(p / "x.tar.gz", {**part_bytes(), f"{p.parent}/evil.obj": b"x"}), "{}/evil.obj", "absolute"),
+        (lambda p: zip_with(p / "x.zip", {**part_bytes(), "C:\\evil.obj": b"x"}), "C:\\evil.obj", "absolute path"),
+        (lambda p: tar_with(p / "x.tar.gz", part_bytes(), {"obj/c.obj": "/etc/passwd"}), "obj/c.obj", "points outside"),
+        (lambda p: tar_with(p / "x.tar.gz", part_bytes(), {"obj/c.obj": "../../c.obj"}), "obj/c.obj", "points outside"),
+        (lambda p: tar_with(p / "x.tar.gz", part_bytes(), {"obj/c.obj": "../x"}, hard=True), "obj/c.obj", "hard link"),
+        (lambda p: zip_with(p / "x.zip", part_bytes(), {"obj/c.obj": "../../../etc/passwd"}), "obj/c.obj", "symlink"),
+    ],
+)
 def test_unsafe_archive_members_are_refused_naming_archive_and_member(tmp_path: Path, make, member: str, problem: str):
     sources = tmp_path / "src"
     sources.mkdir()
@@ -297,7 +308,11 @@ def test_folder_layout_ids_categories_names_and_order(tmp_path: Path):
     fixtures_folder.build(tmp_path / "in")
     refs = discover("folder", tmp_path / "in", category="misc")
     assert [(r.object_id, r.category) for r in refs] == [
-        ("furniture_shelf", "furniture"), ("lamp", "misc"), ("stool", "misc"), ("vase", "misc")]
+        ("furniture_shelf", "furniture"),
+        ("lamp", "misc"),
+        ("stool", "misc"),
+        ("vase", "misc"),
+    ]
     objects = load_all("folder", tmp_path / "in", category="misc", macro_category="furniture")
     shelf, lamp, stool, vase = (objects[k] for k in ("furniture_shelf", "lamp", "stool", "vase"))
     assert shelf.names == ["side panel", "b_board"] and shelf.order == [1, 0]
@@ -388,23 +403,42 @@ def test_ikea_real_sample_is_ingested(tmp_path: Path):
     elapsed = time.perf_counter() - start
     assert report.rejected == []
     assert {a.id: (a.category, a.n_parts) for a in report.accepted} == {
-        "bench_sjalland": ("Bench", 4), "chair_jokkmokk": ("Chair", 8), "table_lack": ("Table", 6)}
-    for object_id, (record, meshes) in stored.items():
+        "bench_sjalland": ("Bench", 4),
+        "chair_jokkmokk": ("Chair", 8),
+        "table_lack": ("Table", 6),
+    }
+    for object_id, (record, _meshes) in stored.items():
         assert (record.original_up, record.split, record.scale_m) == ("y", "zeroshot", None), object_id
         assert record.license == "CC-BY-4.0" and record.macro_category == "furniture"
         assert record.product == object_id.split("_", 1)[1]
         names = [p.name for p in record.parts]  # from the geometry: the files are named 00, 01, ...
         assert len(set(names)) == len(names) and not any(n.isdigit() for n in names)
     assert [p.name for p in stored["table_lack"][0].parts] == [
-        "panel_upper", "panel_lower", "leg_front_left", "leg_front_right", "leg_back_right", "leg_back_left"]
+        "panel_upper",
+        "panel_lower",
+        "leg_front_left",
+        "leg_front_right",
+        "leg_back_right",
+        "leg_back_left",
+    ]
     chair = extents(stored["chair_jokkmokk"][1])
     assert np.argmax(chair) == 2  # the chair stands: its height (source y) is now z
     # every repair is a duplicate-geometry clean-up (the files store each face twice, with
     # opposite windings) or the re-orientation of what is left
     assert report.repairs and all(
-        any(k in r.repair for k in ("duplicate vertices", "duplicate faces", "degenerate faces",
-                                    "consistent winding", "inverted all faces", "(from its geometry)"))
-        for r in report.repairs)
+        any(
+            k in r.repair
+            for k in (
+                "duplicate vertices",
+                "duplicate faces",
+                "degenerate faces",
+                "consistent winding",
+                "inverted all faces",
+                "(from its geometry)",
+            )
+        )
+        for r in report.repairs
+    )
     assert sum("(from its geometry)" in r.repair for r in report.repairs) == 4 + 8 + 6
     assert any("consistent winding" in r.repair for r in report.repairs)
     assert elapsed < 30
@@ -480,16 +514,24 @@ def test_breaking_bad_flat_subset_and_official_splits(tmp_path: Path):
     splits.mkdir()
     (splits / "artifact.train.txt").write_text("artifact/39084_sf/fractured_0\nartifact/39085_sf\n")
     (splits / "artifact.val.txt").write_text("artifact/39084_sf/fractured_1\n")
-    refs = discover("breaking_bad", root, split_files={
-        "../data_split/artifact.train.txt": "train", "../data_split/artifact.val.txt": "test"})
+    refs = discover(
+        "breaking_bad",
+        root,
+        split_files={"../data_split/artifact.train.txt": "train", "../data_split/artifact.val.txt": "test"},
+    )
     assert [(r.object_id, r.category, r.key) for r in refs] == [
-        ("artifact_39084_sf_0", "artifact", "train"), ("artifact_39084_sf_1", "artifact", "test"),
-        ("artifact_39085_sf_0", "artifact", "train")]
+        ("artifact_39084_sf_0", "artifact", "train"),
+        ("artifact_39084_sf_1", "artifact", "test"),
+        ("artifact_39085_sf_0", "artifact", "train"),
+    ]
     assert discover("breaking_bad", root, category="Artifact")[0].object_id == "Artifact_39084_sf_0"
     (splits / "artifact.val.txt").write_text("artifact/39084_sf/fractured_0\n")
     with pytest.raises(AdapterError, match="artifact.val.txt:1: 'artifact/39084_sf/fractured_0' is also listed"):
-        discover("breaking_bad", root, split_files={
-            "../data_split/artifact.train.txt": "train", "../data_split/artifact.val.txt": "test"})
+        discover(
+            "breaking_bad",
+            root,
+            split_files={"../data_split/artifact.train.txt": "train", "../data_split/artifact.val.txt": "test"},
+        )
     with pytest.raises(AdapterError, match="nope.txt: split list not found"):
         discover("breaking_bad", root, split_files={"nope.txt": "train"})
 
@@ -497,8 +539,9 @@ def test_breaking_bad_flat_subset_and_official_splits(tmp_path: Path):
 def test_breaking_bad_split_reaches_the_store_and_y_up_becomes_z(tmp_path: Path):
     fixtures_breaking_bad.build(tmp_path / "in")
     (tmp_path / "everyday.val.txt").write_text("everyday/Mug/1/fractured_3\n")
-    _, stored = ingest_source("breaking_bad", tmp_path / "in", tmp_path / "store",
-                              split_files={"../everyday.val.txt": "test"})
+    _, stored = ingest_source(
+        "breaking_bad", tmp_path / "in", tmp_path / "store", split_files={"../everyday.val.txt": "test"}
+    )
     assert stored["Mug_1_3"][0].split == "test" and stored["Bowl_abc123_0"][0].split is None
     assert np.argmax(extents(stored["Mug_1_3"][1])) == 2
 
@@ -508,7 +551,9 @@ def test_twobytwo_prefers_new_meshes_and_skips_proxies(tmp_path: Path):
     fixtures_twobytwo.build(tmp_path / "in")
     refs = discover("twobytwo", tmp_path / "in")
     assert [(r.object_id, r.category) for r in refs] == [
-        ("insert_flower_1", "insert_flower"), ("plug_socket_7", "plug_socket")]
+        ("insert_flower_1", "insert_flower"),
+        ("plug_socket_7", "plug_socket"),
+    ]
     flower = load_one("twobytwo", tmp_path / "in", "insert_flower_1")
     assert flower.names == ["partA", "partB"] and flower.files[0].endswith("partA_new.obj")
     assert flower.changes == ["part 'partA': used partA_new.obj (corrected release) instead of partA.obj"]
@@ -528,7 +573,9 @@ def test_biassembly_split_file_and_piece_count(tmp_path: Path):
     spec = fixtures_biassembly.build(tmp_path / "in")
     refs = discover("biassembly", tmp_path / "in", **spec["options"])
     assert [(r.object_id, r.category, r.key) for r in refs] == [
-        ("Mug_5b0c679e_fractured_0", "Mug", "test"), ("Vase_1_mode_2", "Vase", "train")]
+        ("Mug_5b0c679e_fractured_0", "Mug", "test"),
+        ("Vase_1_mode_2", "Vase", "train"),
+    ]
     assert [r.key for r in discover("biassembly", tmp_path / "in")] == [None, None]
     mug = load_one("biassembly", tmp_path / "in", "Mug_5b0c679e_fractured_0", **spec["options"])
     assert mug.names == ["piece_0", "piece_1"] and (mug.macro_category, mug.split, mug.up) == ("fragment", "test", "y")

@@ -40,41 +40,120 @@ OVERLAP_TOL = 1e-9
 _SIDE = "(left|right)"
 #: Per furniture generator: (fewest parts, most parts, allowed names, required names).
 FURNITURE = {
-    "chair": (6, 21, [
-        "seat", f"leg_(front|back)_{_SIDE}", "(rail|stretcher)_(front|back|left|right)",
-        "backrest", f"back_post_{_SIDE}", "backrest_slat_[1-3]", f"arm_post_{_SIDE}",
-        f"armrest_{_SIDE}"], ["seat", "leg_front_left", "leg_front_right", "leg_back_left",
-                              "leg_back_right"]),
-    "table": (3, 10, [
-        "tabletop", f"leg_(front|back)_{_SIDE}", "leg_[1-3]", "rail_(front|back|left|right)",
-        "shelf", "column", "base", "hub", "foot_(front|back|left|right)", "top_support"],
-        ["tabletop"]),
-    "storage_cabinet": (6, 19, [
-        f"side_{_SIDE}", "top", "bottom", "back", "shelf_[1-3]", "door", f"door_{_SIDE}",
-        "drawer_[1-5]", "handle", f"handle_{_SIDE}", "handle_[1-5]", "plinth",
-        f"leg_(front|back)_{_SIDE}"], ["side_left", "side_right", "top", "bottom", "back"]),
-    "bench": (4, 24, [
-        "seat", "seat_slat_[1-5]", "leg_(front|back)_(left|middle|right)",
-        "rail_(front|back)(_left|_right)?", "(rail|stretcher)_(left|middle|right)",
-        f"end_{_SIDE}", "stretcher", "shelf", f"back_post_{_SIDE}", "backrest"], []),
-    "desk": (3, 15, [
-        "top", f"panel_{_SIDE}", f"leg_(front|back)_{_SIDE}", f"rail_{_SIDE}",
-        "modesty_panel", "drawer_unit", "drawer_[1-3]", "handle_[1-3]"], ["top"]),
-    "shelf": (5, 10, [f"side_{_SIDE}", "back", "shelf_[1-5]", "top", "plinth"],
-              ["side_left", "side_right", "back", "shelf_1", "shelf_2"]),
+    "chair": (
+        6,
+        21,
+        [
+            "seat",
+            f"leg_(front|back)_{_SIDE}",
+            "(rail|stretcher)_(front|back|left|right)",
+            "backrest",
+            f"back_post_{_SIDE}",
+            "backrest_slat_[1-3]",
+            f"arm_post_{_SIDE}",
+            f"armrest_{_SIDE}",
+        ],
+        ["seat", "leg_front_left", "leg_front_right", "leg_back_left", "leg_back_right"],
+    ),
+    "table": (
+        3,
+        10,
+        [
+            "tabletop",
+            f"leg_(front|back)_{_SIDE}",
+            "leg_[1-3]",
+            "rail_(front|back|left|right)",
+            "shelf",
+            "column",
+            "base",
+            "hub",
+            "foot_(front|back|left|right)",
+            "top_support",
+        ],
+        ["tabletop"],
+    ),
+    "storage_cabinet": (
+        6,
+        19,
+        [
+            f"side_{_SIDE}",
+            "top",
+            "bottom",
+            "back",
+            "shelf_[1-3]",
+            "door",
+            f"door_{_SIDE}",
+            "drawer_[1-5]",
+            "handle",
+            f"handle_{_SIDE}",
+            "handle_[1-5]",
+            "plinth",
+            f"leg_(front|back)_{_SIDE}",
+        ],
+        ["side_left", "side_right", "top", "bottom", "back"],
+    ),
+    "bench": (
+        4,
+        24,
+        [
+            "seat",
+            "seat_slat_[1-5]",
+            "leg_(front|back)_(left|middle|right)",
+            "rail_(front|back)(_left|_right)?",
+            "(rail|stretcher)_(left|middle|right)",
+            f"end_{_SIDE}",
+            "stretcher",
+            "shelf",
+            f"back_post_{_SIDE}",
+            "backrest",
+        ],
+        [],
+    ),
+    "desk": (
+        3,
+        15,
+        [
+            "top",
+            f"panel_{_SIDE}",
+            f"leg_(front|back)_{_SIDE}",
+            f"rail_{_SIDE}",
+            "modesty_panel",
+            "drawer_unit",
+            "drawer_[1-3]",
+            "handle_[1-3]",
+        ],
+        ["top"],
+    ),
+    "shelf": (
+        5,
+        10,
+        [f"side_{_SIDE}", "back", "shelf_[1-5]", "top", "plinth"],
+        ["side_left", "side_right", "back", "shelf_1", "shelf_2"],
+    ),
 }
 #: (part or "*" for the whole object, quantity, lo, hi) in metres, from the docstrings.
 DIMENSIONS = {
-    "chair": [("seat", "width", 0.40, 0.52), ("seat", "depth", 0.38, 0.50),
-              ("seat", "top", 0.42, 0.48)],
+    "chair": [("seat", "width", 0.40, 0.52), ("seat", "depth", 0.38, 0.50), ("seat", "top", 0.42, 0.48)],
     "table": [("tabletop", "top", 0.40, 0.78), ("tabletop", "width", 0.5, 1.8)],
     "storage_cabinet": [("back", "width", 0.4, 1.2), ("back", "top", 0.5, 1.9)],
     "bench": [("*", "width", 0.9, 1.8), ("*", "depth", 0.30, 0.45)],
     "desk": [("top", "top", 0.72, 0.76), ("top", "width", 1.0, 1.8), ("top", "depth", 0.55, 0.8)],
     "shelf": [("*", "top", 0.8, 2.0), ("back", "width", 0.4, 1.2)],
 }
-FRAGMENT_SHAPES = ["bowl", "cookie", "mirror", "mug", "plate", "ring", "spoon", "statue",
-                   "teacup", "teapot", "vase", "wine_glass"]
+FRAGMENT_SHAPES = [
+    "bowl",
+    "cookie",
+    "mirror",
+    "mug",
+    "plate",
+    "ring",
+    "spoon",
+    "statue",
+    "teacup",
+    "teapot",
+    "vase",
+    "wine_glass",
+]
 
 
 @functools.cache
@@ -83,8 +162,12 @@ def generated(name: str, seed: int) -> ProceduralObject:
 
 
 def to_manifold(mesh: trimesh.Trimesh) -> Manifold:
-    return Manifold(Mesh64(vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C"),
-                           tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C")))
+    return Manifold(
+        Mesh64(
+            vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C"),
+            tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C"),
+        )
+    )
 
 
 def touch_graph(solids: list[Manifold]) -> np.ndarray:
@@ -161,8 +244,9 @@ def _rail_legs(name: str, names: set[str]) -> set[str]:
     along = re.fullmatch(r"(?:rail|stretcher)_(front|back)(?:_(left|right))?", name)
     if along:
         row, half = along.groups()
-        columns = {None: ("left", "right"), "left": ("left", "middle"),
-                   "right": ("middle", "right")}[half if middle else None]
+        columns = {None: ("left", "right"), "left": ("left", "middle"), "right": ("middle", "right")}[
+            half if middle else None
+        ]
         return {f"leg_{row}_{c}" for c in columns}
     across = re.fullmatch(r"(?:rail|stretcher)_(left|middle|right)", name)
     return {f"leg_{row}_{across[1]}" for row in ("front", "back")} if across else set()
@@ -175,16 +259,18 @@ def expected_contacts(name: str, names: set[str]) -> set[str]:
         (r"(rail|stretcher)_.*", _rail_legs(name, names)),
         (r"shelf_\d", sides | {"back"}),
         (r"top|bottom|back|plinth", sides if "side_left" in names else set()),
-        (r"door", sides), (r"door_(left|right)", {name.replace("door", "side")}),
+        (r"door", sides),
+        (r"door_(left|right)", {name.replace("door", "side")}),
         (r"drawer_\d", sides if "side_left" in names else {"drawer_unit"}),
-        (r"handle", {"door"}), (r"handle_(left|right)", {name.replace("handle", "door")}),
+        (r"handle", {"door"}),
+        (r"handle_(left|right)", {name.replace("handle", "door")}),
         (r"handle_\d", {name.replace("handle", "drawer")}),
         (r"backrest_slat_\d|backrest", {"back_post_left", "back_post_right"} & names),
-        (r"armrest_(left|right)", {name.replace("armrest", "arm_post"),
-                                   name.replace("armrest", "back_post")}),
+        (r"armrest_(left|right)", {name.replace("armrest", "arm_post"), name.replace("armrest", "back_post")}),
         (r"stretcher|shelf", {"end_left", "end_right"} & names),
         (r"shelf", {n for n in names if n.startswith("leg_")}),
-        (r"foot_.*", {"hub"}), (r"column", {"hub", "base"} & names),
+        (r"foot_.*", {"hub"}),
+        (r"column", {"hub", "base"} & names),
         (r"leg_.*", {"seat", "tabletop", "top"} & names if "side_left" not in names else set()),
         (r"modesty_panel", {"top"}),
     ]
@@ -204,7 +290,7 @@ def test_furniture_parts_touch_face_to_face_without_overlap(name: str, seed: int
 
 
 def test_furniture_part_counts_vary() -> None:
-    for name, (fewest, most, _, _) in FURNITURE.items():
+    for name in FURNITURE:
         counts = {len(GENERATORS[name].generate(np.random.default_rng(s)).parts) for s in range(12)}
         assert len(counts) >= 3, (name, counts)
 
@@ -255,16 +341,14 @@ def test_voronoi_cells_tile_their_box() -> None:
 
 
 def test_fragment_piece_counts_cover_the_range() -> None:
-    counts = [len(GENERATORS["fragment_cookie"].generate(np.random.default_rng(s)).parts)
-              for s in range(16)]
+    counts = [len(GENERATORS["fragment_cookie"].generate(np.random.default_rng(s)).parts) for s in range(16)]
     assert min(counts) >= 2 and max(counts) <= 8 and len(set(counts)) >= 5
 
 
 # ----------------------------------------------------------------------------- ingestion
 def test_ingestion_accepts_every_generator_without_repairs(tmp_path: Path) -> None:
     categories = sorted(FURNITURE) + [f"fragment_{s}" for s in FRAGMENT_SHAPES]
-    params = validate({"seed": 0, "assets": {"procedural": {
-        "categories": categories, "instances_per_category": 1}}})
+    params = validate({"seed": 0, "assets": {"procedural": {"categories": categories, "instances_per_category": 1}}})
     report = ingest(params, tmp_path, progress=False)
     assert report.rejected == []
     assert sorted(a.category for a in report.accepted) == sorted(categories)

@@ -13,14 +13,22 @@ import assemlm.assets.adapters.furniture_bench as fb
 from assemlm.assets.adapters import ADAPTERS, AdapterError
 from assemlm.assets.ingest import ingest
 from assemlm.assets.store import read_object
-from assemlm.emptiness import ALLOW_EMPTY_ENV
 from assemlm.config import PROJECT_ROOT, load_params
+from assemlm.emptiness import ALLOW_EMPTY_ENV
 from tests.assets.fixtures_furniture_bench import BENCH_TABLE, WHEEL, expected_bounds, write_wheel
 
 ADAPTER = ADAPTERS["furniture_bench"]
 CACHE = Path.home() / ".cache" / "assemlm-tests" / "furniture_bench"
-REAL_PARTS = {"cabinet": 4, "chair": 6, "desk": 5, "drawer": 3, "lamp": 3, "round_table": 3,
-              "square_table": 5, "stool": 4}
+REAL_PARTS = {
+    "cabinet": 4,
+    "chair": 6,
+    "desk": 5,
+    "drawer": 3,
+    "lamp": 3,
+    "round_table": 3,
+    "square_table": 5,
+    "stool": 4,
+}
 
 
 def rx(a):
@@ -51,8 +59,9 @@ def test_get_mat_and_rot_mat():
     m = fb.fb_get_mat([0.1, -0.2, 0.3], [0, np.pi / 2, 0])
     np.testing.assert_allclose(m, [[0, 0, 1, 0.1], [0, 1, 0, -0.2], [-1, 0, 0, 0.3], [0, 0, 0, 1]], atol=1e-15)
     assert fb.fb_rot_mat([0, 0, 1.0], hom=True).shape == (4, 4)
-    np.testing.assert_allclose(fb.fb_get_mat([0, 0, 0], fb.fb_rot_mat([0, 0, 1.0], hom=True)),
-                               fb.fb_rot_mat([0, 0, 1.0], hom=True))
+    np.testing.assert_allclose(
+        fb.fb_get_mat([0, 0, 0], fb.fb_rot_mat([0, 0, 1.0], hom=True)), fb.fb_rot_mat([0, 0, 1.0], hom=True)
+    )
 
 
 def test_upright_rotation_takes_the_axis_to_z():
@@ -78,8 +87,9 @@ def test_fixture_parts_land_where_the_poses_compose(tmp_path: Path):
     assert table.names == ["bench_table_top", "bench_table_leg1", "bench_table_leg2"]
     assert table.order == [0, 2, 1] and totem.order == [0, 1, 2]
     changes = "\n".join(table.changes)
-    assert ("part 'bench_table_leg1': slot 1 of the 2 of pair (0, 1), the slot of its "
-            "default_assembled_pose") in changes
+    assert (
+        "part 'bench_table_leg1': slot 1 of the 2 of pair (0, 1), the slot of its default_assembled_pose"
+    ) in changes
     assert "part 'bench_table_leg2': slot 0 of the 2 of pair (0, 2), the first free slot" in changes
     assert "bench_table_top.urdf names '../mesh/bench_table/bench_table_top.obj', missing relative" in changes
     assert not any("URDF" in c for c in totem.changes)
@@ -171,9 +181,11 @@ def test_unsupported_pose_expression_names_module_and_line(tmp_path: Path):
 def test_more_identical_parts_than_slots_is_an_error(tmp_path: Path):
     leg2 = 'Leg(furniture_conf["leg2"], 2),'
     three = BENCH_TABLE.replace(leg2, leg2 + '\n            Leg(furniture_conf["leg2"], 3),')
-    three = three.replace("self.should_be_assembled = [(0, 2), (0, 1)]",
-                          "self.assembled_rel_poses[(0, 3)] = self.assembled_rel_poses[(0, 1)]\n"
-                          "        self.should_be_assembled = [(0, 2), (0, 1), (0, 3)]")
+    three = three.replace(
+        "self.should_be_assembled = [(0, 2), (0, 1)]",
+        "self.assembled_rel_poses[(0, 3)] = self.assembled_rel_poses[(0, 1)]\n"
+        "        self.should_be_assembled = [(0, 2), (0, 1), (0, 3)]",
+    )
     opts = options(tmp_path, modules={"three_legs": three})
     ref = next(r for r in ADAPTER.discover(tmp_path, opts, 0) if r.object_id == "three_legs")
     with pytest.raises(AdapterError, match=r"three_legs.py: pair \(0, 3\): all 2 slots taken"):
@@ -181,8 +193,15 @@ def test_more_identical_parts_than_slots_is_an_error(tmp_path: Path):
 
 
 def test_erratum_applies_only_to_its_published_value():
-    spec = fb.FurnitureSpec("cabinet", "m.py", "cabinet", ["body", "door"],
-                            [[fb.fb_get_mat([-0.02275, -0.0375, 0.025], [0, np.pi / 2, 0])]], {(0, 1): 0}, [(0, 1)])
+    spec = fb.FurnitureSpec(
+        "cabinet",
+        "m.py",
+        "cabinet",
+        ["body", "door"],
+        [[fb.fb_get_mat([-0.02275, -0.0375, 0.025], [0, np.pi / 2, 0])]],
+        {(0, 1): 0},
+        [(0, 1)],
+    )
     _, poses, changes = fb.place_parts(spec, {})
     np.testing.assert_allclose(poses[1][:3, 3], [-0.0275, -0.0375, 0.025])
     assert changes[0].startswith("slot 0 of pair (0, 1): translation [-0.02275, -0.0375, 0.025] m corrected")
@@ -208,17 +227,21 @@ def real_wheel() -> Path:
 
 
 def ingest_real(root: Path, out: Path, options: dict | None = None):
-    params = load_params(PROJECT_ROOT / "params.yaml", overrides={
-        "assets.procedural.categories": [],
-        "assets.sources": [{"adapter": "furniture_bench", "path": str(root), "options": options or {}}],
-    })
+    params = load_params(
+        PROJECT_ROOT / "params.yaml",
+        overrides={
+            "assets.procedural.categories": [],
+            "assets.sources": [{"adapter": "furniture_bench", "path": str(root), "options": options or {}}],
+        },
+    )
     return ingest(params, out, progress=False, workdir=root.parent)
 
 
 def part_z(out: Path, furniture: str) -> dict[str, tuple[float, float]]:
     record, meshes = read_object(out / "furniture_bench" / furniture)
-    return {p.name: (float(m.vertices[:, 2].min()), float(m.vertices[:, 2].max()))
-            for p, m in zip(record.parts, meshes)}
+    return {
+        p.name: (float(m.vertices[:, 2].min()), float(m.vertices[:, 2].max())) for p, m in zip(record.parts, meshes)
+    }
 
 
 def test_real_wheel_every_furniture_is_accepted_upright(real_wheel: Path, tmp_path: Path):
@@ -256,6 +279,7 @@ def test_real_wheel_without_errata_cabinet_and_chair_interpenetrate(real_wheel: 
     report = ingest_real(real_wheel, tmp_path, {"furniture": ["cabinet", "chair"]})
     reasons = {r.object_id: r.reason for r in report.rejected}
     assert set(reasons) == {"cabinet", "chair"}
-    assert ("interpenetration: part 'cabinet_body' (index 0) and part 'cabinet_door_left' (index 1) "
-            "overlap by 2.98%") in reasons["cabinet"]
+    assert (
+        "interpenetration: part 'cabinet_body' (index 0) and part 'cabinet_door_left' (index 1) overlap by 2.98%"
+    ) in reasons["cabinet"]
     assert "part 'chair_seat' (index 0) and part 'chair_nut1' (index 4) overlap by 1.00%" in reasons["chair"]

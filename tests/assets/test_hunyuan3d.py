@@ -43,7 +43,8 @@ def test_remove_floaters_keeps_bodies_above_the_share():
     cleaned, changes = cleaning.remove_floaters(mesh, 0.05)
     assert len(cleaned.faces) == len(big.faces) + len(second.faces)
     assert changes[0].startswith("removed 1 floating fragment (") and changes[1] == (
-        "kept 2 separate bodies, each at least 5% of the area")
+        "kept 2 separate bodies, each at least 5% of the area"
+    )
     assert cleaning.remove_floaters(big, 0.05)[1] == []
 
 
@@ -136,8 +137,11 @@ def test_cleaning_removes_exactly_the_floaters_and_fills_the_holes(objects):
 
 def test_sizes_equal_the_manifest(objects):
     blocks, board = objects["blocks"], objects["peg_board"]
-    for obj, name, extents_cm in ((blocks, "base", (6, 4, 2)), (blocks, "top", (2, 3, 1.5)),  # top turned 90 deg
-                                  (board, "plate", (5, 5, 1))):
+    for obj, name, extents_cm in (
+        (blocks, "base", (6, 4, 2)),
+        (blocks, "top", (2, 3, 1.5)),  # top turned 90 deg
+        (board, "plate", (5, 5, 1)),
+    ):
         np.testing.assert_allclose(part(obj, name).extents, np.array(extents_cm) * CM, rtol=1e-6, atol=0)
     peg = part(board, "peg").copy()
     peg.apply_translation(-peg.bounds.mean(axis=0))
@@ -168,10 +172,12 @@ def test_ingest_accepts_and_reports_every_change(tmp_path: Path):
     report = ingest_tasks(tmp_path / "raw", tmp_path / "store")
     assert [a.id for a in report.accepted] == ["blocks", "peg_board"] and report.rejected == []
     repairs = [(r.object_id, r.repair) for r in report.repairs]
-    for expected in [("blocks", "part 'base': removed 3 floating fragments (0.76% of area)"),
-                     ("blocks", "part 'base': filled 1 hole: watertight"),
-                     ("blocks", "part 'top': removed 1 floating fragment (0.28% of area)"),
-                     ("peg_board", "part 'peg': removed 2 floating fragments (0.53% of area)")]:
+    for expected in [
+        ("blocks", "part 'base': removed 3 floating fragments (0.76% of area)"),
+        ("blocks", "part 'base': filled 1 hole: watertight"),
+        ("blocks", "part 'top': removed 1 floating fragment (0.28% of area)"),
+        ("peg_board", "part 'peg': removed 2 floating fragments (0.53% of area)"),
+    ]:
         assert expected in repairs
     assert any(o == "blocks" and r.startswith("part 'base': scaled to 6 x 4 x 2 cm") for o, r in repairs)
     record, _ = read_object(tmp_path / "store" / "hunyuan3d" / "blocks")
@@ -189,10 +195,13 @@ def test_decimation_option(tmp_path: Path, monkeypatch):
 
 
 def ingest_tasks(root: Path, out: Path, options: dict | None = None):
-    params = load_params(PROJECT_ROOT / "params.yaml", overrides={
-        "assets.procedural.categories": [],
-        "assets.sources": [{"adapter": "hunyuan3d", "path": str(root), "options": options or {}}],
-    })
+    params = load_params(
+        PROJECT_ROOT / "params.yaml",
+        overrides={
+            "assets.procedural.categories": [],
+            "assets.sources": [{"adapter": "hunyuan3d", "path": str(root), "options": options or {}}],
+        },
+    )
     return ingest(params, out, progress=False, workdir=root.parent)
 
 
@@ -205,19 +214,22 @@ def broken(tmp_path: Path, edit) -> tuple[Path, object]:
     return path, ADAPTER.discover(tmp_path, ADAPTER.options({}), 0)[0]
 
 
-@pytest.mark.parametrize("edit, key, message", [
-    (lambda m: m["parts"][0].update(colour="red"), "parts.0.colour", "unknown key"),
-    (lambda m: m.update(units="cm"), "units", "unknown key"),
-    (lambda m: m["parts"][0].update(size_cm=[-6.0, 4.0, 2.0]), "parts.0.size_cm", "positive number"),
-    (lambda m: m["parts"][0].update(size_cm=[6.0, 4.0]), "parts.0.size_cm", "three positive numbers"),
-    (lambda m: m["parts"][1].update(size_cm=-3), "parts.1.size_cm", "positive number"),
-    (lambda m: m["parts"][1].update(size_cm="3 cm"), "parts.1.size_cm", "positive number"),
-    (lambda m: m["parts"][1]["pose"].update(quaternion_wxyz=[1, 0, 0, 0]), "parts.1.pose", "not both"),
-    (lambda m: m["parts"][0]["pose"].update(quaternion_wxyz=[2, 0, 0, 0]), "parts.0.pose", "norm 2"),
-    (lambda m: m["parts"][0].pop("pose"), "parts.0.pose", "Field required"),
-    (lambda m: m.update(macro_category="toys"), "macro_category", "daily"),
-    (lambda m: m.update(order=[0, 0]), "<root>", "permutation"),
-])
+@pytest.mark.parametrize(
+    "edit, key, message",
+    [
+        (lambda m: m["parts"][0].update(colour="red"), "parts.0.colour", "unknown key"),
+        (lambda m: m.update(units="cm"), "units", "unknown key"),
+        (lambda m: m["parts"][0].update(size_cm=[-6.0, 4.0, 2.0]), "parts.0.size_cm", "positive number"),
+        (lambda m: m["parts"][0].update(size_cm=[6.0, 4.0]), "parts.0.size_cm", "three positive numbers"),
+        (lambda m: m["parts"][1].update(size_cm=-3), "parts.1.size_cm", "positive number"),
+        (lambda m: m["parts"][1].update(size_cm="3 cm"), "parts.1.size_cm", "positive number"),
+        (lambda m: m["parts"][1]["pose"].update(quaternion_wxyz=[1, 0, 0, 0]), "parts.1.pose", "not both"),
+        (lambda m: m["parts"][0]["pose"].update(quaternion_wxyz=[2, 0, 0, 0]), "parts.0.pose", "norm 2"),
+        (lambda m: m["parts"][0].pop("pose"), "parts.0.pose", "Field required"),
+        (lambda m: m.update(macro_category="toys"), "macro_category", "daily"),
+        (lambda m: m.update(order=[0, 0]), "<root>", "permutation"),
+    ],
+)
 def test_broken_manifest_names_file_and_key(tmp_path: Path, edit, key, message):
     path, ref = broken(tmp_path, edit)
     with pytest.raises(AdapterError) as err:

@@ -18,16 +18,19 @@ from assemlm.assets.adapters.ikea_furniture_env import (
     UNKNOWN_CATEGORY,
     product_of,
 )
-from tests.assets.fixtures_ikea_furniture_env import TABLE_XML, build, write_model, write_table
 from tests.assets.fixtures_folder import ingest_source
+from tests.assets.fixtures_ikea_furniture_env import TABLE_XML, build, write_model, write_table
 from tests.conftest import SHARED_DATA
 
 ADAPTER_NAME = "ikea_furniture_env"
 
 ADAPTER = ADAPTERS["ikea_furniture_env"]
 REAL = SHARED_DATA / "ikea_furniture_env"
-TETRA = trimesh.Trimesh(vertices=[[1, 2, 3], [4, 1, 2], [2, 5, 1], [3, 3, 6]],
-                        faces=[[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]], process=False)
+TETRA = trimesh.Trimesh(
+    vertices=[[1, 2, 3], [4, 1, 2], [2, 5, 1], [3, 3, 6]],
+    faces=[[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]],
+    process=False,
+)
 NESTED_XML = """\
 <mujoco model="table_nested_0001">
   <asset><mesh file="table_nested_0001/tetra.stl" name="tetra" scale="2 3 4" /></asset>
@@ -74,7 +77,7 @@ def test_vertices_are_scaled_then_placed_by_geom_body_and_parent_poses(tmp_path:
     expected = expected @ geom_r.T + [1, 0, 0]
     expected = expected @ body_r.T + [0, 0, 10]
     expected = expected @ frame_r.T + [5, 0, 0]
-    (name, mesh), = obj.parts
+    ((name, mesh),) = obj.parts
     assert name == "tetra"
     np.testing.assert_allclose(mesh.vertices, expected, rtol=0, atol=1e-9)
     # the file's vertex (1, 2, 3): (2, 6, 12) -> (-5, 2, 12) -> (-5, -2, -2) -> (3, -5, -2)
@@ -93,8 +96,10 @@ def test_fixture_parts_are_assembled_in_metres(tmp_path: Path):
     assert (table.category, table.product, table.order, table.changes) == ("table", "fixture", None, [])
     assert (table.license, table.attribution) == ("MIT", ATTRIBUTION)
     folder = tmp_path / "objects" / "table_fixture_0001"
-    assert table.files == [str(tmp_path / "objects" / "table_fixture_0001.xml"),
-                           *(str(folder / f) for f in ("leg1.stl", "leg2.stl", "top.stl"))]
+    assert table.files == [
+        str(tmp_path / "objects" / "table_fixture_0001.xml"),
+        *(str(folder / f) for f in ("leg1.stl", "leg2.stl", "top.stl")),
+    ]
 
     chair = load(tmp_path / "objects" / "swivel_chair_0002.xml")
     assert chair.names == ["foot+column", "seat"] and (chair.category, chair.product) == ("chair", None)
@@ -116,24 +121,27 @@ def test_fixture_ingests_with_product_and_scale(tmp_path: Path):
 
 
 # ----------------------------------------------------------------------------- names
-@pytest.mark.parametrize(("name", "category", "product"), [
-    ("table_lack_0825", "table", "lack"),
-    ("chair_agam_0005", "chair", "agam"),
-    ("bookcase_besta_0165", "shelf", "besta"),
-    ("table_billsta_round_0189", "table", "billsta"),
-    ("tvunit_lack_0829", "tvunit", "lack"),
-    ("bed_dalselv_0270", "bed", "dalselv"),
-    ("bench_bjoderna_0208", "bench", "bjoderna"),
-    ("box_ivar_0666", "box", "ivar"),
-    ("cabinet_akurum_0011", "cabinet", "akurum"),
-    ("desk_mikael_1064", "desk", "mikael"),
-    ("shelf_ivar_0678", "shelf", "ivar"),
-    ("swivel_chair_0700", "chair", None),
-    ("tvunit_0406", "tvunit", None),
-    ("toy_table", "table", None),
-    ("toy_table_flip", "table", None),
-    ("three_blocks", UNKNOWN_CATEGORY, None),
-])
+@pytest.mark.parametrize(
+    ("name", "category", "product"),
+    [
+        ("table_lack_0825", "table", "lack"),
+        ("chair_agam_0005", "chair", "agam"),
+        ("bookcase_besta_0165", "shelf", "besta"),
+        ("table_billsta_round_0189", "table", "billsta"),
+        ("tvunit_lack_0829", "tvunit", "lack"),
+        ("bed_dalselv_0270", "bed", "dalselv"),
+        ("bench_bjoderna_0208", "bench", "bjoderna"),
+        ("box_ivar_0666", "box", "ivar"),
+        ("cabinet_akurum_0011", "cabinet", "akurum"),
+        ("desk_mikael_1064", "desk", "mikael"),
+        ("shelf_ivar_0678", "shelf", "ivar"),
+        ("swivel_chair_0700", "chair", None),
+        ("tvunit_0406", "tvunit", None),
+        ("toy_table", "table", None),
+        ("toy_table_flip", "table", None),
+        ("three_blocks", UNKNOWN_CATEGORY, None),
+    ],
+)
 def test_category_and_product_from_the_model_name(tmp_path: Path, name: str, category: str, product: str | None):
     (tmp_path / f"{name}.xml").write_text("<mujoco />")
     (ref,) = refs_of(tmp_path)
@@ -165,8 +173,9 @@ def test_roots_without_models_are_errors_naming_them(tmp_path: Path):
 # ----------------------------------------------------------------------------- rejections
 def test_model_without_mesh_parts_is_rejected(tmp_path: Path):
     path = tmp_path / "table_blocks_0001.xml"
-    path.write_text('<mujoco><worldbody><body name="block"><geom size="1 1 1" type="box" /></body>'
-                    "</worldbody></mujoco>")
+    path.write_text(
+        '<mujoco><worldbody><body name="block"><geom size="1 1 1" type="box" /></body></worldbody></mujoco>'
+    )
     with pytest.raises(AdapterError, match=f"^{path}: no mesh parts"):
         load(path)
 
@@ -197,8 +206,9 @@ def test_malformed_xml_is_rejected_with_its_line(tmp_path: Path):
 def test_unknown_mesh_is_rejected_with_its_line(tmp_path: Path):
     path = edited_table(tmp_path, 'mesh="part1"', 'mesh="part9"')
     line = next(i for i, text in enumerate(path.read_text().splitlines(), 1) if 'mesh="part9"' in text)
-    with pytest.raises(AdapterError, match=f"^{path}:{line}: geom '1_part1_mesh' of body '1_part1' names "
-                                           "mesh 'part9', not in <asset>"):
+    with pytest.raises(
+        AdapterError, match=f"^{path}:{line}: geom '1_part1_mesh' of body '1_part1' names mesh 'part9', not in <asset>"
+    ):
         load(path)
 
 
@@ -210,16 +220,20 @@ def test_exploded_layout_is_rejected_naming_the_part_apart(tmp_path: Path):
     assert "leg1" not in str(err.value)
 
 
-@pytest.mark.parametrize(("old", "new", "problem"), [
-    ('quat="1 0 0 0"', 'euler="0 0 1.57"', "sets 'euler'; only pos and quat"),
-    ('quat="1 0 0 0"', 'quat="0 0 0 0"', "quat '0 0 0 0' is zero"),
-    ('pos="0 0 0.42"', 'pos="0 0.42"', "pos='0 0.42' is not 3 finite numbers"),
-    ('scale="0.001 0.001 0.001"', 'scale="0.001 -0.001 0.001"', "scale '0.001 -0.001 0.001' is not positive"),
-    ("<worldbody>", '<worldbody><include file="more.xml" />', "<include> (an included file) is not supported"),
-    ('<geom mesh="part2"', '<geom class="wood" mesh="part2"', "<geom> (a default class) is not supported"),
-])
-def test_unsupported_or_invalid_attributes_are_rejected_with_their_line(tmp_path: Path, old: str, new: str,
-                                                                       problem: str):
+@pytest.mark.parametrize(
+    ("old", "new", "problem"),
+    [
+        ('quat="1 0 0 0"', 'euler="0 0 1.57"', "sets 'euler'; only pos and quat"),
+        ('quat="1 0 0 0"', 'quat="0 0 0 0"', "quat '0 0 0 0' is zero"),
+        ('pos="0 0 0.42"', 'pos="0 0.42"', "pos='0 0.42' is not 3 finite numbers"),
+        ('scale="0.001 0.001 0.001"', 'scale="0.001 -0.001 0.001"', "scale '0.001 -0.001 0.001' is not positive"),
+        ("<worldbody>", '<worldbody><include file="more.xml" />', "<include> (an included file) is not supported"),
+        ('<geom mesh="part2"', '<geom class="wood" mesh="part2"', "<geom> (a default class) is not supported"),
+    ],
+)
+def test_unsupported_or_invalid_attributes_are_rejected_with_their_line(
+    tmp_path: Path, old: str, new: str, problem: str
+):
     path = edited_table(tmp_path, old, new)
     line = next(i for i, text in enumerate(path.read_text().splitlines(), 1) if new in text)
     with pytest.raises(AdapterError, match=f"^{path}:{line}: ") as err:
@@ -228,8 +242,12 @@ def test_unsupported_or_invalid_attributes_are_rejected_with_their_line(tmp_path
 
 
 def test_unknown_name_prefix_is_rejected(tmp_path: Path):
-    write_model(tmp_path, "lamp_fixture_0001", TABLE_XML.replace("table_fixture_0001/", "lamp_fixture_0001/"),
-                {f: trimesh.creation.box() for f in ("leg1.stl", "leg2.stl", "top.stl")})
+    write_model(
+        tmp_path,
+        "lamp_fixture_0001",
+        TABLE_XML.replace("table_fixture_0001/", "lamp_fixture_0001/"),
+        {f: trimesh.creation.box() for f in ("leg1.stl", "leg2.stl", "top.stl")},
+    )
     path = tmp_path / "lamp_fixture_0001.xml"
     assert refs_of(tmp_path)[0].category == UNKNOWN_CATEGORY
     with pytest.raises(AdapterError, match=f"^{path}: the model name 'lamp_fixture_0001' starts with no known"):
@@ -270,9 +288,18 @@ REAL_ADAPTER_REJECTIONS = {
 #: the smaller volume (bench_bjursta_0210 has two legs in one place; the others have pegs and
 #: legs sunk into boards).
 REAL_INTERPENETRATING = {
-    "bench_bjursta_0210", "box_lekman_0858", "chair_agne_0007", "chair_balser_0115", "chair_bernhard_0146",
-    "chair_ivar_0668", "desk_mikael_1064", "table_dockstra_0279", "table_hemnes_0541", "table_klubbo_0740",
-    "toy_table", "toy_table_flip",
+    "bench_bjursta_0210",
+    "box_lekman_0858",
+    "chair_agne_0007",
+    "chair_balser_0115",
+    "chair_bernhard_0146",
+    "chair_ivar_0668",
+    "desk_mikael_1064",
+    "table_dockstra_0279",
+    "table_hemnes_0541",
+    "table_klubbo_0740",
+    "toy_table",
+    "toy_table_flip",
 }
 
 
@@ -284,8 +311,17 @@ def test_real_models_are_discovered():
     assert [r.object_id for r in refs] == [r.object_id for r in refs_of(root / "objects")]
     assert all(r.path.parent == root / "objects" for r in refs)
     assert Counter(r.category for r in refs) == {
-        "table": 19, "shelf": 16, "chair": 9, "cabinet": 6, "tvunit": 3, "desk": 3, "unknown": 3,
-        "bench": 2, "box": 2, "bed": 1}
+        "table": 19,
+        "shelf": 16,
+        "chair": 9,
+        "cabinet": 6,
+        "tvunit": 3,
+        "desk": 3,
+        "unknown": 3,
+        "bench": 2,
+        "box": 2,
+        "bed": 1,
+    }
 
 
 @real_data
@@ -308,19 +344,34 @@ def test_real_models_ingest(real_ingest):
     assert set(validation) == REAL_INTERPENETRATING
     assert all(reason.startswith("interpenetration: ") for reason in validation.values())
     assert len(report.accepted) == 48 and len(stored) == 48
-    assert per_category == {"shelf": 16, "table": 14, "cabinet": 6, "chair": 4, "tvunit": 3, "desk": 2,
-                            "bed": 1, "bench": 1, "box": 1}
-    assert all(record.product is not None for record, _ in stored.values()
-               if record.id not in {"tvunit_0406", "toy_table", "toy_table_flip"})
+    assert per_category == {
+        "shelf": 16,
+        "table": 14,
+        "cabinet": 6,
+        "chair": 4,
+        "tvunit": 3,
+        "desk": 2,
+        "bed": 1,
+        "bench": 1,
+        "box": 1,
+    }
+    assert all(
+        record.product is not None
+        for record, _ in stored.values()
+        if record.id not in {"tvunit_0406", "toy_table", "toy_table_flip"}
+    )
 
 
 @real_data
-@pytest.mark.parametrize(("object_id", "category", "product", "names", "longest_m"), [
-    ("table_lack_0825", "table", "lack", ["leg1", "leg2", "leg3", "leg4", "table"], 0.646),
-    ("chair_agam_0005", "chair", "agam", "from the geometry", 0.590),  # its STL files are 0.stl ... 9.stl
-    ("bookcase_besta_0165", "shelf", "besta", None, 0.811),
-    ("tvunit_0406", "tvunit", None, None, 0.762),
-])
+@pytest.mark.parametrize(
+    ("object_id", "category", "product", "names", "longest_m"),
+    [
+        ("table_lack_0825", "table", "lack", ["leg1", "leg2", "leg3", "leg4", "table"], 0.646),
+        ("chair_agam_0005", "chair", "agam", "from the geometry", 0.590),  # its STL files are 0.stl ... 9.stl
+        ("bookcase_besta_0165", "shelf", "besta", None, 0.811),
+        ("tvunit_0406", "tvunit", None, None, 0.762),
+    ],
+)
 def test_real_models_are_stored_with_their_product(real_ingest, object_id, category, product, names, longest_m):
     _, stored = real_ingest
     record, meshes = stored[object_id]

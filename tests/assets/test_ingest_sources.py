@@ -62,9 +62,15 @@ def test_worker_count_does_not_change_the_store(tmp_path: Path):
         return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
     for workers in (1, 2):
-        params = load_params(PROJECT_ROOT / "params.yaml", overrides={
-            "assets.procedural.categories": ["peg_in_hole", "four_leg_table"], "assets.sources": [],
-            "assets.procedural.instances_per_category": 3, "assets.workers": workers})
+        params = load_params(
+            PROJECT_ROOT / "params.yaml",
+            overrides={
+                "assets.procedural.categories": ["peg_in_hole", "four_leg_table"],
+                "assets.sources": [],
+                "assets.procedural.instances_per_category": 3,
+                "assets.workers": workers,
+            },
+        )
         ingest(params, tmp_path / f"w{workers}", progress=False, workdir=tmp_path)
     assert tree(tmp_path / "w1") == tree(tmp_path / "w2")
 
@@ -75,7 +81,9 @@ def test_first_instance_of_a_real_task_set_is_the_reference_object():
 
     params = params_with_sources([], categories=("insert_plug",))
     adapter = ADAPTERS["procedural"]
-    first, second = adapter.discover(Path("."), params.assets.procedural.model_copy(update={"instances_per_category": 2}), 0)
+    first, second = adapter.discover(
+        Path("."), params.assets.procedural.model_copy(update={"instances_per_category": 2}), 0
+    )
     reference = GENERATORS["insert_plug"].build(None)
     loaded = adapter.load(first, params.assets.procedural)
     for (_, a), (_, b) in zip(loaded.parts, reference):

@@ -31,8 +31,12 @@ def table() -> dict[str, trimesh.Trimesh]:
     """A four-leg table (1 x 0.6 x 0.5) by the names its parts should get, legs listed in
     an order unrelated to their positions."""
     legs = {}
-    for (fb, y), (lr, x) in [(("back", 0.25), ("right", 0.45)), (("front", -0.3), ("left", -0.5)),
-                             (("back", 0.25), ("left", -0.5)), (("front", -0.3), ("right", 0.45))]:
+    for (fb, y), (lr, x) in [
+        (("back", 0.25), ("right", 0.45)),
+        (("front", -0.3), ("left", -0.5)),
+        (("back", 0.25), ("left", -0.5)),
+        (("front", -0.3), ("right", 0.45)),
+    ]:
         legs[f"leg_{fb}_{lr}"] = box([x, y, 0.0], [x + 0.05, y + 0.05, 0.45])
     return {**legs, "panel": box([-0.5, -0.3, 0.45], [0.5, 0.3, 0.5])}
 
@@ -58,15 +62,48 @@ def ikea_sample() -> Path:
 
 
 # ----------------------------------------------------------------------------- meaningful
-@pytest.mark.parametrize("name", ["00", "3", "", "_", "part_01", "part3", "mesh_2", "piece_4", "obj12",
-                                  "geometry_0", "Object001", "component 7", "Mesh.001", "g1",
-                                  "3fa85f64-5717-4562-b3fc-2c963f66afa6", "a1b2c3d4e5", "part_a"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "00",
+        "3",
+        "",
+        "_",
+        "part_01",
+        "part3",
+        "mesh_2",
+        "piece_4",
+        "obj12",
+        "geometry_0",
+        "Object001",
+        "component 7",
+        "Mesh.001",
+        "g1",
+        "3fa85f64-5717-4562-b3fc-2c963f66afa6",
+        "a1b2c3d4e5",
+        "part_a",
+    ],
+)
 def test_names_that_say_nothing(name: str):
     assert not is_meaningful_name(name)
 
 
-@pytest.mark.parametrize("name", ["leg1", "seat", "table", "leg_front_left", "backrest", "screw",
-                                  "LegFrontLeft", "top", "side_left", "Cube.001", "bar_2"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "leg1",
+        "seat",
+        "table",
+        "leg_front_left",
+        "backrest",
+        "screw",
+        "LegFrontLeft",
+        "top",
+        "side_left",
+        "Cube.001",
+        "bar_2",
+    ],
+)
 def test_names_a_person_would_say(name: str):
     assert is_meaningful_name(name)
 
@@ -96,16 +133,23 @@ def test_meaningful_names_are_kept():
 
 
 def test_shape_words():
-    ring = trimesh.util.concatenate([
-        box([-0.5, 0, 0], [0.5, 0.05, 0.05]), box([-0.5, 0, 0.95], [0.5, 0.05, 1.0]),
-        box([-0.5, 0, 0], [-0.45, 0.05, 1.0]), box([0.45, 0, 0], [0.5, 0.05, 1.0])])
-    meshes = [ring,
-              box([-0.4, 0.1, 0.3], [0.4, 0.3, 0.32]),  # long and thin
-              box([-0.4, -0.4, 0.5], [0.4, 0.4, 0.52]),  # thin
-              box([0.0, -0.3, 0.6], [0.1, -0.22, 0.61]),  # small and thin
-              box([-0.4, -0.3, 0.7], [0.4, -0.25, 0.75]),  # long, horizontal
-              box([0.1, 0.1, 0.55], [0.12, 0.12, 0.65]),  # small and long, vertical, off the ground
-              box([0.2, 0.2, 0.0], [0.4, 0.4, 0.2])]  # none of these
+    ring = trimesh.util.concatenate(
+        [
+            box([-0.5, 0, 0], [0.5, 0.05, 0.05]),
+            box([-0.5, 0, 0.95], [0.5, 0.05, 1.0]),
+            box([-0.5, 0, 0], [-0.45, 0.05, 1.0]),
+            box([0.45, 0, 0], [0.5, 0.05, 1.0]),
+        ]
+    )
+    meshes = [
+        ring,
+        box([-0.4, 0.1, 0.3], [0.4, 0.3, 0.32]),  # long and thin
+        box([-0.4, -0.4, 0.5], [0.4, 0.4, 0.52]),  # thin
+        box([0.0, -0.3, 0.6], [0.1, -0.22, 0.61]),  # small and thin
+        box([-0.4, -0.3, 0.7], [0.4, -0.25, 0.75]),  # long, horizontal
+        box([0.1, 0.1, 0.55], [0.12, 0.12, 0.65]),  # small and long, vertical, off the ground
+        box([0.2, 0.2, 0.0], [0.4, 0.4, 0.2]),
+    ]  # none of these
     names, _ = descriptive_names(meshes, [f"part_{i}" for i in range(len(meshes))])
     assert names == ["frame", "board", "panel", "plate", "bar", "pin", "block"]
 
@@ -133,10 +177,24 @@ def test_groups_split_where_they_differ():
 # ----------------------------------------------------------------------------- IKEA sample
 EXPECTED = {
     "bench_sjalland": ["board", "frame_left", "bar", "frame_right"],
-    "chair_jokkmokk": ["bar_upper_back", "frame_right", "bar_lower_back", "bar_top_back", "frame_left",
-                       "bar_bottom_back", "bar_front", "panel"],
-    "table_lack": ["panel_upper", "panel_lower", "leg_front_left", "leg_front_right", "leg_back_right",
-                   "leg_back_left"],
+    "chair_jokkmokk": [
+        "bar_upper_back",
+        "frame_right",
+        "bar_lower_back",
+        "bar_top_back",
+        "frame_left",
+        "bar_bottom_back",
+        "bar_front",
+        "panel",
+    ],
+    "table_lack": [
+        "panel_upper",
+        "panel_lower",
+        "leg_front_left",
+        "leg_front_right",
+        "leg_back_right",
+        "leg_back_left",
+    ],
 }
 
 
@@ -163,8 +221,14 @@ def test_every_ikea_step_gets_a_precise_and_a_vague_instruction(piece: str, ikea
     order = assembly_order(dense, params.assets.contact_tau)
     category = piece.split("_")[0].capitalize()
     for k in range(1, len(order)):
-        geometry = StepGeometry(names[order[k]], clouds[order[k]], [(names[i], clouds[i]) for i in order[:k]],
-                                category, "furniture", tau=params.assets.contact_tau)
+        geometry = StepGeometry(
+            names[order[k]],
+            clouds[order[k]],
+            [(names[i], clouds[i]) for i in order[:k]],
+            category,
+            "furniture",
+            tau=params.assets.contact_tau,
+        )
         columns = step_instructions(geometry, params, ("ikea_manual", piece, k))
         assert columns is not None, f"{piece} step {k} ({names[order[k]]}): every candidate rejected"
         assert spoken_name(names[order[k]]) in columns["instruction_precise"]

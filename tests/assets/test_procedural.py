@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from assemlm.assets.ingest import canonicalize
+from assemlm.assets.ingest import canonicalize, ingest
 from assemlm.assets.procedural import GENERATORS
 from assemlm.assets.validate import validate_object
 from assemlm.config import ParamsError, validate
@@ -16,9 +16,23 @@ SEEDS = range(5)
 
 REQUIRED = {
     "furniture": {"chair", "table", "storage_cabinet", "bench", "desk", "shelf"},
-    "fragment": {f"fragment_{s}" for s in (
-        "mirror", "plate", "mug", "bowl", "vase", "wine_glass", "teapot", "teacup", "spoon",
-        "ring", "cookie", "statue")},
+    "fragment": {
+        f"fragment_{s}"
+        for s in (
+            "mirror",
+            "plate",
+            "mug",
+            "bowl",
+            "vase",
+            "wine_glass",
+            "teapot",
+            "teacup",
+            "spoon",
+            "ring",
+            "cookie",
+            "statue",
+        )
+    },
     "daily": {"insert_plug", "store_cans", "insert_flower", "build_blocks"},
 }
 
@@ -33,10 +47,11 @@ def test_registry_names_and_macros() -> None:
     assert len(everyday) >= 12, sorted(everyday)
 
 
-def test_config_checks_categories_against_registry() -> None:
+def test_ingest_checks_categories_against_registry(tmp_path) -> None:
     assert set(validate({}).assets.procedural.categories) <= set(GENERATORS)
-    with pytest.raises(ParamsError, match="unknown categories"):
-        validate({"assets": {"procedural": {"categories": ["sofa"]}}})
+    with pytest.raises(ParamsError, match=r"assets.procedural.categories: unknown categories \['sofa'\]"):
+        ingest(validate({"assets": {"procedural": {"categories": ["sofa"]}}}), tmp_path / "store", progress=False)
+    assert not (tmp_path / "store").exists()
 
 
 @pytest.mark.parametrize("name", sorted(GENERATORS))
@@ -93,9 +108,7 @@ def test_peg_sits_in_hole_with_clearance(seed: int) -> None:
 @pytest.mark.parametrize("seed", SEEDS)
 def test_table_legs_touch_top_at_corners(seed: int) -> None:
     obj = GENERATORS["four_leg_table"].generate(np.random.default_rng(seed))
-    assert obj.names == [
-        "tabletop", "leg_front_left", "leg_front_right", "leg_back_left", "leg_back_right"
-    ]
+    assert obj.names == ["tabletop", "leg_front_left", "leg_front_right", "leg_back_left", "leg_back_right"]
     top, *legs = obj.meshes
     for leg in legs:
         assert leg.bounds[1, 2] == pytest.approx(top.bounds[0, 2], abs=1e-12)

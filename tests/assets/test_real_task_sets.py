@@ -14,7 +14,6 @@ from assemlm.assets.procedural import GENERATORS
 from assemlm.assets.procedural import task_build_blocks as blocks
 from assemlm.assets.procedural import task_insert_flower as flower
 from assemlm.assets.procedural import task_insert_plug as plug
-from assemlm.assets.procedural import task_store_cans as cans
 from assemlm.assets.procedural._tasks import JITTER, jittered
 from assemlm.assets.store import iter_object_dirs, read_object
 from assemlm.assets.validate import overlap_fraction, validate_object
@@ -105,8 +104,9 @@ def test_paper_object_is_fixed_and_instances_vary_a_little(category: str) -> Non
 def test_jitter_scales_every_field_within_bounds() -> None:
     dims = plug.PlugDims()
     assert jittered(dims, None) is dims
-    ratios = [getattr(jittered(dims, np.random.default_rng(5)), f) / getattr(dims, f)
-              for f in dims.__dataclass_fields__]
+    ratios = [
+        getattr(jittered(dims, np.random.default_rng(5)), f) / getattr(dims, f) for f in dims.__dataclass_fields__
+    ]
     assert all(1 - JITTER <= r <= 1 + JITTER for r in ratios) and len(set(ratios)) == len(ratios)
 
 
@@ -128,8 +128,9 @@ def test_plug_contacts_fully_inserted_in_openings_with_slack(seed: int | None) -
     assert len(tips) == 2
     for tip in tips:
         x = centre(tip)[0]
-        contact = charger.vertices[(charger.vertices[:, 2] < top + EXACT)
-                                   & (np.abs(charger.vertices[:, 0] - x) < 0.0005 + EXACT)]
+        contact = charger.vertices[
+            (charger.vertices[:, 2] < top + EXACT) & (np.abs(charger.vertices[:, 0] - x) < 0.0005 + EXACT)
+        ]
         assert close(extent(contact), (0.001, 0.006, 0.015))  # contact below the body
         opening = min(openings, key=lambda o: abs(centre(o)[0] - x))
         # 0.1 cm slack on each side across the contact's width, 0.05 cm across its thickness
@@ -236,8 +237,7 @@ def test_block_seat_holes_over_the_pegs_and_backrest_on_seat(seed: int | None) -
 
 # ----------------------------------------------------------------------------- ingestion
 def test_ingestion_accepts_every_task_set(tmp_path) -> None:
-    params = validate({"seed": 0, "assets": {"procedural": {"categories": list(TASKS),
-                                                            "instances_per_category": 2}}})
+    params = validate({"seed": 0, "assets": {"procedural": {"categories": list(TASKS), "instances_per_category": 2}}})
     report = ingest(params, tmp_path, progress=False)
     assert not report.rejected, report.rejected
     assert sorted(a.id for a in report.accepted) == sorted(f"{t}_{i:05d}" for t in TASKS for i in (0, 1))
@@ -246,5 +246,9 @@ def test_ingestion_accepts_every_task_set(tmp_path) -> None:
         record, meshes = read_object(obj_dir)
         assert record.macro_category == "daily" and all(m.is_watertight for m in meshes)
         orders[record.category] = record.order
-    assert orders == {"insert_plug": None, "store_cans": [0, 1, 2, 3, 4],
-                      "insert_flower": None, "build_blocks": [0, 1, 2]}
+    assert orders == {
+        "insert_plug": None,
+        "store_cans": [0, 1, 2, 3, 4],
+        "insert_flower": None,
+        "build_blocks": [0, 1, 2],
+    }

@@ -3,8 +3,6 @@ and bench the bench tests share (``assets``, ``bench``) live in ``tests/conftest
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -36,9 +34,14 @@ def chair():
 @pytest.fixture
 def peg_socket():
     """A plug (peg) pushed into the hole of a socket block."""
-    frame = np.concatenate([
-        box([-0.3, -0.3, 0.0], [-0.1, 0.3, 0.3]), box([0.1, -0.3, 0.0], [0.3, 0.3, 0.3]),
-        box([-0.1, -0.3, 0.0], [0.1, -0.1, 0.3]), box([-0.1, 0.1, 0.0], [0.1, 0.3, 0.3])])
+    frame = np.concatenate(
+        [
+            box([-0.3, -0.3, 0.0], [-0.1, 0.3, 0.3]),
+            box([0.1, -0.3, 0.0], [0.3, 0.3, 0.3]),
+            box([-0.1, -0.3, 0.0], [0.1, -0.1, 0.3]),
+            box([-0.1, 0.1, 0.0], [0.1, 0.3, 0.3]),
+        ]
+    )
     peg = box([-0.08, -0.08, 0.05], [0.08, 0.08, 0.5])
     return StepGeometry("plug", peg, [("socket", frame)], "plug_socket", "daily")
 
@@ -46,8 +49,9 @@ def peg_socket():
 @pytest.fixture
 def ring_post():
     post = np.concatenate([tube(0.1, 0.0, 0.8), disk_ring(0.0, 0.1, 0.8)])
-    ring = np.concatenate([tube(0.13, 0.3, 0.4), tube(0.2, 0.3, 0.4),
-                           disk_ring(0.13, 0.2, 0.3), disk_ring(0.13, 0.2, 0.4)])
+    ring = np.concatenate(
+        [tube(0.13, 0.3, 0.4), tube(0.2, 0.3, 0.4), disk_ring(0.13, 0.2, 0.3), disk_ring(0.13, 0.2, 0.4)]
+    )
     return StepGeometry("nut", ring, [("bolt", post)], "nut_bolt", "daily")
 
 

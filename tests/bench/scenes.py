@@ -36,5 +36,4 @@ def disk_ring(r0, r1, z, n=48, m=4):
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
     rr = np.linspace(r0, r1, m)
     tt, r = np.meshgrid(t, rr, indexing="ij")
-    return np.stack([r.ravel() * np.cos(tt.ravel()), r.ravel() * np.sin(tt.ravel()),
-                     np.full(tt.size, z)], axis=1)
+    return np.stack([r.ravel() * np.cos(tt.ravel()), r.ravel() * np.sin(tt.ravel()), np.full(tt.size, z)], axis=1)

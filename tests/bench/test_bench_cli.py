@@ -32,9 +32,12 @@ from .small import SMALL
 N = 64
 #: A distinct solid colour per manual image (state, style), planted in every synthetic row.
 PLANTED = {
-    ("before", "freestyle"): (230, 25, 75), ("before", "non_freestyle"): (60, 180, 75),
-    ("before", "lineart"): (0, 130, 200), ("after", "freestyle"): (145, 30, 180),
-    ("after", "non_freestyle"): (70, 240, 240), ("after", "lineart"): (240, 50, 230),
+    ("before", "freestyle"): (230, 25, 75),
+    ("before", "non_freestyle"): (60, 180, 75),
+    ("before", "lineart"): (0, 130, 200),
+    ("after", "freestyle"): (145, 30, 180),
+    ("after", "non_freestyle"): (70, 240, 240),
+    ("after", "lineart"): (240, 50, 230),
 }
 #: (split, shard index, shard count, source, object_id, category, macro, steps): the synthetic
 #: bench. Hand counts: train 4 steps / 2 objects (two shards), test 4 / 2, zeroshot 1 / 1;
@@ -78,8 +81,17 @@ def assert_manuals_drawn_exactly(png: Path, row: dict) -> None:
             np.testing.assert_array_equal(pixels[np.ix_(ys, xs)], source, err_msg=column)
 
 
-def synthetic_row(index: int, split: str, source: str, object_id: str, category: str, macro: str,
-                  step: int, n_steps: int, rng: np.random.Generator) -> dict:
+def synthetic_row(
+    index: int,
+    split: str,
+    source: str,
+    object_id: str,
+    category: str,
+    macro: str,
+    step: int,
+    n_steps: int,
+    rng: np.random.Generator,
+) -> dict:
     """A full STEP_SCHEMA row: canonical clouds P_f (a box) and P_m (a small box above it),
     so3-perturbed; precise score 0.5 / 0.75 alternating (by global index), precise rejected
     index % 3; vague score 1.0, vague rejected 2."""
@@ -88,13 +100,29 @@ def synthetic_row(index: int, split: str, source: str, object_id: str, category:
     p = sample_so3_perturbation(P_f, P_m, rng)
     R, t = pose_label(p)
     row = {
-        "sample_id": f"{source}/{object_id}/{step:03d}", "object_id": object_id, "source": source,
-        "category": category, "macro_category": macro, "split": split, "step": step, "n_steps": n_steps,
-        "seed": 1000 + index, "moving_part": step, "fixed_parts": list(range(step)),
-        "moving_part_name": f"part_{step}", "fixed_part_names": [f"part_{i}" for i in range(step)],
-        "fixed_cloud": apply_rigid(P_f, p.A_f, p.b_f), "moving_cloud": apply_rigid(P_m, p.A_m, p.b_m),
-        "label_R": R, "label_t": t, "pose9": np.concatenate([t, R[:, 0], R[:, 1]]),
-        "pose_bins": np.arange(9), "A_f": p.A_f, "b_f": p.b_f, "A_m": p.A_m, "b_m": p.b_m,
+        "sample_id": f"{source}/{object_id}/{step:03d}",
+        "object_id": object_id,
+        "source": source,
+        "category": category,
+        "macro_category": macro,
+        "split": split,
+        "step": step,
+        "n_steps": n_steps,
+        "seed": 1000 + index,
+        "moving_part": step,
+        "fixed_parts": list(range(step)),
+        "moving_part_name": f"part_{step}",
+        "fixed_part_names": [f"part_{i}" for i in range(step)],
+        "fixed_cloud": apply_rigid(P_f, p.A_f, p.b_f),
+        "moving_cloud": apply_rigid(P_m, p.A_m, p.b_m),
+        "label_R": R,
+        "label_t": t,
+        "pose9": np.concatenate([t, R[:, 0], R[:, 1]]),
+        "pose_bins": np.arange(9),
+        "A_f": p.A_f,
+        "b_f": p.b_f,
+        "A_m": p.A_m,
+        "b_m": p.b_m,
         "canonical": (P_f, P_m),  # not a column: kept for the checks
     }
     for (state, style), rgb in PLANTED.items():
@@ -103,8 +131,11 @@ def synthetic_row(index: int, split: str, source: str, object_id: str, category:
     precise, vague = instruction_column("precise"), instruction_column("vague")
     row |= {
         precise: f"Place part_{step} on top of part_0 (step {step} of {object_id}).",
-        f"{precise}_score": 0.5 + 0.25 * (index % 2), f"{precise}_rejected": index % 3,
-        vague: f"Put the next piece on {object_id}.", f"{vague}_score": 1.0, f"{vague}_rejected": 2,
+        f"{precise}_score": 0.5 + 0.25 * (index % 2),
+        f"{precise}_rejected": index % 3,
+        vague: f"Put the next piece on {object_id}.",
+        f"{vague}_score": 1.0,
+        f"{vague}_rejected": 2,
     }
     return row
 
@@ -127,13 +158,21 @@ def synthetic(tmp_path_factory) -> tuple[Path, dict[str, dict]]:
     for name, shard_rows in shards.items():
         digest = write_table_atomic(rows_to_table(shard_rows), bench / name)
         entries.append({"file": name, "split": name.split("-")[0], "rows": len(shard_rows), "sha256": digest})
-    write_json_atomic(bench / "manifest.json", {
-        "schema_version": 2, "params_hash": "p" * 64, "content_hash": "c" * 64,
-        "counts": {"train": {"steps": 4, "objects": 2}, "test": {"steps": 4, "objects": 2},
-                   "zeroshot": {"steps": 1, "objects": 1}},
-        "rejected": {"label_out_of_range": 3, "no_instruction": 1, "invalid_objects": INVALID},
-        "shards": entries,
-    })
+    write_json_atomic(
+        bench / "manifest.json",
+        {
+            "schema_version": 2,
+            "params_hash": "p" * 64,
+            "content_hash": "c" * 64,
+            "counts": {
+                "train": {"steps": 4, "objects": 2},
+                "test": {"steps": 4, "objects": 2},
+                "zeroshot": {"steps": 1, "objects": 1},
+            },
+            "rejected": {"label_out_of_range": 3, "no_instruction": 1, "invalid_objects": INVALID},
+            "shards": entries,
+        },
+    )
     return bench, rows
 
 
@@ -147,9 +186,11 @@ def run(capsys, *argv: str) -> tuple[int, str, str]:
 def test_stats_equal_hand_counts(synthetic) -> None:
     bench, _ = synthetic
     stats = bench_stats(bench)
-    assert stats["splits"] == {"train": {"steps": 4, "objects": 2, "samples": 24},
-                               "test": {"steps": 4, "objects": 2, "samples": 24},
-                               "zeroshot": {"steps": 1, "objects": 1, "samples": 6}}
+    assert stats["splits"] == {
+        "train": {"steps": 4, "objects": 2, "samples": 24},
+        "test": {"steps": 4, "objects": 2, "samples": 24},
+        "zeroshot": {"steps": 1, "objects": 1, "samples": 6},
+    }
     assert stats["total"] == {"steps": 9, "objects": 5, "samples": 54}
     assert stats["samples_per_step"] == len(STYLES) * len(INSTRUCTION_KINDS) == 6
     assert stats["macro"] == {
@@ -157,19 +198,29 @@ def test_stats_equal_hand_counts(synthetic) -> None:
         "fragment": {"train": 0, "test": 2, "zeroshot": 0, "all": 2},
         "furniture": {"train": 3, "test": 2, "zeroshot": 1, "all": 6},
     }
-    assert stats["category"]["chair"] == {"macro": "furniture", "objects": 3,
-                                          "steps": {"train": 3, "test": 2, "zeroshot": 1, "all": 6}}
+    assert stats["category"]["chair"] == {
+        "macro": "furniture",
+        "objects": 3,
+        "steps": {"train": 3, "test": 2, "zeroshot": 1, "all": 6},
+    }
     assert stats["category"]["broken_box"]["steps"]["all"] == 2
-    assert stats["category"]["peg_in_hole"] == {"macro": "daily", "objects": 1,
-                                                "steps": {"train": 1, "test": 0, "zeroshot": 0, "all": 1}}
+    assert stats["category"]["peg_in_hole"] == {
+        "macro": "daily",
+        "objects": 1,
+        "steps": {"train": 1, "test": 0, "zeroshot": 0, "all": 1},
+    }
     # precise: scores 0.5 (five even indices) and 0.75 (four odd), rejected 0,1,2,0,1,2,0,1,2
     precise, vague = stats["instructions"]["precise"], stats["instructions"]["vague"]
     assert precise["steps"] == precise["scored"] == 9 and precise["rejected"] == 9
     assert precise["mean_score"] == pytest.approx(5.5 / 9) and precise["min_score"] == 0.5
     assert vague["mean_score"] == 1.0 and vague["min_score"] == 1.0 and vague["rejected"] == 18
-    assert stats["manifest"] == {"params_hash": "p" * 64, "content_hash": "c" * 64, "shards": 4,
-                                 "rejected": {"label_out_of_range": 3, "no_instruction": 1},
-                                 "invalid_objects": INVALID}
+    assert stats["manifest"] == {
+        "params_hash": "p" * 64,
+        "content_hash": "c" * 64,
+        "shards": 4,
+        "rejected": {"label_out_of_range": 3, "no_instruction": 1},
+        "invalid_objects": INVALID,
+    }
     assert stats["warnings"] == []
 
 
@@ -271,8 +322,9 @@ def test_preview_default_path(synthetic, tmp_path: Path, monkeypatch, capsys) ->
 
 def test_unknown_sample_lists_close_ids(synthetic, tmp_path: Path, capsys) -> None:
     bench, _ = synthetic
-    status, _, err = run(capsys, "preview", "procedural/chair_000/007", "--bench", str(bench),
-                         "--out", str(tmp_path / "x.png"))
+    status, _, err = run(
+        capsys, "preview", "procedural/chair_000/007", "--bench", str(bench), "--out", str(tmp_path / "x.png")
+    )
     assert status == 1 and not (tmp_path / "x.png").exists()
     assert "unknown sample 'procedural/chair_000/007'" in err
     assert "closest: procedural/chair_000/" in err

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from assemlm.assets.store import iter_object_dirs, read_object
-from assemlm.emptiness import ALLOW_EMPTY_ENV
 from assemlm.bench.generate import LEDGER_FILE, generate, part_clouds
 from assemlm.bench.instructions import category_words
 from assemlm.bench.render import ACCENT_RGB, MIN_NEW_PART_PIXELS
@@ -23,6 +22,7 @@ from assemlm.bench.shards import (
     read_split,
     split_shards,
 )
+from assemlm.emptiness import ALLOW_EMPTY_ENV
 from assemlm.geometry.perturb import apply_rigid, to_canonical
 
 from .small import SMALL, small_params
@@ -102,8 +102,9 @@ def test_other_seed_changes_the_shards(assets: Path, bench: Path, tmp_path: Path
     assert a["content_hash"] != b["content_hash"]
 
 
-def test_out_of_range_labels_are_rejected_and_counted(assets: Path, bench: Path, tmp_path: Path,
-                                                      monkeypatch: pytest.MonkeyPatch):
+def test_out_of_range_labels_are_rejected_and_counted(
+    assets: Path, bench: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
     monkeypatch.setenv(ALLOW_EMPTY_ENV, "1")  # the narrow range may empty a split
     total = sum(s["rows"] for s in json.loads((bench / "manifest.json").read_text())["shards"])
     out = tmp_path / "narrow"
@@ -158,8 +159,9 @@ def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_p
 
     env = dict(os.environ, PREFECT_API_URL=str(get_current_settings().api.url))
     # Its own session: the kill takes the shard workers with it, as a real crash would.
-    proc = subprocess.Popen([sys.executable, "-c", code, settings, str(assets), str(out)], env=env,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, settings, str(assets), str(out)], env=env, start_new_session=True
+    )
     progress = out / LEDGER_FILE
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:
@@ -249,8 +251,9 @@ def test_dask_cluster_gives_the_same_shards_as_the_process_pool(assets: Path, be
 
     out = tmp_path / "dask"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        manifest = generate(small_params(**{"bench.dask_address": cluster.scheduler_address}), assets, out,
-                            progress=False)
+        manifest = generate(
+            small_params(**{"bench.dask_address": cluster.scheduler_address}), assets, out, progress=False
+        )
     assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in bench.iterdir())
     for shard in bench.glob("*.parquet"):
         assert shard.read_bytes() == (out / shard.name).read_bytes(), shard.name

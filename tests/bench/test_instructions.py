@@ -32,6 +32,7 @@ def kinds(rels, target=None):
 
 # ------------------------------------------------------------------ relations
 
+
 def test_on_top_of(stacked):
     rels = compute_relations(stacked)
     assert ("on_top_of", None) in kinds(rels, "base")
@@ -78,6 +79,7 @@ def test_chair_seat_on_each_leg(chair):
 
 # ------------------------------------------------------------------ generation
 
+
 def test_precise_candidates_name_both_parts(stacked):
     cands = [c for c in generate_candidates(stacked) if c.family != "weak"]
     fams = {c.family for c in cands}
@@ -99,6 +101,7 @@ def test_parse(chair):
 
 
 # ------------------------------------------------------------------ judge
+
 
 def test_judge_true_and_planted_false(stacked, peg_socket, ring_post, side_by_side):
     assert judge("Place the lid on top of the base.", stacked) >= 0.5
@@ -126,6 +129,7 @@ def test_judge_ambiguity(chair, stacked):
 
 # ------------------------------------------------------------------ rejection sampling
 
+
 @pytest.mark.parametrize("scene", ["stacked", "chair", "peg_socket", "ring_post", "side_by_side"])
 def test_rejection_sampling(scene, request):
     g = request.getfixturevalue(scene)
@@ -151,8 +155,7 @@ def test_vague(chair, peg_socket, stacked):
     assert "Put the plug into the socket." in vs
     assert judge(Candidate("Put the plug on top of the socket.", "vague"), peg_socket) == 0.0
     assert judge(Candidate("Assemble the next part.", "vague"), chair) < 0.5
-    frag = StepGeometry("piece_1", stacked.moving, [("piece_0", stacked.fixed[1][1])],
-                        "fragment_mug", "fragment")
+    frag = StepGeometry("piece_1", stacked.moving, [("piece_0", stacked.fixed[1][1])], "fragment_mug", "fragment")
     text, score, _ = rejection_sample(frag, np.random.default_rng(0), 6, kind="vague")
     assert "mug" in text and score >= 0.5
 
@@ -207,6 +210,7 @@ def test_part_names_that_are_relation_words(moving, fixed):
 
 # ------------------------------------------------------------------ any part name
 
+
 def test_heads_and_spoken_names_of_any_name():
     assert part_heads("00") == ["00"] and spoken_name("00") == "00"
     assert part_heads("bar_2") == ["bar"] and spoken_name("bar_2") == "bar 2"
@@ -219,8 +223,9 @@ def numbered(side_by_side):
     """The side-by-side scene with parts named by file stem: the cube "00" left of the tower
     "02", a far-away post "01"."""
     post = box([0.8, 0.8, 0.0], [0.9, 0.9, 0.2])
-    return StepGeometry("00", side_by_side.moving, [("01", post), ("02", side_by_side.fixed[0][1])],
-                        "toy_blocks", "daily")
+    return StepGeometry(
+        "00", side_by_side.moving, [("01", post), ("02", side_by_side.fixed[0][1])], "toy_blocks", "daily"
+    )
 
 
 def test_digit_names_are_judged_on_their_geometry(numbered):
@@ -238,8 +243,11 @@ def test_digit_names_are_judged_on_their_geometry(numbered):
 def table_clouds() -> dict[str, np.ndarray]:
     """A table as descriptive naming names it: four legs, a front and a back apron ("bar_1",
     "bar_2"), a shelf ("panel_lower") and its top ("panel_upper")."""
-    legs = {f"leg_{fb}_{lr}": box([x, y, 0.0], [x + 0.05, y + 0.05, 0.45], 8)
-            for fb, y in (("front", -0.3), ("back", 0.25)) for lr, x in (("left", -0.5), ("right", 0.45))}
+    legs = {
+        f"leg_{fb}_{lr}": box([x, y, 0.0], [x + 0.05, y + 0.05, 0.45], 8)
+        for fb, y in (("front", -0.3), ("back", 0.25))
+        for lr, x in (("left", -0.5), ("right", 0.45))
+    }
     return {
         **legs,
         "bar_1": box([-0.45, -0.3, 0.38], [0.45, -0.27, 0.45]),
@@ -259,9 +267,12 @@ LEGS = ["leg_front_left", "leg_front_right", "leg_back_left", "leg_back_right"]
 
 def test_descriptive_names_on_a_table_step():
     top = table_step("panel_upper", LEGS + ["panel_lower", "bar_1", "bar_2"])
-    for text in ("Place the upper panel on top of the four legs.", "The upper panel sits on the two bars.",
-                 "Set the upper panel onto the bar 2.",
-                 "Place the upper panel on top of the back right leg."):
+    for text in (
+        "Place the upper panel on top of the four legs.",
+        "The upper panel sits on the two bars.",
+        "Set the upper panel onto the bar 2.",
+        "Place the upper panel on top of the back right leg.",
+    ):
         assert judge(text, top) >= 0.5, text
     assert judge("Place the upper panel on top of the lower panel.", top) == 0.0  # they do not touch
     assert judge("Place the upper panel under the bar 1.", top) == 0.0
@@ -293,8 +304,9 @@ def test_names_from_descriptive_names_give_instructions():
     samples = [sample_surface(m, 2048, seed=i) for i, m in enumerate(meshes)]
     order = assembly_order(samples, 0.06)
     for k in range(1, len(order)):
-        g = StepGeometry(names[order[k]], samples[order[k]], [(names[i], samples[i]) for i in order[:k]],
-                         "table", "furniture")
+        g = StepGeometry(
+            names[order[k]], samples[order[k]], [(names[i], samples[i]) for i in order[:k]], "table", "furniture"
+        )
         text, score, _ = rejection_sample(g, np.random.default_rng(k), kind="precise")
         assert text is not None and score >= 0.5 and spoken_name(g.moving_name) in text, (k, g.moving_name)
 

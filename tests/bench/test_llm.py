@@ -32,7 +32,6 @@ from assemlm.bench.llm import (
 )
 from assemlm.config import LLMConfig
 
-
 # ------------------------------------------------------------------ a fake OpenAI-compatible server
 
 FALSE_TPL = "The {m} goes under the {t}."  # false for every scene here (nothing is under)
@@ -67,8 +66,7 @@ class FakeLLM:
                 except ValueError:
                     body = None
                 with fake._lock:
-                    fake.requests.append({"path": self.path, "headers": dict(self.headers),
-                                          "body": body})
+                    fake.requests.append({"path": self.path, "headers": dict(self.headers), "body": body})
                 fake.handle(self, body)
 
         self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
@@ -113,9 +111,12 @@ class FakeLLM:
         else:
             text = json.loads(re.search(r"^Instruction: (.*)$", prompt, re.M).group(1))
             content = self.score_for(text)
-        reply = {"id": "fake-1", "object": "chat.completion", "model": body["model"],
-                 "choices": [{"index": 0, "finish_reason": "stop",
-                              "message": {"role": "assistant", "content": content}}]}
+        reply = {
+            "id": "fake-1",
+            "object": "chat.completion",
+            "model": body["model"],
+            "choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}],
+        }
         return self._send(h, 200, json.dumps(reply).encode())
 
     @staticmethod
@@ -125,11 +126,12 @@ class FakeLLM:
         t = fact.group(1) if fact else re.search(r"^Fixed parts: ([^;\n]*)", prompt, re.M).group(1)
         if "vague:" in prompt:
             c = re.search(r"^Object category: (.*)$", prompt, re.M).group(1)
-            return (f"1. Put the {m} under the {t}.\n"  # part-level and false
-                    f"2. \u201cAdd the next part of the {c}.\u201d\n")
+            return (
+                f"1. Put the {m} under the {t}.\n"  # part-level and false
+                f"2. \u201cAdd the next part of the {c}.\u201d\n"
+            )
         false, true = FALSE_TPL.format(m=m, t=t), TRUE_TPL.format(m=m, t=t)
-        return (f"Here are the instructions:\n\n1. \"{false}\"\n  2) **{true}**\n"
-                f"- '{true}'\n\n   \n")
+        return f"Here are the instructions:\n\n1. \"{false}\"\n  2) **{true}**\n- '{true}'\n\n   \n"
 
 
 @pytest.fixture
@@ -170,8 +172,9 @@ def test_client_from_config_off_and_on(monkeypatch):
     assert client_from_config(LLMConfig()) is None
     assert client_from_config(LLMConfig(url=None, model="m")) is None
     monkeypatch.delenv("ASSEMLM_TEST_KEY", raising=False)
-    c = client_from_config(LLMConfig(url="http://127.0.0.1:9/v1/", model="m",
-                                     api_key_env="ASSEMLM_TEST_KEY", timeout_s=3))
+    c = client_from_config(
+        LLMConfig(url="http://127.0.0.1:9/v1/", model="m", api_key_env="ASSEMLM_TEST_KEY", timeout_s=3)
+    )
     assert isinstance(c, ChatClient) and c.api_key is None and c.timeout_s == 3
     assert c.endpoint == "http://127.0.0.1:9/v1/chat/completions"
     assert c._client is None  # nothing created before the first request
@@ -225,17 +228,21 @@ def test_propose_parses_lines(fake, stacked, chair):
         assert len(client.propose(stacked, "precise", 1)) == 1
         assert client.propose(stacked, "precise", 0) == []
         vague = client.propose(chair, "vague", 2)
-        assert [c.text for c in vague] == ["Put the seat under the front left leg.",
-                                           "Add the next part of the chair."]
+        assert [c.text for c in vague] == ["Put the seat under the front left leg.", "Add the next part of the chair."]
         assert all(c.kind == "vague" for c in vague)
 
 
 def test_parse_lines_and_score_units():
-    content = ("<think>1. Insert it anywhere.</think>\nSure! Here you go:\n"
-               "1. Place the lid on the base.\n2) 'Place the lid on the base'\n"
-               "* \u201cSet the lid onto the base.\u201d\n#3: `The lid sits on the base.`\n\n  \n42\n")
-    assert parse_lines(content) == ["Place the lid on the base.", "Set the lid onto the base.",
-                                    "The lid sits on the base."]
+    content = (
+        "<think>1. Insert it anywhere.</think>\nSure! Here you go:\n"
+        "1. Place the lid on the base.\n2) 'Place the lid on the base'\n"
+        "* \u201cSet the lid onto the base.\u201d\n#3: `The lid sits on the base.`\n\n  \n42\n"
+    )
+    assert parse_lines(content) == [
+        "Place the lid on the base.",
+        "Set the lid onto the base.",
+        "The lid sits on the base.",
+    ]
     assert parse_lines(content, 2) == ["Place the lid on the base.", "Set the lid onto the base."]
     assert parse_score("0.85") == 0.85
     assert parse_score("Score: 1") == 1.0
@@ -364,8 +371,7 @@ def test_offline_unchanged_and_no_sockets(scene, request, fake):
             for kind in ("precise", "vague"):
                 a = rejection_sample(g, np.random.default_rng(seed), 24, kind)
                 b = rejection_sample(g, np.random.default_rng(seed), 24, kind, llm=None)
-                d = rejection_sample_detail(g, np.random.default_rng(seed), 24, kind, llm=None,
-                                            llm_candidates=5)
+                d = rejection_sample_detail(g, np.random.default_rng(seed), 24, kind, llm=None, llm_candidates=5)
                 out.append((a, b, d, seed, kind))
     finally:
         _WATCH.clear()
@@ -409,8 +415,9 @@ def test_connection_refused_names_url(stacked):
         rejection_sample(stacked, np.random.default_rng(0), 8, llm=client)
 
 
-@pytest.mark.parametrize("mode, problem", [("http500", "HTTP 500"), ("badjson", "malformed JSON"),
-                                           ("nochoices", "no 'choices'")])
+@pytest.mark.parametrize(
+    "mode, problem", [("http500", "HTTP 500"), ("badjson", "malformed JSON"), ("nochoices", "no 'choices'")]
+)
 def test_bad_responses(serve, stacked, mode, problem):
     srv = serve(mode=mode)
     client = ChatClient(srv.url, "m")

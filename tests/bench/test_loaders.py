@@ -53,6 +53,7 @@ from .small import small_params
 SHARD_ROWS = {"train": [5, 4, 3], "test": [2]}
 N_POINTS = 16
 
+
 def pixels(row: int, style: str, state: str) -> np.ndarray:
     """A distinct small RGB image per (row, style, state); widths differ across rows."""
     img = np.zeros((5, 4 + row % 3, 3), np.uint8)
@@ -74,14 +75,29 @@ def text(row: int, kind: str) -> str:
 
 def synthetic_row(row: int, split: str, rng: np.random.Generator) -> dict:
     out = {
-        "sample_id": f"synthetic/obj{row // 2:02d}/{row:03d}", "object_id": f"obj{row // 2:02d}",
-        "source": "synthetic", "category": "peg_in_hole", "macro_category": "daily", "split": split,
-        "step": 1 + row % 2, "n_steps": 3, "seed": row, "moving_part": 1 + row % 2, "fixed_parts": [0],
-        "moving_part_name": f"part{row}", "fixed_part_names": ["base", f"x{row}"][: 1 + row % 2],
-        "fixed_cloud": rng.normal(size=(N_POINTS, 3)), "moving_cloud": rng.normal(size=(N_POINTS, 3)),
-        "label_R": rng.normal(size=(3, 3)), "label_t": rng.normal(size=3), "pose9": rng.normal(size=9),
-        "pose_bins": rng.integers(0, 256, size=9), "A_f": rng.normal(size=(3, 3)), "b_f": rng.normal(size=3),
-        "A_m": rng.normal(size=(3, 3)), "b_m": rng.normal(size=3),
+        "sample_id": f"synthetic/obj{row // 2:02d}/{row:03d}",
+        "object_id": f"obj{row // 2:02d}",
+        "source": "synthetic",
+        "category": "peg_in_hole",
+        "macro_category": "daily",
+        "split": split,
+        "step": 1 + row % 2,
+        "n_steps": 3,
+        "seed": row,
+        "moving_part": 1 + row % 2,
+        "fixed_parts": [0],
+        "moving_part_name": f"part{row}",
+        "fixed_part_names": ["base", f"x{row}"][: 1 + row % 2],
+        "fixed_cloud": rng.normal(size=(N_POINTS, 3)),
+        "moving_cloud": rng.normal(size=(N_POINTS, 3)),
+        "label_R": rng.normal(size=(3, 3)),
+        "label_t": rng.normal(size=3),
+        "pose9": rng.normal(size=9),
+        "pose_bins": rng.integers(0, 256, size=9),
+        "A_f": rng.normal(size=(3, 3)),
+        "b_f": rng.normal(size=3),
+        "A_m": rng.normal(size=(3, 3)),
+        "b_m": rng.normal(size=3),
     }
     for state in MANUAL_STATES:
         for style in STYLES:
@@ -143,7 +159,10 @@ def test_variant_validation_and_params():
     assert variant_from_params(small_params()) == Variant()
     cols = sample_columns(Variant("lineart", "precise"))
     assert [c for c in cols if c.startswith(("manual_", "instruction_"))] == [
-        "instruction_precise", "manual_before_lineart", "manual_after_lineart"]
+        "instruction_precise",
+        "manual_before_lineart",
+        "manual_after_lineart",
+    ]
 
 
 @pytest.mark.parametrize("variant", ALL_VARIANTS, ids=str)
@@ -331,8 +350,11 @@ def test_clear_errors(synthetic: Path, tmp_path: Path, hf_cache: Path):
     shutil.copytree(synthetic, broken)
     bad = broken / shard_name("train", 1, 3)
     bad.write_bytes(os.urandom(256))
-    for load in (lambda: BenchDataset(broken, "train"), lambda: BenchIterableDataset(broken, "train"),
-                 lambda: hf_dataset(broken, "train", cache_dir=hf_cache / "broken")):
+    for load in (
+        lambda: BenchDataset(broken, "train"),
+        lambda: BenchIterableDataset(broken, "train"),
+        lambda: hf_dataset(broken, "train", cache_dir=hf_cache / "broken"),
+    ):
         with pytest.raises(ValueError, match=r"train-00001-of-00003\.parquet: not a readable Parquet shard"):
             load()
     assert len(BenchDataset(broken, "test")) == 2  # other splits still load

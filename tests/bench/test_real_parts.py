@@ -29,7 +29,12 @@ def write_object(folder: Path, sizes=STOOL, yaml_text: str | None = None) -> Non
 
 
 def folder_source(path: Path, source: str, **extra) -> dict:
-    return {"adapter": "folder", "path": str(path), "source": source, "options": {"macro_category": "furniture"}} | extra
+    return {
+        "adapter": "folder",
+        "path": str(path),
+        "source": source,
+        "options": {"macro_category": "furniture"},
+    } | extra
 
 
 def ingest_sources(sources: list[dict], out: Path, categories: list[str] | None = None, **extra):
@@ -43,8 +48,10 @@ def test_a_source_declares_its_split_and_object_yaml_its_own(tmp_path: Path):
     write_object(tmp_path / "real" / "stool_b", yaml_text="split: train\n")
     write_object(tmp_path / "mixed" / "stool_c", yaml_text="split: zeroshot\nproduct: LACK\n")
     write_object(tmp_path / "mixed" / "stool_d")
-    _, report = ingest_sources([folder_source(tmp_path / "real", "real", split="zeroshot"),
-                                folder_source(tmp_path / "mixed", "mixed")], tmp_path / "store")
+    _, report = ingest_sources(
+        [folder_source(tmp_path / "real", "real", split="zeroshot"), folder_source(tmp_path / "mixed", "mixed")],
+        tmp_path / "store",
+    )
     assert len(report.accepted) == 4
     records = {d.name: read_record(d) for d in iter_object_dirs(tmp_path / "store")}
     assert records["stool_a"].split == records["stool_b"].split == "zeroshot"  # the source entry wins
@@ -54,8 +61,9 @@ def test_a_source_declares_its_split_and_object_yaml_its_own(tmp_path: Path):
 
 def test_hash_split_overrides_the_adapters_zeroshot(tmp_path: Path):
     write_parts(tmp_path / "ikea" / "chair_fixture", ["00.obj", "01.obj"], tower(STOOL, up="y"))
-    _, report = ingest_sources([{"adapter": "ikea_manual", "path": str(tmp_path / "ikea"), "split": "hash"}],
-                               tmp_path / "store")
+    _, report = ingest_sources(
+        [{"adapter": "ikea_manual", "path": str(tmp_path / "ikea"), "split": "hash"}], tmp_path / "store"
+    )
     (record,) = [read_record(d) for d in iter_object_dirs(tmp_path / "store")]
     assert record.split is None and record.product == "fixture"
 
@@ -64,8 +72,10 @@ def test_a_product_held_zeroshot_is_kept_out_of_training(tmp_path: Path):
     write_object(tmp_path / "zs" / "table_lack", yaml_text="product: lack\n")
     write_object(tmp_path / "train" / "lack_copy", yaml_text="product: lack\nsplit: train\n")
     write_object(tmp_path / "train" / "other", yaml_text="product: agam\nsplit: train\n")
-    params, _ = ingest_sources([folder_source(tmp_path / "zs", "zs", split="zeroshot"),
-                                folder_source(tmp_path / "train", "furn")], tmp_path / "store")
+    params, _ = ingest_sources(
+        [folder_source(tmp_path / "zs", "zs", split="zeroshot"), folder_source(tmp_path / "train", "furn")],
+        tmp_path / "store",
+    )
     plan = plan_shards(iter_object_dirs(tmp_path / "store"), params)
     assert plan.excluded == [{"object": "furn/lack_copy", "product": "lack"}]
     planned = {d.name for shards in plan.shards.values() for shard in shards for d in shard}
@@ -78,7 +88,11 @@ def test_a_piece_with_a_missing_part_file_is_rejected_with_its_reason(tmp_path: 
     write_parts(tmp_path / "ikea" / "chair_gap", ["00.obj", "01.obj", "03.obj"], parts)
     write_parts(tmp_path / "ikea" / "chair_short", ["00.obj", "01.obj", "02.obj"], parts)
     write_parts(tmp_path / "ikea" / "chair_whole", ["00.obj", "01.obj", "02.obj"], parts)
-    source = {"adapter": "ikea_manual", "path": str(tmp_path / "ikea"), "options": {"expected_parts": {"chair_short": 4}}}
+    source = {
+        "adapter": "ikea_manual",
+        "path": str(tmp_path / "ikea"),
+        "options": {"expected_parts": {"chair_short": 4}},
+    }
     _, report = ingest_sources([source], tmp_path / "store")
     assert [a.id for a in report.accepted] == ["chair_whole"]
     reasons = {r.object_id: r.reason for r in report.rejected}
@@ -113,19 +127,32 @@ def test_cli_exits_non_zero_for_an_all_rejected_source(tmp_path: Path):
 
     disconnected(tmp_path / "data" / "raw" / "bad" / "one")
     shutil.copy(PROJECT_ROOT / "params.yaml", tmp_path / "params.yaml")
-    write_overrides(tmp_path / "params.yaml", {
-        "assets.procedural.categories": [], "assets.workers": 1,
-        "assets.sources": [{"adapter": "folder", "path": "data/raw/bad", "source": "bad"}]})
-    proc = subprocess.run([sys.executable, "-m", "assemlm.cli", "ingest", "--params", str(tmp_path / "params.yaml")],
-                          cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True)
+    write_overrides(
+        tmp_path / "params.yaml",
+        {
+            "assets.procedural.categories": [],
+            "assets.workers": 1,
+            "assets.sources": [{"adapter": "folder", "path": "data/raw/bad", "source": "bad"}],
+        },
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "assemlm.cli", "ingest", "--params", str(tmp_path / "params.yaml")],
+        cwd=tmp_path,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 1, proc.stderr
     assert "source 'bad': all 1 objects rejected" in proc.stderr
 
 
-def test_a_split_left_without_steps_is_an_error_naming_the_rejections(assets: Path, tmp_path: Path, prefect_harness,
-                                                                        monkeypatch: pytest.MonkeyPatch):
+def test_a_split_left_without_steps_is_an_error_naming_the_rejections(
+    assets: Path, tmp_path: Path, prefect_harness, monkeypatch: pytest.MonkeyPatch
+):
     params = small_params(**{"pose.translation_range": 0.001})
-    with pytest.raises(EmptyOutputError, match=r"split 'train': \d+ objects gave no steps \(rejected steps: [1-9]\d* label"):
+    with pytest.raises(
+        EmptyOutputError, match=r"split 'train': \d+ objects gave no steps \(rejected steps: [1-9]\d* label"
+    ):
         generate(params, assets, tmp_path / "out", progress=False)
     assert (tmp_path / "out" / "manifest.json").is_file()
     monkeypatch.setenv(ALLOW_EMPTY_ENV, "1")
@@ -138,8 +165,9 @@ def shard_stats(bench: Path) -> dict[str, tuple[int, int, bytes]]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns, p.read_bytes()) for p in bench.glob("*.parquet")}
 
 
-def test_adding_a_source_regenerates_only_the_shards_it_lands_in(assets: Path, bench: Path, tmp_path: Path,
-                                                                   prefect_harness):
+def test_adding_a_source_regenerates_only_the_shards_it_lands_in(
+    assets: Path, bench: Path, tmp_path: Path, prefect_harness
+):
     store, out = tmp_path / "store", tmp_path / "bench"
     shutil.copytree(assets, store)
     shutil.copytree(bench, out)
@@ -149,8 +177,11 @@ def test_adding_a_source_regenerates_only_the_shards_it_lands_in(assets: Path, b
     ingest(params, store, progress=False)
     manifest = generate(params, store, out, progress=False)
     after = shard_stats(out)
-    landed = {s["file"] for s in manifest["shards"]
-              if "stool_new" in pq.read_table(out / s["file"], columns=["object_id"]).column(0).to_pylist()}
+    landed = {
+        s["file"]
+        for s in manifest["shards"]
+        if "stool_new" in pq.read_table(out / s["file"], columns=["object_id"]).column(0).to_pylist()
+    }
     changed = {f for f, (_, _, data) in after.items() if f not in before or before[f][2] != data}
     assert len(landed) == 1 and changed == landed  # only the test shard that holds the new object
     for name in set(before) - changed:
@@ -167,8 +198,11 @@ IKEA_SAMPLE = SHARED_DATA / "ikea_manual_sample"
 def test_the_shared_ikea_manual_sample_gives_zero_shot_steps_with_both_instructions(tmp_path: Path, prefect_harness):
     if not IKEA_SAMPLE.is_dir():
         pytest.skip(f"IKEA-Manuals-at-Work sample absent: {IKEA_SAMPLE} does not exist")
-    params, report = ingest_sources([{"adapter": "ikea_manual", "path": str(IKEA_SAMPLE)}], tmp_path / "store",
-                                    **{"bench.manual_size": 64, "bench.points": 128})
+    params, report = ingest_sources(
+        [{"adapter": "ikea_manual", "path": str(IKEA_SAMPLE)}],
+        tmp_path / "store",
+        **{"bench.manual_size": 64, "bench.points": 128},
+    )
     assert len(report.accepted) == 3
     manifest = generate(params, tmp_path / "store", tmp_path / "bench", progress=False)
     assert set(manifest["counts"]) == {"zeroshot"}

@@ -240,7 +240,7 @@ def test_rendering_many_objects_does_not_grow_memory():
 
     objects = _spheres(31, 5)  # 20,480 faces each
     for (mesh,) in objects:
-        mesh.face_normals  # trimesh caches these on the mesh: not the renderer's memory
+        _ = mesh.face_normals  # trimesh caches these on the mesh: not the renderer's memory
     camera = R.camera_for(objects[0])
     R.render_state(objects[0], [0], None, camera, 32)
     tracemalloc.start()

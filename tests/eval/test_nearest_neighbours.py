@@ -8,8 +8,9 @@ import pytest
 from assemlm.bench.shards import read_pose_arrays
 from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.eval import methods
-from assemlm.eval.methods import METHODS, StepBatch, StepSource
+from assemlm.eval.methods import METHODS
 from assemlm.geometry.rotations import random_rotations
+from assemlm.steps import StepBatch, StepSource
 
 
 def _train_batch(bench, rotate: bool) -> StepBatch:

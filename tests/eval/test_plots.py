@@ -21,14 +21,23 @@ ROWS = {
 
 def test_category_values_order_and_labels():
     assert plots.category_values(ROWS, "scd") == [
-        ("chair", 0.3), ("cup", 0.05), ("Furniture", 0.3), ("Daily Objects", 0.05), ("All", 0.65 / 3)]
+        ("chair", 0.3),
+        ("cup", 0.05),
+        ("Furniture", 0.3),
+        ("Daily Objects", 0.05),
+        ("All", 0.65 / 3),
+    ]
 
 
 def test_csvs_and_pngs(tmp_path):
     tables = {"test": {"identity": ROWS, "oracle": {k: v | {"rmse_t": 0.0} for k, v in ROWS.items()}}}
     written = plots.write_plot_csvs(tables, tmp_path)
     assert sorted(p.relative_to(tmp_path).as_posix() for p in written) == [
-        "rmse_t/test-identity.csv", "rmse_t/test-oracle.csv", "scd/test-identity.csv", "scd/test-oracle.csv"]
+        "rmse_t/test-identity.csv",
+        "rmse_t/test-oracle.csv",
+        "scd/test-identity.csv",
+        "scd/test-oracle.csv",
+    ]
     with open(tmp_path / "rmse_t/test-oracle.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["category"] for r in rows] == ["chair", "cup", "Furniture", "Daily Objects", "All"]
@@ -59,9 +68,15 @@ def test_prediction_picture_renders(tmp_path):
     fixed, moving = rng.normal(size=(2, 50, 3)), rng.normal(size=(2, 30, 3))
     eye = np.broadcast_to(np.eye(3), (2, 3, 3))
     labels = (eye, np.zeros((2, 3)))
-    path = plots.write_prediction_png(tmp_path / "p.png", fixed, moving, labels,
-                                      {"identity": labels, "shifted": (eye, np.ones((2, 3)))}, ["a/001", "b/002"])
+    path = plots.write_prediction_png(
+        tmp_path / "p.png",
+        fixed,
+        moving,
+        labels,
+        {"identity": labels, "shifted": (eye, np.ones((2, 3)))},
+        ["a/001", "b/002"],
+    )
     image = np.asarray(Image.open(path).convert("RGB")).reshape(-1, 3)
     for colour in ("label", "prediction", "fixed"):
-        rgb = np.array([int(plots.COLOURS[colour][i:i + 2], 16) for i in (1, 3, 5)])
+        rgb = np.array([int(plots.COLOURS[colour][i : i + 2], 16) for i in (1, 3, 5)])
         assert (np.abs(image.astype(int) - rgb).sum(axis=1) < 30).any(), colour

@@ -8,7 +8,8 @@ import pytest
 from assemlm.bench.shards import read_split
 from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.eval.evaluate import load_batch, rotated_batch
-from assemlm.eval.methods import METHODS, StepBatch
+from assemlm.eval.methods import METHODS
+from assemlm.steps import StepBatch
 
 
 def _placed_centroids(batch: StepBatch, t: np.ndarray) -> np.ndarray:
@@ -29,8 +30,10 @@ def test_identical_remaining_parts_are_averaged_and_a_unique_part_is_placed_exac
     A_f = np.array([r["A_f"] for r in rows]).reshape(-1, 3, 3)
     b_f = np.array([r["b_f"] for r in rows])
     to_canonical = lambda i, x: A_f[i].T @ (x - b_f[i])  # noqa: E731
-    label_centroid = {(r["object_id"], r["moving_part_name"]): to_canonical(i, c)
-                      for i, (r, c) in enumerate(zip(rows, _placed_centroids(batch, batch.label_t)))}
+    label_centroid = {
+        (r["object_id"], r["moving_part_name"]): to_canonical(i, c)
+        for i, (r, c) in enumerate(zip(rows, _placed_centroids(batch, batch.label_t)))
+    }
     predicted = _placed_centroids(batch, t_hat)
     legs = ("leg_front_right", "leg_back_left", "leg_back_right")
     checked = {"first": 0, "last": 0, "unique": 0}

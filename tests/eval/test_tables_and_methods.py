@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from assemlm.config import PROJECT_ROOT, load_params
-from assemlm.eval.evaluate import sample_metrics
-from assemlm.eval.methods import METHODS, StepBatch
+from assemlm.eval.methods import METHODS
 from assemlm.eval.tables import SampleMetrics, markdown_table, table_rows
 from assemlm.geometry.rotations import random_rotations
+from assemlm.steps import StepBatch, sample_metrics
 
 
 def three_category_metrics() -> SampleMetrics:
@@ -23,8 +23,15 @@ def three_category_metrics() -> SampleMetrics:
 
 def test_weighted_all_is_weighted_by_macro_counts():
     rows = table_rows(three_category_metrics(), "weighted")
-    assert list(rows) == ["category/a", "macro/daily", "category/b", "category/c", "macro/furniture",
-                          "source/procedural", "All"]
+    assert list(rows) == [
+        "category/a",
+        "macro/daily",
+        "category/b",
+        "category/c",
+        "macro/furniture",
+        "source/procedural",
+        "All",
+    ]
     assert rows["macro/daily"]["scd"] == pytest.approx(0.1)
     assert rows["macro/furniture"]["scd"] == pytest.approx(0.6)
     assert rows["All"]["scd"] == pytest.approx((0.1 * 2 + 0.6 * 2) / 4)
@@ -40,19 +47,26 @@ def test_unweighted_all_averages_the_macro_rows():
 def test_zero_shot_all_of_one_macro_is_the_step_weighted_mean():
     """IKEA-Manual: one macro (furniture), categories of unequal size; All is the mean over
     steps (= the Furniture row), not the mean of the category rows."""
-    m = SampleMetrics(category=np.array(["Chair", "Chair", "Chair", "Table"]),
-                      macro=np.array(["furniture"] * 4),
-                      values={"scd": np.array([0.0, 0.0, 0.3, 0.9])},
-                      source=np.array(["ikea_manual"] * 4))
+    m = SampleMetrics(
+        category=np.array(["Chair", "Chair", "Chair", "Table"]),
+        macro=np.array(["furniture"] * 4),
+        values={"scd": np.array([0.0, 0.0, 0.3, 0.9])},
+        source=np.array(["ikea_manual"] * 4),
+    )
     rows = table_rows(m, "unweighted")
     assert rows["All"]["scd"] == pytest.approx(1.2 / 4) == rows["macro/furniture"]["scd"]
     assert rows["category/Chair (ikea_manual)"]["scd"] == pytest.approx(0.1)
 
 
 def test_rotation_error_rows_carry_medians_over_their_steps():
-    m = SampleMetrics(category=np.array(["a", "a", "a", "b"]), macro=np.array(["daily", "daily", "daily", "furniture"]),
-                      values={"geodesic_deg": np.array([10.0, 170.0, 20.0, 90.0]),
-                              "symmetric_deg": np.array([10.0, 10.0, 20.0, 0.0])})
+    m = SampleMetrics(
+        category=np.array(["a", "a", "a", "b"]),
+        macro=np.array(["daily", "daily", "daily", "furniture"]),
+        values={
+            "geodesic_deg": np.array([10.0, 170.0, 20.0, 90.0]),
+            "symmetric_deg": np.array([10.0, 10.0, 20.0, 0.0]),
+        },
+    )
     rows = table_rows(m, "unweighted")
     assert rows["category/a"]["geodesic_deg_median"] == 20.0 and rows["category/a"]["symmetric_deg_median"] == 10.0
     # All: the median over every step (not a mean of the macro rows' medians)
@@ -62,9 +76,12 @@ def test_rotation_error_rows_carry_medians_over_their_steps():
 
 
 def test_file_source_categories_do_not_merge_into_procedural_ones():
-    m = SampleMetrics(category=np.array(["chair", "chair", "chair"]), macro=np.array(["furniture"] * 3),
-                      values={"scd": np.array([0.1, 0.2, 0.6])},
-                      source=np.array(["procedural", "procedural", "furniture_bench"]))
+    m = SampleMetrics(
+        category=np.array(["chair", "chair", "chair"]),
+        macro=np.array(["furniture"] * 3),
+        values={"scd": np.array([0.1, 0.2, 0.6])},
+        source=np.array(["procedural", "procedural", "furniture_bench"]),
+    )
     rows = table_rows(m)
     assert rows["category/chair"]["n"] == 2 and rows["category/chair"]["scd"] == pytest.approx(0.15)
     assert rows["category/chair (furniture_bench)"]["scd"] == pytest.approx(0.6)

@@ -43,9 +43,7 @@ def test_sample_surface_is_area_weighted() -> None:
 def test_sample_surface_rejects_empty_and_flat_meshes() -> None:
     with pytest.raises(ValueError, match="no faces"):
         sample_surface(trimesh.Trimesh(vertices=np.zeros((3, 3)), faces=np.zeros((0, 3), dtype=int)), 10, 0)
-    degenerate = trimesh.Trimesh(
-        vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]], process=False
-    )
+    degenerate = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]], process=False)
     with pytest.raises(ValueError, match="zero"):
         sample_surface(degenerate, 10, 0)
     with pytest.raises(ValueError, match="count"):

@@ -45,7 +45,9 @@ def hexagonal_pyramid(rings: int = 6) -> np.ndarray:
     for r in np.linspace(0.1, 1.0, rings):
         for a in angles:
             for s in np.linspace(0, 1, 4, endpoint=False):  # along each hexagon edge
-                p = (1 - s) * np.array([np.cos(a), np.sin(a)]) + s * np.array([np.cos(a + np.pi / 3), np.sin(a + np.pi / 3)])
+                p = (1 - s) * np.array([np.cos(a), np.sin(a)]) + s * np.array(
+                    [np.cos(a + np.pi / 3), np.sin(a + np.pi / 3)]
+                )
                 pts.append(np.array([*(r * p), 0.6 * (1 - r)]))
     return np.asarray(pts)
 
@@ -105,7 +107,9 @@ def test_pyramid_keeps_the_axial_part_in_any_frame():
     np.testing.assert_allclose(np.abs(fixed_directions(symmetries)), [[0, 0, 1]], atol=1e-9)
     offset = np.array([0.3, 0.0, -0.4])
     for seed in range(3):
-        assert translation_floor(*_step(pyramid, offset, np.random.default_rng(seed)))[0] == pytest.approx(0.3 / np.sqrt(3))
+        assert translation_floor(*_step(pyramid, offset, np.random.default_rng(seed)))[0] == pytest.approx(
+            0.3 / np.sqrt(3)
+        )
 
 
 def mirrored_cloud(seed: int = 5) -> np.ndarray:

@@ -41,7 +41,17 @@ def test_constants() -> None:
 
 @pytest.mark.parametrize(
     ("value", "expected"),
-    [(0.0, 100), (-1.0, 0), (1.0, 200), (0.004, 100), (0.006, 101), (-0.006, 99), (0.5, 150), (-0.994, 1), (0.996, 200)],
+    [
+        (0.0, 100),
+        (-1.0, 0),
+        (1.0, 200),
+        (0.004, 100),
+        (0.006, 101),
+        (-0.006, 99),
+        (0.5, 150),
+        (-0.994, 1),
+        (0.996, 200),
+    ],
 )
 def test_hand_computed_bins(value: float, expected: int) -> None:
     tok = PoseTokenizer()

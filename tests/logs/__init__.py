@@ -17,8 +17,14 @@ SERIAL = "Rizon4s-062281"
 #: The name suffix of a recording per format (the rosbag2 formats are directories).
 SUFFIXES = {"rosbag2-mcap": "", "rosbag2-sqlite3": "", "mcap": ".mcap", "ros1": ".bag"}
 PERIOD_NS = 16_666_667  # 60 Hz
-TRIAL_START = {"event": "trial_start", "task": "insert_plug", "seed": 3, "method": "oracle", "steps": 1,
-               "simulated": True}
+TRIAL_START = {
+    "event": "trial_start",
+    "task": "insert_plug",
+    "seed": 3,
+    "method": "oracle",
+    "steps": 1,
+    "simulated": True,
+}
 
 
 def recording_path(directory: Path, fmt: str, name: str = "rec") -> Path:
@@ -41,18 +47,25 @@ def pose(k: int) -> np.ndarray:
 def tick(k: int) -> dict[str, np.ndarray]:
     """The robot's values at tick ``k``: joints (7,), wrench (6,), gripper (2,)."""
     joints = np.arange(7.0)
-    return {"q": np.sin(0.1 * k + joints), "dq": np.cos(0.1 * k + joints), "tau": 0.5 * k - joints,
-            "wrench": np.array([k, -k, 0.5, 0.1, 0.2, 0.01 * k]), "gripper": np.array([1e-3 * (k % 80), 0.5 * k])}
+    return {
+        "q": np.sin(0.1 * k + joints),
+        "dq": np.cos(0.1 * k + joints),
+        "tau": 0.5 * k - joints,
+        "wrench": np.array([k, -k, 0.5, 0.1, 0.2, 0.01 * k]),
+        "gripper": np.array([1e-3 * (k % 80), 0.5 * k]),
+    }
 
 
-def write_trial(path: Path, fmt: str, ticks: int = 30, start_ns: int = 0, every: int = 1, offset: int = 0,
-                **options) -> list[tuple[str, int, object]]:
+def write_trial(
+    path: Path, fmt: str, ticks: int = 30, start_ns: int = 0, every: int = 1, offset: int = 0, **options
+) -> list[tuple[str, int, object]]:
     """A trial of the twin's kind at 60 Hz (ticks ``offset, offset + every, ...`` below ``ticks``):
     joint states, TCP pose, wrench, gripper and robot states per tick; episode events, the input
     clouds, the predicted pose and the manual pictures around them. Returns what was written,
     ``(topic, stamp_ns, value)`` with values as :func:`value_of` gives them back."""
     written: list[tuple[str, int, object]] = []
     with RobotLogWriter(path, SERIAL, fmt, **options) as w:
+
         def event(stamp: int, data: dict) -> None:
             w.episode(stamp, data)
             written.append((schema.EPISODE, stamp, data))
@@ -64,8 +77,11 @@ def write_trial(path: Path, fmt: str, ticks: int = 30, start_ns: int = 0, every:
             w.cloud(start_ns + 2, "moving", cloud, "world")
             w.predicted_pose(start_ns + 3, pose(2), "fixed_input")
             w.manual_image(start_ns + 4, "before", b"\x89PNG\r\n\x1a\n-before-")
-            written += [(schema.MOVING_CLOUD, start_ns + 2, cloud), (schema.PREDICTED_POSE, start_ns + 3, pose(2)),
-                        (schema.MANUAL_BEFORE, start_ns + 4, b"\x89PNG\r\n\x1a\n-before-")]
+            written += [
+                (schema.MOVING_CLOUD, start_ns + 2, cloud),
+                (schema.PREDICTED_POSE, start_ns + 3, pose(2)),
+                (schema.MANUAL_BEFORE, start_ns + 4, b"\x89PNG\r\n\x1a\n-before-"),
+            ]
         for k in range(offset, ticks, every):
             stamp, values = start_ns + (k + 1) * PERIOD_NS, tick(k)
             w.joint_states(stamp, values["q"], values["dq"], values["tau"])
@@ -73,17 +89,28 @@ def write_trial(path: Path, fmt: str, ticks: int = 30, start_ns: int = 0, every:
             w.wrench_in_tcp(stamp, values["wrench"][:3], values["wrench"][3:])
             w.gripper(stamp, *values["gripper"])
             w.robot_states(stamp, {"q": values["q"], "tcp_pose": pose(k)})
-            written += [(schema.JOINT_STATES, stamp, np.stack([values["q"], values["dq"], values["tau"]])),
-                        (schema.serial_topic(SERIAL, schema.TCP_POSE), stamp, pose(k)),
-                        (schema.serial_topic(SERIAL, schema.WRENCH_IN_TCP), stamp, values["wrench"]),
-                        (schema.GRIPPER_JOINT_STATES, stamp, values["gripper"]),
-                        (schema.serial_topic(SERIAL, schema.ROBOT_STATES), stamp, (values["q"], pose(k)))]
+            written += [
+                (schema.JOINT_STATES, stamp, np.stack([values["q"], values["dq"], values["tau"]])),
+                (schema.serial_topic(SERIAL, schema.TCP_POSE), stamp, pose(k)),
+                (schema.serial_topic(SERIAL, schema.WRENCH_IN_TCP), stamp, values["wrench"]),
+                (schema.GRIPPER_JOINT_STATES, stamp, values["gripper"]),
+                (schema.serial_topic(SERIAL, schema.ROBOT_STATES), stamp, (values["q"], pose(k))),
+            ]
         if offset == 0:
             end = start_ns + (ticks + 1) * PERIOD_NS
             w.manual_image(end, "after", b"\x89PNG\r\n\x1a\n-after-")
             written.append((schema.MANUAL_AFTER, end, b"\x89PNG\r\n\x1a\n-after-"))
-            event(end + 1, {"event": "step_end", "step": 0, "part": "plug", "success": True, "reason": "",
-                            "errors": {"position_mm": 0.4}})
+            event(
+                end + 1,
+                {
+                    "event": "step_end",
+                    "step": 0,
+                    "part": "plug",
+                    "success": True,
+                    "reason": "",
+                    "errors": {"position_mm": 0.4},
+                },
+            )
             event(end + 2, {"event": "trial_end", "success": True, "steps_done": 1})
     return written
 

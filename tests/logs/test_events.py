@@ -28,8 +28,13 @@ from tests.logs import PERIOD_NS, SERIAL, TRIAL_START, pose, write_trial
 TWIN_EVENTS = [
     TRIAL_START,
     {"event": "step_start", "step": 0, "part": "plug", "perturbation": np.round(pose(3), 9).tolist()},
-    {"event": "step_start", "step": 1, "part": "cap", "perturbation": np.eye(4).tolist(),
-     "instruction": "Put the cap on the plug."},
+    {
+        "event": "step_start",
+        "step": 1,
+        "part": "cap",
+        "perturbation": np.eye(4).tolist(),
+        "instruction": "Put the cap on the plug.",
+    },
     {"event": "step_end", "step": 0, "part": "plug", "success": True, "reason": "", "errors": {"position_mm": 0.2}},
     {"event": "step_end", "step": 1, "part": "cap", "success": False, "reason": "unreachable", "errors": {}},
     {"event": "trial_end", "success": False, "steps_done": 1},
@@ -39,8 +44,12 @@ TWIN_EVENTS = [
 @pytest.mark.parametrize("event", TWIN_EVENTS, ids=lambda e: e["event"])
 def test_the_twins_events_validate(event):
     parsed = parse_event(json.dumps(event, sort_keys=True), "trial.mcap at 0 ns")
-    assert type(parsed) is {"trial_start": TrialStart, "step_start": StepStart, "step_end": StepEnd,
-                            "trial_end": TrialEnd}[event["event"]]
+    assert (
+        type(parsed)
+        is {"trial_start": TrialStart, "step_start": StepStart, "step_end": StepEnd, "trial_end": TrialEnd}[
+            event["event"]
+        ]
+    )
     assert {k: v for k, v in parsed.model_dump().items() if k in event} == event
 
 
@@ -49,19 +58,27 @@ def test_the_trial_start_may_name_the_model_run():
     assert event.model_run_id == "8f1c" and parse_event(json.dumps(TRIAL_START), "here").model_run_id is None
 
 
-@pytest.mark.parametrize("event,problem", [
-    (TRIAL_START | {"seed": "3"}, "trial_start.seed: Input should be a valid integer"),
-    ({k: v for k, v in TRIAL_START.items() if k != "simulated"}, "trial_start.simulated: Field required"),
-    (TRIAL_START | {"operator": "me"}, "trial_start.operator: Extra inputs are not permitted"),
-    ({"event": "step_done", "step": 0}, "does not match any of the expected tags"),
-    ({"step": 0}, "Unable to extract tag"),
-    ({"event": "step_start", "step": -1, "part": "p"}, "step_start.step: Input should be greater than or equal to 0"),
-    ({"event": "step_start", "step": 0, "part": "p", "perturbation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]},
-     "a perturbation is a 4x4 matrix"),
-    ({"event": "step_start", "step": 0, "part": "p", "perturbation": (2 * np.eye(4)).tolist()}, "rigid transform"),
-    ({"event": "step_end", "step": 0, "part": "p", "success": 1, "reason": ""}, "step_end.success"),
-    ({"event": "trial_end", "success": True}, "trial_end.steps_done: Field required"),
-])
+@pytest.mark.parametrize(
+    "event,problem",
+    [
+        (TRIAL_START | {"seed": "3"}, "trial_start.seed: Input should be a valid integer"),
+        ({k: v for k, v in TRIAL_START.items() if k != "simulated"}, "trial_start.simulated: Field required"),
+        (TRIAL_START | {"operator": "me"}, "trial_start.operator: Extra inputs are not permitted"),
+        ({"event": "step_done", "step": 0}, "does not match any of the expected tags"),
+        ({"step": 0}, "Unable to extract tag"),
+        (
+            {"event": "step_start", "step": -1, "part": "p"},
+            "step_start.step: Input should be greater than or equal to 0",
+        ),
+        (
+            {"event": "step_start", "step": 0, "part": "p", "perturbation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]},
+            "a perturbation is a 4x4 matrix",
+        ),
+        ({"event": "step_start", "step": 0, "part": "p", "perturbation": (2 * np.eye(4)).tolist()}, "rigid transform"),
+        ({"event": "step_end", "step": 0, "part": "p", "success": 1, "reason": ""}, "step_end.success"),
+        ({"event": "trial_end", "success": True}, "trial_end.steps_done: Field required"),
+    ],
+)
 def test_a_bad_event_names_where_and_what(event, problem):
     with pytest.raises(ValueError) as error:
         parse_event(json.dumps(event), "/logs/trial.mcap at 1500 ns")
@@ -74,12 +91,29 @@ def test_text_that_is_not_json_names_where():
         parse_event("trial started", "rec at 7 ns")
 
 
-ANNOTATION = {"trials": [{
-    "task": "insert_plug", "seed": 3, "method": "oracle", "simulated": True, "start_ns": 0,
-    "steps": [{"part": "plug", "start_ns": 1, "end_ns": 31 * PERIOD_NS + 1, "success": True, "reason": "",
-               "errors": {"position_mm": 0.4}, "perturbation": pose(1).tolist()}],
-    "end_ns": 31 * PERIOD_NS + 2,
-}]}
+ANNOTATION = {
+    "trials": [
+        {
+            "task": "insert_plug",
+            "seed": 3,
+            "method": "oracle",
+            "simulated": True,
+            "start_ns": 0,
+            "steps": [
+                {
+                    "part": "plug",
+                    "start_ns": 1,
+                    "end_ns": 31 * PERIOD_NS + 1,
+                    "success": True,
+                    "reason": "",
+                    "errors": {"position_mm": 0.4},
+                    "perturbation": pose(1).tolist(),
+                }
+            ],
+            "end_ns": 31 * PERIOD_NS + 2,
+        }
+    ]
+}
 
 
 def test_an_annotated_recording_gives_the_events_of_an_evented_one(tmp_path):
@@ -96,11 +130,33 @@ def test_an_annotated_recording_gives_the_events_of_an_evented_one(tmp_path):
 
 def test_annotations_in_json_with_defaults(tmp_path):
     path = tmp_path / "rec.annotations.json"
-    trial = {"task": "t", "seed": 0, "method": "human", "simulated": False, "model_run_id": "r1", "steps_planned": 2,
-             "steps": [{"part": "a", "start_ns": 10, "end_ns": 20, "success": True},
-                       {"part": "b", "start_ns": 30, "end_ns": 40, "success": False, "reason": "jammed"}]}
-    path.write_text(json.dumps({"trials": [trial, trial | {"seed": 1, "steps": [
-        {"part": "a", "start_ns": 50, "end_ns": 60, "success": True}], "steps_planned": 1}]}))
+    trial = {
+        "task": "t",
+        "seed": 0,
+        "method": "human",
+        "simulated": False,
+        "model_run_id": "r1",
+        "steps_planned": 2,
+        "steps": [
+            {"part": "a", "start_ns": 10, "end_ns": 20, "success": True},
+            {"part": "b", "start_ns": 30, "end_ns": 40, "success": False, "reason": "jammed"},
+        ],
+    }
+    path.write_text(
+        json.dumps(
+            {
+                "trials": [
+                    trial,
+                    trial
+                    | {
+                        "seed": 1,
+                        "steps": [{"part": "a", "start_ns": 50, "end_ns": 60, "success": True}],
+                        "steps_planned": 1,
+                    },
+                ]
+            }
+        )
+    )
     events = annotation_events(path)
     assert [stamp for stamp, _ in events] == [10, 10, 20, 30, 40, 40, 50, 50, 60, 60]
     first, last = events[0][1], events[5][1]
@@ -110,14 +166,17 @@ def test_annotations_in_json_with_defaults(tmp_path):
     assert annotation_file(tmp_path / "rec") == path
 
 
-@pytest.mark.parametrize("change,problem", [
-    (lambda t: t["steps"][0].update(end_ns=0), "trials.0.steps.0: Value error, end_ns 0 is not after start_ns 1"),
-    (lambda t: t["steps"].append(dict(t["steps"][0])), "trials.0: Value error, steps overlap or are out of order"),
-    (lambda t: t.update(start_ns=5), "trials.0: Value error, start_ns 5 is after the first step's start 1"),
-    (lambda t: t.update(colour="red"), "trials.0.colour: Extra inputs are not permitted"),
-    (lambda t: t.pop("simulated"), "trials.0.simulated: Field required"),
-    (lambda t: t["steps"][0].update(success="yes"), "trials.0.steps.0.success: Input should be a valid boolean"),
-])
+@pytest.mark.parametrize(
+    "change,problem",
+    [
+        (lambda t: t["steps"][0].update(end_ns=0), "trials.0.steps.0: Value error, end_ns 0 is not after start_ns 1"),
+        (lambda t: t["steps"].append(dict(t["steps"][0])), "trials.0: Value error, steps overlap or are out of order"),
+        (lambda t: t.update(start_ns=5), "trials.0: Value error, start_ns 5 is after the first step's start 1"),
+        (lambda t: t.update(colour="red"), "trials.0.colour: Extra inputs are not permitted"),
+        (lambda t: t.pop("simulated"), "trials.0.simulated: Field required"),
+        (lambda t: t["steps"][0].update(success="yes"), "trials.0.steps.0.success: Input should be a valid boolean"),
+    ],
+)
 def test_a_bad_annotation_names_the_file_and_the_place(tmp_path, change, problem):
     document = json.loads(json.dumps(ANNOTATION))
     change(document["trials"][0])

@@ -36,9 +36,11 @@ from tests.logs import (
 
 FORMATS = list(SUFFIXES)
 #: Offered QoS profiles as real recorders store them in metadata.yaml (a YAML text).
-RECORDER_QOS = ("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 0\n"
-                "    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n  liveliness: 1\n"
-                "  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false")
+RECORDER_QOS = (
+    "- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 0\n"
+    "    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n  liveliness: 1\n"
+    "  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
+)
 
 
 def read(path, **options) -> tuple[list, object]:
@@ -93,12 +95,28 @@ def test_a_rosbag2_directory_of_several_storage_files(tmp_path):
     counts = {t: sum(w[0] == t for w in written) for t, _, _ in written}
     with open_recording(directory / "split_0.mcap") as recording:
         types = {name: info.msgtype for name, info in recording.topics.items()}
-    metadata = {"rosbag2_bagfile_information": {
-        "version": 9, "storage_identifier": "mcap", "relative_file_paths": ["split_0.mcap", "split_1.mcap"],
-        "compression_format": "", "compression_mode": "", "message_count": len(written),
-        "topics_with_message_count": [
-            {"message_count": n, "topic_metadata": {"name": t, "type": types[t], "serialization_format": "cdr",
-                                                     "offered_qos_profiles": []}} for t, n in counts.items()]}}
+    metadata = {
+        "rosbag2_bagfile_information": {
+            "version": 9,
+            "storage_identifier": "mcap",
+            "relative_file_paths": ["split_0.mcap", "split_1.mcap"],
+            "compression_format": "",
+            "compression_mode": "",
+            "message_count": len(written),
+            "topics_with_message_count": [
+                {
+                    "message_count": n,
+                    "topic_metadata": {
+                        "name": t,
+                        "type": types[t],
+                        "serialization_format": "cdr",
+                        "offered_qos_profiles": [],
+                    },
+                }
+                for t, n in counts.items()
+            ],
+        }
+    }
     (directory / "metadata.yaml").write_text(yaml.safe_dump(metadata))
     messages, report = read(directory)
     assert_read_back(written, messages)
@@ -123,8 +141,10 @@ def test_rosbag2_metadata_that_hides_the_messages(tmp_path, storage):
         assert reader.message_count == len(written) and list(reader.messages()) == []
     messages, report = read(path)
     assert_read_back(written, messages)
-    assert any(re.search(r"metadata yields no messages for .*/joint_states.*read the storage files directly", note)
-               for note in report.notes)
+    assert any(
+        re.search(r"metadata yields no messages for .*/joint_states.*read the storage files directly", note)
+        for note in report.notes
+    )
     with open_recording(storage_file(path)) as recording:  # the storage file itself
         assert recording.format == ("mcap" if storage == "rosbag2-mcap" else "rosbag2")
         assert len(list(recording.messages())) == len(written) and recording.report.notes == []
@@ -151,15 +171,23 @@ def _mcap_with_odd_channels(path: Path) -> None:
         text = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
         broken = writer.register_schema("vendor_msgs/msg/Broken", "ros2msg", b"vendor_msgs/Missing part")
         event = writer.register_schema("example_interfaces/srv/AddTwoInts_Event", "ros2msg", b"int64 a")
-        channels = {"/chatter": writer.register_channel("/chatter", "cdr", text),
-                    "/vendor/secret": writer.register_channel("/vendor/secret", "cdr", 0),
-                    "/vendor/broken": writer.register_channel("/vendor/broken", "cdr", broken),
-                    "/json": writer.register_channel("/json", "json", 0),
-                    "/add_two_ints/_service_event": writer.register_channel("/add_two_ints/_service_event", "cdr",
-                                                                            event)}
+        channels = {
+            "/chatter": writer.register_channel("/chatter", "cdr", text),
+            "/vendor/secret": writer.register_channel("/vendor/secret", "cdr", 0),
+            "/vendor/broken": writer.register_channel("/vendor/broken", "cdr", broken),
+            "/json": writer.register_channel("/json", "json", 0),
+            "/add_two_ints/_service_event": writer.register_channel("/add_two_ints/_service_event", "cdr", event),
+        }
         hello = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data="hello"), "std_msgs/msg/String"))
-        for k, (topic, n) in enumerate([("/chatter", 2), ("/vendor/secret", 3), ("/vendor/broken", 2), ("/json", 1),
-                                        ("/add_two_ints/_service_event", 2)]):
+        for k, (topic, n) in enumerate(
+            [
+                ("/chatter", 2),
+                ("/vendor/secret", 3),
+                ("/vendor/broken", 2),
+                ("/json", 1),
+                ("/add_two_ints/_service_event", 2),
+            ]
+        ):
             for j in range(n):
                 writer.add_message(channels[topic], log_time=10 * k + j, data=hello, publish_time=0)
         writer.finish()
@@ -185,15 +213,18 @@ def test_a_stored_definition_that_does_not_fit_gives_way_to_the_typestore(tmp_pa
     path = tmp_path / "rec"
     written = write_trial(path, "rosbag2-sqlite3")
     with sqlite3.connect(storage_file(path)) as db:
-        db.execute("UPDATE message_definitions SET encoded_message_definition = 'string[] name' "
-                   "WHERE topic_type = 'sensor_msgs/msg/JointState'")
+        db.execute(
+            "UPDATE message_definitions SET encoded_message_definition = 'string[] name' "
+            "WHERE topic_type = 'sensor_msgs/msg/JointState'"
+        )
     messages, report = read(path)
     assert_read_back(written, messages)
     assert sum("stored definition of sensor_msgs/msg/JointState does not fit" in note for note in report.notes) == 2
 
 
-@pytest.mark.parametrize("fmt,compression", [("ros1", "none"), ("ros1", "bz2"), ("ros1", "lz4"), ("mcap", "zstd"),
-                                             ("mcap", "lz4")])
+@pytest.mark.parametrize(
+    "fmt,compression", [("ros1", "none"), ("ros1", "bz2"), ("ros1", "lz4"), ("mcap", "zstd"), ("mcap", "lz4")]
+)
 def test_compressed_chunks_out_of_time_order(tmp_path, fmt, compression):
     """Messages written out of time order: the chunks overlap in time; the reader still gives
     them in time order."""
@@ -204,8 +235,10 @@ def test_compressed_chunks_out_of_time_order(tmp_path, fmt, compression):
             stamp, values = (k + 1) * PERIOD_NS, tick(k)
             w.joint_states(stamp, values["q"], values["dq"], values["tau"])
             w.tcp_pose(stamp, pose(k))
-            written += [(schema.JOINT_STATES, stamp, np.stack([values["q"], values["dq"], values["tau"]])),
-                        (schema.serial_topic(SERIAL, schema.TCP_POSE), stamp, pose(k))]
+            written += [
+                (schema.JOINT_STATES, stamp, np.stack([values["q"], values["dq"], values["tau"]])),
+                (schema.serial_topic(SERIAL, schema.TCP_POSE), stamp, pose(k)),
+            ]
     if fmt == "ros1":
         with Ros1Reader(path) as bag:
             ranges = [(c.start_time, c.end_time) for c in bag.chunk_infos]
@@ -244,12 +277,29 @@ def test_truncated_files_read_a_prefix_or_say_where(tmp_path, fmt):
     full = [(m.topic, m.stamp_ns) for m in read(path)[0]]
     data = storage_file(path).read_bytes()
     size, partial_reads = len(data), 0
-    for cut in sorted({0, 1, 7, 8, 13, 20, 100, size // 5, size // 3, size // 2, 2 * size // 3, size - 100,
-                       size - 37, size - 8, size - 1}):
+    for cut in sorted(
+        {
+            0,
+            1,
+            7,
+            8,
+            13,
+            20,
+            100,
+            size // 5,
+            size // 3,
+            size // 2,
+            2 * size // 3,
+            size - 100,
+            size - 37,
+            size - 8,
+            size - 1,
+        }
+    ):
         copy, storage = _copies(path, tmp_path, f"cut_{cut}")
         storage.write_bytes(data[:cut])
         got, error, kept, report = _read_both_ways(copy)
-        assert got == full[:len(got)] and kept == got, cut
+        assert got == full[: len(got)] and kept == got, cut
         if error is None:  # a cut in the index only: the scan reads everything
             assert got == full and report.error is None, cut
             continue
@@ -314,8 +364,11 @@ def test_an_unclosed_ros1_bag_is_scanned(tmp_path):
     writer.open()
     connection = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
     for k in range(200):
-        writer.write(connection, k, bytes(store.serialize_ros1(store.types["std_msgs/msg/String"](data=f"m{k}"),
-                                                               "std_msgs/msg/String")))
+        writer.write(
+            connection,
+            k,
+            bytes(store.serialize_ros1(store.types["std_msgs/msg/String"](data=f"m{k}"), "std_msgs/msg/String")),
+        )
     writer.abort()
     messages, report = read(path)
     assert 100 < len(messages) < 200 and [m.data.data for m in messages] == [f"m{k}" for k in range(len(messages))]
@@ -362,12 +415,14 @@ def test_what_is_not_a_recording_is_a_value_error(tmp_path):
     (tmp_path / "empty").mkdir()
     write_trial(tmp_path / "a.bag", "ros1", ticks=1)
     write_trial(tmp_path / "b.mcap", "mcap", ticks=1)
-    for path, problem in [(tmp_path / "missing.mcap", "missing.mcap is not a recording: no such file"),
-                          (tmp_path / "notes.txt", "notes.txt is not a recording"),
-                          (tmp_path / "empty", "empty is not a recording: a directory without"),
-                          ([tmp_path / "a.bag", tmp_path / "b.mcap"], "a.bag: one recording's files are of one kind"),
-                          ([tmp_path / "a.bag", tmp_path / "empty"], "empty is not a recording file"),
-                          ([], "needs at least one path")]:
+    for path, problem in [
+        (tmp_path / "missing.mcap", "missing.mcap is not a recording: no such file"),
+        (tmp_path / "notes.txt", "notes.txt is not a recording"),
+        (tmp_path / "empty", "empty is not a recording: a directory without"),
+        ([tmp_path / "a.bag", tmp_path / "b.mcap"], "a.bag: one recording's files are of one kind"),
+        ([tmp_path / "a.bag", tmp_path / "empty"], "empty is not a recording file"),
+        ([], "needs at least one path"),
+    ]:
         with pytest.raises(ValueError, match=problem):
             open_recording(path)
     with open_recording(tmp_path / "a.bag") as recording, pytest.raises(ValueError, match="on_error"):

@@ -37,8 +37,10 @@ def test_a_decoded_message_tells_its_generation(generation, ros_version):
     raw = {1: store.serialize_ros1, 2: store.serialize_cdr}[ros_version]
     decode = {1: store.deserialize_ros1, 2: store.deserialize_cdr}[ros_version]
     msg = _zeros(store, schema.ROBOT_STATES_TYPE)
-    assert schema.robot_states_generation(decode(raw(msg, schema.ROBOT_STATES_TYPE), schema.ROBOT_STATES_TYPE)) \
+    assert (
+        schema.robot_states_generation(decode(raw(msg, schema.ROBOT_STATES_TYPE), schema.ROBOT_STATES_TYPE))
         == generation
+    )
 
 
 def _zeros(store, msgtype: str):
@@ -62,8 +64,13 @@ def test_fields_of_no_generation_are_refused():
 
 
 def test_topics_match_by_suffix_at_a_slash():
-    topics = ["/Rizon4s_123/tcp_pose", "/Rizon4s_456/tcp_pose", "/Rizon4s_123/my_tcp_pose", "/tcp_pose/raw",
-              "/joint_states"]
+    topics = [
+        "/Rizon4s_123/tcp_pose",
+        "/Rizon4s_456/tcp_pose",
+        "/Rizon4s_123/my_tcp_pose",
+        "/tcp_pose/raw",
+        "/joint_states",
+    ]
     assert schema.match_topic("/tcp_pose", topics) == ["/Rizon4s_123/tcp_pose", "/Rizon4s_456/tcp_pose"]
     assert schema.match_topic("tcp_pose", topics) == ["/Rizon4s_123/tcp_pose", "/Rizon4s_456/tcp_pose"]
     assert schema.match_topic("/Rizon4s_123/tcp_pose", topics) == ["/Rizon4s_123/tcp_pose"]

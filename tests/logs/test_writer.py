@@ -50,8 +50,10 @@ def test_rosbags_reads_what_the_writer_wrote(tmp_path, fmt):
     path = recording_path(tmp_path, fmt)
     written = write_trial(path, fmt)
     with AnyReader([path]) as reader:  # the file's own definitions, no typestore
-        read = [(c.topic, stamp, value_of(c.topic, reader.deserialize(raw, c.msgtype)))
-                for c, stamp, raw in reader.messages()]
+        read = [
+            (c.topic, stamp, value_of(c.topic, reader.deserialize(raw, c.msgtype)))
+            for c, stamp, raw in reader.messages()
+        ]
     assert sorted((t, s) for t, s, _ in read) == sorted((t, s) for t, s, _ in written)
     by_key = {(t, s): v for t, s, v in read}
     for topic, stamp, value in written:
@@ -102,8 +104,11 @@ def test_raw_messages_and_gripper_states(tmp_path, fmt):
     path = recording_path(tmp_path, fmt)
     with RobotLogWriter(path, SERIAL, fmt) as w:
         T = w.types
-        header = T["std_msgs/msg/Header"](**({"seq": 0} if fmt == "ros1" else {}),
-                                          stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=2), frame_id="g")
+        header = T["std_msgs/msg/Header"](
+            **({"seq": 0} if fmt == "ros1" else {}),
+            stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=2),
+            frame_id="g",
+        )
         states = T[schema.GRIPPER_STATES_TYPE](header=header, width=0.05, force=12.5, max_width=0.1, is_moving=True)
         w.write("/flexiv_gripper_node/gripper_states", schema.GRIPPER_STATES_TYPE, states, 10)
         text = T["std_msgs/msg/String"](data="hello")
@@ -114,14 +119,20 @@ def test_raw_messages_and_gripper_states(tmp_path, fmt):
     with open_recording(path) as recording:
         gripper, chatter = recording.messages()
     assert (gripper.data.width, gripper.data.force, gripper.data.max_width, gripper.data.is_moving) == (
-        0.05, 12.5, 0.1, True)
+        0.05,
+        12.5,
+        0.1,
+        True,
+    )
     assert gripper.data.header.frame_id == "g" and chatter.data.data == "hello"
 
 
 def test_episode_takes_the_event_models(tmp_path):
     path = tmp_path / "rec.mcap"
-    events = [TrialStart(task="t", seed=1, method="m", steps=1, simulated=False, model_run_id="run-7"),
-              StepEnd(step=0, part="p", success=False, reason="jammed", errors={"angle_deg": 3.0})]
+    events = [
+        TrialStart(task="t", seed=1, method="m", steps=1, simulated=False, model_run_id="run-7"),
+        StepEnd(step=0, part="p", success=False, reason="jammed", errors={"angle_deg": 3.0}),
+    ]
     with RobotLogWriter(path, SERIAL, "mcap") as w:
         for k, event in enumerate(events):
             w.episode(k, event)

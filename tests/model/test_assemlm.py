@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from assemlm.config import PROJECT_ROOT, load_params
-from assemlm.geometry.tokenizer import NUM_POSE_BINS, POSE_LENGTH, PoseTokenizer, SPECIAL_TOKENS
+from assemlm.geometry.tokenizer import NUM_POSE_BINS, POSE_LENGTH, SPECIAL_TOKENS, PoseTokenizer
 from assemlm.model import backbone as bb
 from assemlm.model.assemlm import AssemLMConfig, AssemLMForPosePrediction
 from assemlm.model.decoding import PoseTokenConstraint, decode_poses, predict_samples
@@ -39,8 +39,10 @@ def samples(n: int, seed: int = 0, labels: bool = True, points: int = POINTS) ->
     rng = np.random.default_rng(seed)
     return [
         PoseSample(
-            rng.normal(size=(points, 3)).astype(np.float32), rng.normal(size=(points, 3)).astype(np.float32),
-            rng.integers(0, 255, (64, 64, 3), dtype=np.uint8), rng.integers(0, 255, (64, 64, 3), dtype=np.uint8),
+            rng.normal(size=(points, 3)).astype(np.float32),
+            rng.normal(size=(points, 3)).astype(np.float32),
+            rng.integers(0, 255, (64, 64, 3), dtype=np.uint8),
+            rng.integers(0, 255, (64, 64, 3), dtype=np.uint8),
             "Put the leg under the seat." + " Carefully." * i,
             rng.integers(0, NUM_POSE_BINS, POSE_LENGTH) if labels else None,
         )
@@ -63,7 +65,7 @@ def test_placeholders_match_the_point_and_image_tokens(tiny):
     assert per_row.tolist() == [2 * model.config.tokens_per_cloud] * 3
     assert model.point_tokens(batch["fixed_cloud"], batch["moving_cloud"]).shape[1] == per_row[0]
     image_tokens = (batch["input_ids"] == model.config.vlm_config.image_token_id).sum()
-    merge = processor.image_processor.merge_size ** 2
+    merge = processor.image_processor.merge_size**2
     assert int(image_tokens) == int(batch["image_grid_thw"].prod(-1).sum() // merge)
     assert bb.visual_tokens(64, model.config.vlm_config) * 6 == int(image_tokens)  # 2 images x 3 samples
     assert torch.equal(batch["mm_token_type_ids"].bool(), batch["input_ids"] == model.config.vlm_config.image_token_id)
@@ -112,14 +114,14 @@ def test_new_token_embeddings_start_at_the_mean_of_the_original_ones():
     vlm = load_vlm("tiny", seed=3)
     tokenizer = bb.load_tokenizer()
     original = len(tokenizer)
-    from assemlm.model.processor import add_special_tokens
     from assemlm.model.factory import init_new_embeddings
+    from assemlm.model.processor import add_special_tokens
 
     assert add_special_tokens(tokenizer) == len(SPECIAL_TOKENS)
     init_new_embeddings(vlm, tokenizer, original)
     weight = vlm.get_input_embeddings().weight
     mean = weight[:original].mean(dim=0)
-    torch.testing.assert_close(weight[original:len(tokenizer)], mean.expand(len(SPECIAL_TOKENS), -1))
+    torch.testing.assert_close(weight[original : len(tokenizer)], mean.expand(len(SPECIAL_TOKENS), -1))
     assert vlm.lm_head.weight.data_ptr() == weight.data_ptr()  # tied, so the output rows too
 
 
@@ -128,22 +130,43 @@ def test_embeds_with_computed_position_ids_equal_the_backbones_input_ids_path(ti
     model, processor = tiny
     image = samples(1)[0].manual_before
     vision = processor.image_processor(images=[image], return_tensors="pt")
-    n = int(vision["image_grid_thw"].prod() // processor.image_processor.merge_size ** 2)
+    n = int(vision["image_grid_thw"].prod() // processor.image_processor.merge_size**2)
     text = processor._text
-    ids = torch.tensor([text("<|im_start|>user\n") + [processor._vision_start] + [processor.image_pad_id] * n
-                        + [processor._vision_end] + text("Which part goes where?<|im_end|>\n")])
+    ids = torch.tensor(
+        [
+            text("<|im_start|>user\n")
+            + [processor._vision_start]
+            + [processor.image_pad_id] * n
+            + [processor._vision_end]
+            + text("Which part goes where?<|im_end|>\n")
+        ]
+    )
     mask, types = torch.ones_like(ids), (ids == processor.image_pad_id).long()
     with torch.no_grad():
-        reference = model.vlm(input_ids=ids, attention_mask=mask, pixel_values=vision["pixel_values"],
-                              image_grid_thw=vision["image_grid_thw"], mm_token_type_ids=types).logits
-        embeds, positions, visual, deepstack = model.embed(ids, mask, None, None, vision["pixel_values"],
-                                                           vision["image_grid_thw"], types)
-        ours = model.pose_logits(model.language_model(
-            inputs_embeds=embeds, attention_mask=mask, position_ids=positions,
-            visual_pos_masks=visual, deepstack_visual_embeds=deepstack).last_hidden_state)
-        plain = model.pose_logits(model.language_model(
-            inputs_embeds=embeds, attention_mask=mask, visual_pos_masks=visual,
-            deepstack_visual_embeds=deepstack).last_hidden_state)
+        reference = model.vlm(
+            input_ids=ids,
+            attention_mask=mask,
+            pixel_values=vision["pixel_values"],
+            image_grid_thw=vision["image_grid_thw"],
+            mm_token_type_ids=types,
+        ).logits
+        embeds, positions, visual, deepstack = model.embed(
+            ids, mask, None, None, vision["pixel_values"], vision["image_grid_thw"], types
+        )
+        ours = model.pose_logits(
+            model.language_model(
+                inputs_embeds=embeds,
+                attention_mask=mask,
+                position_ids=positions,
+                visual_pos_masks=visual,
+                deepstack_visual_embeds=deepstack,
+            ).last_hidden_state
+        )
+        plain = model.pose_logits(
+            model.language_model(
+                inputs_embeds=embeds, attention_mask=mask, visual_pos_masks=visual, deepstack_visual_embeds=deepstack
+            ).last_hidden_state
+        )
     torch.testing.assert_close(ours, reference, rtol=0, atol=1e-6)
     # Without the M-RoPE ids (1-D positions for the image tokens) the logits differ.
     assert (plain - reference).abs().max() > 1e-3
@@ -179,8 +202,9 @@ def test_a_broken_checkpoint_is_a_clear_error(tiny, tmp_path):
 def test_a_tiny_backbone_loads_through_the_qwen3_vl_directory_path(tmp_path):
     vlm = load_vlm("tiny", seed=0)
     save_backbone(vlm, bb.load_tokenizer(), tmp_path / "qwen3-vl-tiny")
-    assert {"config.json", "model.safetensors", "tokenizer.json", "preprocessor_config.json"} <= \
-        {p.name for p in (tmp_path / "qwen3-vl-tiny").iterdir()}
+    assert {"config.json", "model.safetensors", "tokenizer.json", "preprocessor_config.json"} <= {
+        p.name for p in (tmp_path / "qwen3-vl-tiny").iterdir()
+    }
     from_tiny, processor = build_assemlm(tiny_params())
     from_dir, _ = build_assemlm(tiny_params(**{"model.backbone": str(tmp_path / "qwen3-vl-tiny")}))
     assert from_dir.config.vlm_config.model_type == "qwen3_vl"
@@ -210,20 +234,40 @@ def test_a_directory_that_is_no_qwen3_vl_checkpoint_is_named(tmp_path):
 def test_the_paper_size_model_builds_on_the_meta_device():
     config = bb.paper_backbone_config()
     assert bb.describe(config) == {
-        "text_hidden": 2048, "text_layers": 28, "heads": 16, "kv_heads": 8, "head_dim": 128, "vocab": 151_936,
-        "tied_embeddings": True, "vision_depth": 24, "vision_hidden": 1024, "vision_mlp": 4096,
-        "vision_heads": 16, "patch": 16, "spatial_merge": 2, "deepstack": [5, 11, 17],
+        "text_hidden": 2048,
+        "text_layers": 28,
+        "heads": 16,
+        "kv_heads": 8,
+        "head_dim": 128,
+        "vocab": 151_936,
+        "tied_embeddings": True,
+        "vision_depth": 24,
+        "vision_hidden": 1024,
+        "vision_mlp": 4096,
+        "vision_heads": 16,
+        "patch": 16,
+        "spatial_merge": 2,
+        "deepstack": [5, 11, 17],
     }
     encoder = EncoderConfig(width=1024, knn=20)
     ids = list(range(151_669, 151_669 + NUM_POSE_BINS))
-    assemlm_config = AssemLMConfig(vlm_config=config, encoder_config=encoder.model_dump(mode="json"),
-                                   tokens_per_cloud=256, manual_size=576, pointcloud_token_id=151_870,
-                                   pose_token_ids=ids, im_end_token_id=151_645, pad_token_id=151_643)
+    assemlm_config = AssemLMConfig(
+        vlm_config=config,
+        encoder_config=encoder.model_dump(mode="json"),
+        tokens_per_cloud=256,
+        manual_size=576,
+        pointcloud_token_id=151_870,
+        pose_token_ids=ids,
+        im_end_token_id=151_645,
+        pad_token_id=151_643,
+    )
     with torch.device("meta"):
         model = AssemLMForPosePrediction(assemlm_config)
     total = sum(p.numel() for p in model.parameters())
-    parts = {name: sum(p.numel() for p in getattr(model, name).parameters())
-             for name in ("vlm", "point_encoder", "moving_projector", "fixed_projector")}
+    parts = {
+        name: sum(p.numel() for p in getattr(model, name).parameters())
+        for name in ("vlm", "point_encoder", "moving_projector", "fixed_projector")
+    }
     print(f"paper-size AssemLM: {total:,} parameters ({parts})")
     assert all(p.is_meta for p in model.parameters())
     assert 2.0e9 < parts["vlm"] < 2.3e9  # Qwen3-VL-2B (tied embedding counted once)
@@ -299,7 +343,9 @@ def test_bad_inputs_are_clear_errors(tiny):
         "at least": PoseSample(np.zeros((2, 3)), good.moving_cloud, good.manual_before, good.manual_after),
         "uint8 image": PoseSample(good.fixed_cloud, good.moving_cloud, np.zeros((8, 8)), good.manual_after),
         "no image": PoseSample(good.fixed_cloud, good.moving_cloud, None, good.manual_after),
-        "pose_bins": PoseSample(good.fixed_cloud, good.moving_cloud, good.manual_before, good.manual_after, "", [300] * 9),
+        "pose_bins": PoseSample(
+            good.fixed_cloud, good.moving_cloud, good.manual_before, good.manual_after, "", [300] * 9
+        ),
     }
     for message, sample in cases.items():
         with pytest.raises(ValueError, match=message):
@@ -321,7 +367,11 @@ def test_manual_size_must_fit_the_patch_grid():
 def test_samples_of_the_bundled_tokenizer_are_the_real_qwen3_vocabulary():
     tokenizer = bb.load_tokenizer()
     assert len(tokenizer) == 151_669
-    assert tokenizer.convert_tokens_to_ids(["<|image_pad|>", "<|vision_start|>", "<|im_start|>"]) == [151655, 151652, 151644]
+    assert tokenizer.convert_tokens_to_ids(["<|image_pad|>", "<|vision_start|>", "<|im_start|>"]) == [
+        151655,
+        151652,
+        151644,
+    ]
     assert Path(bb.bundled_tokenizer_dir()).name == "tokenizer_files"
 
 

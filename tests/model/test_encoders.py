@@ -125,7 +125,9 @@ def test_config_from_params_and_registry() -> None:
         params.model.encoder, params.model.encoder_width, params.model.encoder_channels, params.model.knn
     )  # fmt: skip
     assert isinstance(build_encoder(params), ENCODERS[params.model.encoder])
-    paper = Params.model_validate({"model": {"encoder": "dgcnn", "encoder_width": 1024, "encoder_channels": 42, "knn": 20}})
+    paper = Params.model_validate(
+        {"model": {"encoder": "dgcnn", "encoder_width": 1024, "encoder_channels": 42, "knn": 20}}
+    )
     assert EncoderConfig.from_params(paper, graph="static") == EncoderConfig(
         kind="dgcnn", width=1024, channels=42, knn=20, graph="static"
     )
@@ -159,9 +161,7 @@ def test_rejects_bad_points(kind: str) -> None:
 
 
 # ----------------------------------------------------------------------------- VN-DGCNN properties
-@pytest.mark.parametrize(
-    ("dtype", "tol"), [(torch.float64, 1e-6), (torch.float32, 1e-4)], ids=["float64", "float32"]
-)
+@pytest.mark.parametrize(("dtype", "tol"), [(torch.float64, 1e-6), (torch.float32, 1e-4)], ids=["float64", "float32"])
 @pytest.mark.parametrize(
     "overrides", [{}, {"graph": "static"}, {"normalize_frame": True}, {"concat_global_mean": True}],
     ids=["dynamic", "static", "normalized-frame", "concat-mean"],
@@ -188,7 +188,9 @@ def test_vn_dgcnn_float32_error_distribution(graph: str) -> None:
     errors = []
     for seed in range(40):
         P = clouds(1000 + seed, dtype=torch.float32)
-        enc = calibrated(make("vn_dgcnn", torch.float32, seed=seed, graph=graph), clouds(2000 + seed, dtype=torch.float32))
+        enc = calibrated(
+            make("vn_dgcnn", torch.float32, seed=seed, graph=graph), clouds(2000 + seed, dtype=torch.float32)
+        )
         R = rotations(3000 + seed, P.shape[0], torch.float32)
         with torch.no_grad():
             out, rot = enc(P), enc(rotate_rows(P, R))
@@ -298,7 +300,9 @@ def test_parameter_counts_similar(width: int) -> None:
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("train", [True, False], ids=["train", "eval"])
 @pytest.mark.parametrize(
-    "overrides", [{}, {"concat_global_mean": True, "block_layers": (1, 3), "self_loop": True}], ids=["default", "variant"]
+    "overrides",
+    [{}, {"concat_global_mean": True, "block_layers": (1, 3), "self_loop": True}],
+    ids=["default", "variant"],
 )
 def test_fast_path_matches_plain_formulation(kind: str, train: bool, overrides: dict) -> None:
     """forward (edge features never built, fused batch-norm + leaky-ReLU with a closed-form
@@ -462,7 +466,11 @@ def test_batch_norm_matches_torch_and_updates_running_stats() -> None:
         VNLinearLeakyReLU(5, 5).double()(vn_input(9, (1, 5, 3)))
     # the fused layer's statistics (momentum 0.1 and None = cumulative average) and plain ones alike
     for momentum in (0.1, None):
-        plain, fused, ref = VNBatchNorm(5, momentum=momentum), VNLinearLeakyReLU(5, 5), nn.BatchNorm2d(5, momentum=momentum)
+        plain, fused, ref = (
+            VNBatchNorm(5, momentum=momentum),
+            VNLinearLeakyReLU(5, 5),
+            nn.BatchNorm2d(5, momentum=momentum),
+        )
         fused.batchnorm.momentum = momentum
         with torch.no_grad():
             fused.weight[:5] = torch.eye(5)  # p = x, so all three normalize the norms of x
@@ -531,7 +539,7 @@ def test_fused_layer_gradcheck() -> None:
                 assert torch.autograd.gradcheck(lambda v: layer(v, pool=pool), (x,)), (shared, train, pool)
         layer.train()
         assert torch.autograd.gradcheck(
-            lambda w, v: (torch.func.functional_call(layer, {"weight": w}, (v,))),
+            lambda w, v: torch.func.functional_call(layer, {"weight": w}, (v,)),
             (layer.weight.detach().clone().requires_grad_(), x),
         )
 

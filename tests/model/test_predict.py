@@ -61,17 +61,25 @@ def _image(seed: int, size: int = 32) -> np.ndarray:
 
 def _input(seed: int, n_fixed: int = 16, n_moving: int = 16, words: int = 0) -> PredictInput:
     rng = np.random.default_rng(seed)
-    return PredictInput(rng.normal(size=(n_fixed, 3)) * 0.3, rng.normal(size=(n_moving, 3)) * 0.2,
-                        _image(seed), _image(seed + 100), "attach the part" + " firmly" * words, id=f"q{seed}")
+    return PredictInput(
+        rng.normal(size=(n_fixed, 3)) * 0.3,
+        rng.normal(size=(n_moving, 3)) * 0.2,
+        _image(seed),
+        _image(seed + 100),
+        "attach the part" + " firmly" * words,
+        id=f"q{seed}",
+    )
 
 
 def _write_pcd(path: Path, points: np.ndarray, binary: bool, intensity: bool = False) -> Path:
     fields = "x y z intensity" if intensity else "x y z"
     k = 4 if intensity else 3
     table = np.concatenate([points, np.arange(len(points))[:, None]], axis=1) if intensity else points
-    header = (f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {' '.join(['4'] * k)}\nTYPE {' '.join(['F'] * k)}\n"
-              f"COUNT {' '.join(['1'] * k)}\nWIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
-              f"POINTS {len(points)}\nDATA {'binary' if binary else 'ascii'}\n")
+    header = (
+        f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {' '.join(['4'] * k)}\nTYPE {' '.join(['F'] * k)}\n"
+        f"COUNT {' '.join(['1'] * k)}\nWIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
+        f"POINTS {len(points)}\nDATA {'binary' if binary else 'ascii'}\n"
+    )
     text = "".join(" ".join(f"{v:.9g}" for v in row) + "\n" for row in table)
     body = table.astype("<f4").tobytes() if binary else text.encode()
     path.write_bytes(header.encode() + body)
@@ -85,8 +93,10 @@ def _user_files(folder: Path, seed: int = 0) -> dict[str, Path]:
     np.save(folder / "moving.npy", item.moving_cloud.astype(np.float32))
     Image.fromarray(item.manual_before).save(folder / "before.png")
     Image.fromarray(item.manual_after).save(folder / "after.png")
-    return {k: folder / n for k, n in (("fixed", "fixed.ply"), ("moving", "moving.npy"),
-                                        ("before", "before.png"), ("after", "after.png"))}
+    return {
+        k: folder / n
+        for k, n in (("fixed", "fixed.ply"), ("moving", "moving.npy"), ("before", "before.png"), ("after", "after.png"))
+    }
 
 
 def _check_prediction(p) -> None:
@@ -166,11 +176,15 @@ def test_cloud_readers_round_trip(tmp_path: Path):
     trimesh.PointCloud(points).export(tmp_path / "c.ply")
     np.save(tmp_path / "c.npy", points)
     np.savez(tmp_path / "c.npz", cloud=points)
-    files = [tmp_path / "c.ply", tmp_path / "c.npy", tmp_path / "c.npz",
-             _write_pcd(tmp_path / "a.pcd", points, binary=False),
-             _write_pcd(tmp_path / "b.pcd", points, binary=True),
-             _write_pcd(tmp_path / "ai.pcd", points, binary=False, intensity=True),
-             _write_pcd(tmp_path / "bi.pcd", points, binary=True, intensity=True)]
+    files = [
+        tmp_path / "c.ply",
+        tmp_path / "c.npy",
+        tmp_path / "c.npz",
+        _write_pcd(tmp_path / "a.pcd", points, binary=False),
+        _write_pcd(tmp_path / "b.pcd", points, binary=True),
+        _write_pcd(tmp_path / "ai.pcd", points, binary=False, intensity=True),
+        _write_pcd(tmp_path / "bi.pcd", points, binary=True, intensity=True),
+    ]
     for path in files:
         got = read_cloud(path, MIN_POINTS)
         assert got.shape == (40, 3) and got.dtype == np.float32, path
@@ -192,12 +206,15 @@ def _bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
     np.savez(tmp / "two.npz", a=good, b=good)
     _write_pcd(tmp / "short.pcd", good, binary=True)
     (tmp / "short.pcd").write_bytes((tmp / "short.pcd").read_bytes()[:-10])
-    (tmp / "packed.pcd").write_bytes(_write_pcd(tmp / "packed.pcd", good, True).read_bytes()
-                                     .replace(b"DATA binary", b"DATA binary_compressed"))
-    (tmp / "xy.pcd").write_text("FIELDS x y\nSIZE 4 4\nTYPE F F\nCOUNT 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\n"
-                                "DATA ascii\n1 2\n")
-    (tmp / "ints.pcd").write_text("FIELDS x y z\nSIZE 4 4 4\nTYPE I I I\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\n"
-                                  "POINTS 1\nDATA ascii\n1 2 3\n")
+    (tmp / "packed.pcd").write_bytes(
+        _write_pcd(tmp / "packed.pcd", good, True).read_bytes().replace(b"DATA binary", b"DATA binary_compressed")
+    )
+    (tmp / "xy.pcd").write_text(
+        "FIELDS x y\nSIZE 4 4\nTYPE F F\nCOUNT 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2\n"
+    )
+    (tmp / "ints.pcd").write_text(
+        "FIELDS x y z\nSIZE 4 4 4\nTYPE I I I\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n"
+    )
     (tmp / "noheader.pcd").write_text("1 2 3\n4 5 6\n")
     return {
         "missing": (tmp / "absent.ply", "no such file"),
@@ -241,9 +258,20 @@ def test_bad_images_are_value_errors_naming_them(tmp_path: Path):
 def test_jsonl_paths_are_relative_to_the_file(tmp_path: Path):
     files = _user_files(tmp_path)
     (tmp_path / "b.jsonl").write_text(
-        json.dumps({"fixed": "fixed.ply", "moving": "moving.npy", "before": "before.png", "after": "after.png",
-                    "instruction": "put it on", "id": "a"}) + "\n\n"
-        + json.dumps({"fixed": "moving.npy", "moving": "fixed.ply", "id": "b"}) + "\n")
+        json.dumps(
+            {
+                "fixed": "fixed.ply",
+                "moving": "moving.npy",
+                "before": "before.png",
+                "after": "after.png",
+                "instruction": "put it on",
+                "id": "a",
+            }
+        )
+        + "\n\n"
+        + json.dumps({"fixed": "moving.npy", "moving": "fixed.ply", "id": "b"})
+        + "\n"
+    )
     first, second = inputs_from_jsonl(tmp_path / "b.jsonl", MIN_POINTS)
     np.testing.assert_array_equal(first.fixed_cloud, read_cloud(files["fixed"]))
     assert (first.id, first.instruction, second.id, second.manual_before) == ("a", "put it on", "b", None)
@@ -266,8 +294,21 @@ def test_inputs_from_samples(bench: Path):
 
 def test_cli_sample_id(bench: Path, model_dir: Path, tmp_path: Path, capsys):
     sample_id = BenchDataset(bench, "test")[0]["sample_id"]
-    rc = main(["predict", "--model", str(model_dir), "--bench", str(bench), "--sample-id", sample_id,
-               "--params", str(tmp_path / "none.yaml"), "--device", "cpu"])
+    rc = main(
+        [
+            "predict",
+            "--model",
+            str(model_dir),
+            "--bench",
+            str(bench),
+            "--sample-id",
+            sample_id,
+            "--params",
+            str(tmp_path / "none.yaml"),
+            "--device",
+            "cpu",
+        ]
+    )
     assert rc == 0
     result = json.loads(capsys.readouterr().out)
     assert result["id"] == sample_id and len(result["pose9"]) == 9
@@ -275,15 +316,34 @@ def test_cli_sample_id(bench: Path, model_dir: Path, tmp_path: Path, capsys):
 
 # ----------------------------------------------------------------------------- CLI
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "assemlm.cli", "predict", "--device", "cpu", *args],
-                          cwd=cwd, capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "assemlm.cli", "predict", "--device", "cpu", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_cli_user_files_print_one_json_object(model_dir: Path, tmp_path: Path):
     files = _user_files(tmp_path)
-    proc = _cli("--model", str(model_dir), "--fixed", str(files["fixed"]), "--moving", str(files["moving"]),
-                "--before", str(files["before"]), "--after", str(files["after"]), "--instruction", "put it on",
-                "--id", "one", cwd=tmp_path)
+    proc = _cli(
+        "--model",
+        str(model_dir),
+        "--fixed",
+        str(files["fixed"]),
+        "--moving",
+        str(files["moving"]),
+        "--before",
+        str(files["before"]),
+        "--after",
+        str(files["after"]),
+        "--instruction",
+        "put it on",
+        "--id",
+        "one",
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
     assert set(result) == {"id", "pose9", "transform", "parsed", "tokens"} and result["id"] == "one"
@@ -295,8 +355,21 @@ def test_cli_bad_file_exits_2_naming_it_and_writes_nothing(model_dir: Path, tmp_
     files = _user_files(tmp_path)
     np.save(tmp_path / "nan.npy", np.full((20, 3), np.nan))
     out = tmp_path / "out.json"
-    proc = _cli("--model", str(model_dir), "--fixed", str(files["fixed"]), "--moving", str(tmp_path / "nan.npy"),
-                "--before", str(files["before"]), "--after", str(files["after"]), "--out", str(out), cwd=tmp_path)
+    proc = _cli(
+        "--model",
+        str(model_dir),
+        "--fixed",
+        str(files["fixed"]),
+        "--moving",
+        str(tmp_path / "nan.npy"),
+        "--before",
+        str(files["before"]),
+        "--after",
+        str(files["after"]),
+        "--out",
+        str(out),
+        cwd=tmp_path,
+    )
     assert proc.returncode == 2
     assert str(tmp_path / "nan.npy") in proc.stderr.replace("\n", "") and "NaN" in proc.stderr
     assert not out.exists() and proc.stdout == ""
@@ -307,8 +380,23 @@ def test_cli_batch_writes_a_list_atomically(model_dir: Path, tmp_path: Path, cap
     line = {"fixed": "fixed.ply", "moving": "moving.npy", "before": "before.png", "after": "after.png"}
     (tmp_path / "b.jsonl").write_text(json.dumps(line | {"id": "x"}) + "\n" + json.dumps(line | {"id": "y"}) + "\n")
     out = tmp_path / "sub" / "out.json"
-    rc = main(["predict", "--model", str(model_dir), "--batch", str(tmp_path / "b.jsonl"), "--out", str(out),
-               "--batch-size", "1", "--params", str(tmp_path / "none.yaml"), "--device", "cpu"])
+    rc = main(
+        [
+            "predict",
+            "--model",
+            str(model_dir),
+            "--batch",
+            str(tmp_path / "b.jsonl"),
+            "--out",
+            str(out),
+            "--batch-size",
+            "1",
+            "--params",
+            str(tmp_path / "none.yaml"),
+            "--device",
+            "cpu",
+        ]
+    )
     assert rc == 0 and capsys.readouterr().out == ""
     results = json.loads(out.read_text())
     assert [r["id"] for r in results] == ["x", "y"] and results[0]["pose9"] == results[1]["pose9"]
@@ -318,8 +406,24 @@ def test_cli_batch_writes_a_list_atomically(model_dir: Path, tmp_path: Path, cap
 def test_cli_argument_errors_exit_2(tmp_path: Path, model_dir: Path, capsys):
     assert main(["predict", "--model", str(tmp_path / "missing"), "--fixed", "a.npy", "--moving", "b.npy"]) == 2
     assert "assemlm sft" in capsys.readouterr().err
-    assert main(["predict", "--model", str(model_dir), "--fixed", "a.npy", "--sample-id", "s",
-                 "--params", str(tmp_path / "none.yaml"), "--device", "cpu"]) == 2
+    assert (
+        main(
+            [
+                "predict",
+                "--model",
+                str(model_dir),
+                "--fixed",
+                "a.npy",
+                "--sample-id",
+                "s",
+                "--params",
+                str(tmp_path / "none.yaml"),
+                "--device",
+                "cpu",
+            ]
+        )
+        == 2
+    )
     assert "exactly one input" in capsys.readouterr().err
 
 

@@ -10,16 +10,21 @@ from assemlm.geometry.losses import pose_loss
 from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import kabsch, random_rotations
 from assemlm.model.encoders import EncoderConfig
+from assemlm.model.heads.points import CrossAttention, PointDescriptors
 from assemlm.model.vn import VNLinear
-from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel, _CrossAttention, _PointDescriptors
+from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 
 TINY = EncoderConfig(width=16, knn=6, channels=6)
 
 
 def _clouds(batch: int = 2, n: int = 48, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    fixed = torch.randn(batch, n, 3, generator=g, dtype=torch.float64) * torch.tensor([0.4, 0.3, 0.2], dtype=torch.float64)
-    moving = torch.randn(batch, n, 3, generator=g, dtype=torch.float64) * torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64)
+    fixed = torch.randn(batch, n, 3, generator=g, dtype=torch.float64) * torch.tensor(
+        [0.4, 0.3, 0.2], dtype=torch.float64
+    )
+    moving = torch.randn(batch, n, 3, generator=g, dtype=torch.float64) * torch.tensor(
+        [0.1, 0.2, 0.3], dtype=torch.float64
+    )
     return fixed, moving
 
 
@@ -52,8 +57,11 @@ def _perturbed_model(**config) -> WarmupPoseModel:
 
 
 EQUIVARIANT_HEADS = [
-    {"head": "kabsch"}, {"head": "frames"}, {"head": "points"},
-    {"head": "points", "global_axes": True}, {"head": "points", "cross_attention": 2},
+    {"head": "kabsch"},
+    {"head": "frames"},
+    {"head": "points"},
+    {"head": "points", "global_axes": True},
+    {"head": "points", "cross_attention": 2},
     {"head": "points", "global_axes": True, "cross_attention": 2},
     {"head": "points", "contact": True},
     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True},
@@ -88,7 +96,8 @@ def test_the_points_head_mirrors_its_offset_with_a_mirrored_fixed_cloud(vector_o
     model = _perturbed_model(head="points", vector_offsets=vector_offsets)
     fixed, moving = _clouds()
     M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)) @ torch.from_numpy(
-        random_rotations(np.random.default_rng(3), 1)[0])
+        random_rotations(np.random.default_rng(3), 1)[0]
+    )
     with torch.no_grad():
         R, t = rt_from_pose9(model(fixed, moving))
         R2, t2 = rt_from_pose9(model(fixed @ M.T, moving))
@@ -103,7 +112,7 @@ def test_global_axes_are_each_points_coordinates_along_the_clouds_mean_combinati
     matrix of Ubar, Ubar = the cloud's mean of U = W V, computed here by hand."""
     torch.manual_seed(0)
     d, c, n = 3, 5, 7
-    describe = _PointDescriptors(channels=c, equivariant=True, d=d, global_axes=True).double()
+    describe = PointDescriptors(channels=c, equivariant=True, d=d, global_axes=True).double()
     describe.norm = torch.nn.Identity()
     V = torch.randn(2, c, 3, n, dtype=torch.float64)
     p = torch.randn(2, n, 3, dtype=torch.float64)
@@ -115,7 +124,7 @@ def test_global_axes_are_each_points_coordinates_along_the_clouds_mean_combinati
         for i in range(d):
             torch.testing.assert_close(q[b, :, d * d + d + 1 + i], p[b] @ axes[b, i], atol=1e-12, rtol=0)
         for point in range(n):
-            torch.testing.assert_close(q[b, point, -d * d:], (axes[b] @ axes[b].T).flatten(), atol=1e-12, rtol=0)
+            torch.testing.assert_close(q[b, point, -d * d :], (axes[b] @ axes[b].T).flatten(), atol=1e-12, rtol=0)
     assert isinstance(describe.mix, VNLinear)
 
 
@@ -131,22 +140,27 @@ def test_cross_attention_reads_the_moving_points():
     """With one moving point every fixed point reads exactly its value; the read-out does
     not depend on the order of the moving points."""
     torch.manual_seed(0)
-    attend = _CrossAttention(d_in=6, heads=2).double()
+    attend = CrossAttention(d_in=6, heads=2).double()
     q_f = torch.randn(3, 5, 6, dtype=torch.float64)
     one = torch.randn(3, 1, 6, dtype=torch.float64)
     torch.testing.assert_close(attend(q_f, one), attend.value(one).expand(-1, 5, -1), atol=1e-12, rtol=0)
     q_m = torch.randn(3, 9, 6, dtype=torch.float64)
     out = attend(q_f, q_m)
-    assert out.shape == (3, 5, 2 * _CrossAttention.head_dim)
+    assert out.shape == (3, 5, 2 * CrossAttention.head_dim)
     torch.testing.assert_close(attend(q_f, q_m[:, torch.randperm(9)]), out, atol=1e-12, rtol=0)
     assert (attend(q_f, q_m + 1.0) - out).abs().max() > 1e-3
 
 
 @pytest.mark.parametrize(
     "head_config",
-    [{"head": "kabsch"}, {"head": "frames"}, {"head": "mlp"}, {"head": "points"},
-     {"head": "points", "global_axes": True, "cross_attention": 2},
-     {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True}],
+    [
+        {"head": "kabsch"},
+        {"head": "frames"},
+        {"head": "mlp"},
+        {"head": "points"},
+        {"head": "points", "global_axes": True, "cross_attention": 2},
+        {"head": "points", "global_axes": True, "cross_attention": 2, "contact": True, "vector_offsets": True},
+    ],
     ids=lambda c: "-".join(f"{k}={v}" for k, v in c.items()),
 )
 def test_save_and_load_give_identical_outputs(head_config, tmp_path):
@@ -186,7 +200,9 @@ def test_contact_logits_are_invariant_and_follow_their_points():
     perm = torch.randperm(fixed.shape[1])
     with torch.no_grad():
         pose9, logits_f, logits_m = model(fixed, moving, return_contacts=True)
-        _, moved_f, moved_m = model(fixed @ Q_f.transpose(1, 2) + s, moving @ Q_m.transpose(1, 2) + u, return_contacts=True)
+        _, moved_f, moved_m = model(
+            fixed @ Q_f.transpose(1, 2) + s, moving @ Q_m.transpose(1, 2) + u, return_contacts=True
+        )
         _, permuted_f, _ = model(fixed[:, perm], moving, return_contacts=True)
         torch.testing.assert_close(model(fixed, moving), pose9, atol=0, rtol=0)
     assert logits_f.shape == fixed.shape[:2] and logits_m.shape == moving.shape[:2]
@@ -254,10 +270,12 @@ def test_points_head_rotation_loss_does_not_train_the_encoder():
     target = torch.cat([torch.randn(2, 3) * 0.2, R[:, :, 0], R[:, :, 1]], dim=1)
     loss = pose_loss(model(fixed, moving), target)
     named = dict(model.named_parameters())
-    rotation = dict(zip(named, torch.autograd.grad(loss.rotation, list(named.values()), retain_graph=True, allow_unused=True)))
+    rotation = dict(
+        zip(named, torch.autograd.grad(loss.rotation, list(named.values()), retain_graph=True, allow_unused=True))
+    )
     translation = dict(zip(named, torch.autograd.grad(loss.translation, list(named.values()), allow_unused=True)))
     reached = {n for n, g in rotation.items() if g is not None and g.abs().max() > 0}
-    assert reached and all(n.startswith("point_head.rotation_") for n in reached), reached
+    assert reached and all(n.startswith("head.read.rotation_") for n in reached), reached
     assert translation["encoder.blocks.0.0.weight"].abs().max() > 0
 
 
@@ -285,17 +303,50 @@ def test_points_head_on_the_plain_dgcnn_encoder_trains_and_reloads(options, tmp_
     proper rotations, a lower loss after a few steps, identical outputs after reloading."""
     torch.manual_seed(0)
     config = WarmupPoseConfig(
-        encoder=TINY.model_copy(update={"kind": "dgcnn"}), head="points", vectors=4, hidden=32, **options)
+        encoder=TINY.model_copy(update={"kind": "dgcnn"}), head="points", vectors=4, hidden=32, **options
+    )
     model = WarmupPoseModel(config)
     fixed, moving = (c.float() for c in _clouds(batch=4))
-    target = torch.cat([torch.randn(4, 3) * 0.2, torch.eye(3)[:, 0].expand(4, 3), torch.eye(3)[:, 1].expand(4, 3)], dim=1)
+    target = torch.cat(
+        [torch.randn(4, 3) * 0.2, torch.eye(3)[:, 0].expand(4, 3), torch.eye(3)[:, 1].expand(4, 3)], dim=1
+    )
     losses = _fit(model, fixed, moving, target, steps=60, part="translation")
     assert losses[-1] < 0.8 * losses[0], losses[::10]
     model.eval()
     R, _ = rt_from_pose9(model(fixed, moving).detach().double())
-    torch.testing.assert_close(R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(4, 3, 3), atol=1e-5, rtol=0)
+    torch.testing.assert_close(
+        R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(4, 3, 3), atol=1e-5, rtol=0
+    )
     torch.testing.assert_close(torch.linalg.det(R), torch.ones(4, dtype=torch.float64), atol=1e-5, rtol=0)
     model.save_pretrained(tmp_path / "ckpt")
     loaded = WarmupPoseModel.from_pretrained(tmp_path / "ckpt").eval()
     with torch.no_grad():
         torch.testing.assert_close(loaded(fixed, moving), model(fixed, moving), atol=0, rtol=0)
+
+
+# ----------------------------------------------------------------------------- heads as plug-ins
+def test_heads_are_found_by_name_and_an_unknown_one_is_refused():
+    from assemlm.model.heads import HEADS
+
+    assert set(HEADS) == {"mlp", "kabsch", "frames", "points"}
+    with pytest.raises(ValueError, match=r"unknown head 'cnn'; registered: \['frames', 'kabsch', 'mlp', 'points'\]"):
+        WarmupPoseConfig(encoder=TINY, head="cnn")
+
+
+@pytest.mark.parametrize("head", ["mlp", "kabsch", "frames", "points"])
+def test_a_model_saved_before_heads_were_plug_ins_loads(head: str):
+    """Weights kept at the model's top level (``point_head.*``, ``mlp.*``, ``norm.*``, ...)
+    load into ``head.*`` and give the same poses."""
+    model = _perturbed_model(head=head)
+    legacy = {}
+    for key, value in model.state_dict().items():
+        for old, new in model.head.legacy_prefixes.items():
+            if key.startswith(f"head.{new}"):
+                key = old + key[len(f"head.{new}") :]
+                break
+        legacy[key] = value
+    assert not any(k.startswith("head.") for k in legacy), sorted(legacy)
+    fresh = WarmupPoseModel(model.config).double().eval()
+    fresh.load_state_dict(legacy)
+    fixed, moving = _clouds()
+    torch.testing.assert_close(fresh(fixed, moving), model(fixed, moving), rtol=0, atol=0)

@@ -40,8 +40,9 @@ def test_replaying_the_twins_recordings_gives_the_twins_tables(tmp_path):
     metrics = replay([tmp_path / "real_logs"], tmp_path, LogsConfig(reinfer_model=None), None, tmp_path / "out")
     replayed = json.loads((tmp_path / "out/tables.json").read_text())
     twin = tables(rows)
-    assert {k: replayed["simulated"][k] for k in ("success", "cumulative", "reasons")} == \
-        {k: twin[k] for k in ("success", "cumulative", "reasons")}
+    assert {k: replayed["simulated"][k] for k in ("success", "cumulative", "reasons")} == {
+        k: twin[k] for k in ("success", "cumulative", "reasons")
+    }
     assert replayed["real"]["success"] == {}
     assert metrics["episodes"] == 8 and metrics["kinematics_mismatch"] == 0
     episode = json.loads((tmp_path / "out/episodes/real_logs__sim__store_cans__oracle__seed_01-0.json").read_text())
@@ -72,14 +73,21 @@ STEP = {"event": "step_start", "step": 0, "part": "plug"}
 
 
 def test_episodes_follow_the_events_and_refuse_them_out_of_order():
-    found = episodes(events(START, STEP, {"event": "step_end", "step": 0, "part": "plug", "success": True,
-                                          "reason": ""}, {"event": "trial_end", "success": True, "steps_done": 1},
-                            START, STEP), "rec")
+    found = episodes(
+        events(
+            START,
+            STEP,
+            {"event": "step_end", "step": 0, "part": "plug", "success": True, "reason": ""},
+            {"event": "trial_end", "success": True, "steps_done": 1},
+            START,
+            STEP,
+        ),
+        "rec",
+    )
     assert [e.success for e in found] == [True, False] and found[0].steps[0].end_ns == 2000
     assert found[1].row()["outcomes"][-1]["reason"] == UNFINISHED  # the recording ended inside it
     with pytest.raises(ValueError, match="rec at 1000 ns: step 0 ends without starting"):
-        episodes(events(START, {"event": "step_end", "step": 0, "part": "plug", "success": True, "reason": ""}),
-                 "rec")
+        episodes(events(START, {"event": "step_end", "step": 0, "part": "plug", "success": True, "reason": ""}), "rec")
     with pytest.raises(ValueError, match="rec at 0 ns: step_start outside a trial"):
         episodes(events(STEP), "rec")
     with pytest.raises(ValueError, match="rec at 1000 ns: trial_start inside the trial"):
@@ -169,8 +177,9 @@ def test_the_cli_replays_paths_into_a_folder(tmp_path, monkeypatch):
     write_overrides(tmp_path / "params.yaml", {"logs.plots": False})
     monkeypatch.chdir(tmp_path)
     assert main(["replay", "real_logs/plug.mcap", "--out", "here", "--params", "params.yaml"]) == 0
-    assert json.loads((tmp_path / "here/tables.json").read_text())["real"]["success"]["assemlm"] == \
-        {"insert_plug": [1, 1]}
+    assert json.loads((tmp_path / "here/tables.json").read_text())["real"]["success"]["assemlm"] == {
+        "insert_plug": [1, 1]
+    }
     assert not (tmp_path / REPORT_DIR).exists() and not (tmp_path / "metrics").exists()
 
 
@@ -183,8 +192,16 @@ def test_a_recording_of_several_trials_streams_each_with_its_own_series(tmp_path
             writer.episode(start + 1, STEP)
             for k, q in enumerate(random_q(5, trial)):
                 writer.joint_states(start + 2 + k, q, np.zeros(7), np.zeros(7))
-            writer.episode(start + 10, {"event": "step_end", "step": 0, "part": "plug", "success": trial != 1,
-                                        "reason": "" if trial != 1 else "jammed"})
+            writer.episode(
+                start + 10,
+                {
+                    "event": "step_end",
+                    "step": 0,
+                    "part": "plug",
+                    "success": trial != 1,
+                    "reason": "" if trial != 1 else "jammed",
+                },
+            )
             writer.episode(start + 11, {"event": "trial_end", "success": trial != 1, "steps_done": int(trial != 1)})
             writer.joint_states(start + 100, HOME_Q, np.zeros(7), np.zeros(7))  # between trials: not kept
     stream = EpisodeStream(path, "three")

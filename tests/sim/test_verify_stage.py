@@ -46,8 +46,12 @@ def test_evaluate_writes_every_pose_with_its_frames(workdir):
         np.testing.assert_array_equal(t, 0.0)
     # the rotated split's frames still map the quantized label back to (almost) the assembled pose
     for row in (r for r in table if r["method"] == "oracle-quantized"):
-        Q, c = canonical_placement(*(np.reshape(row[k], (3, 3)) if k[0] in "RA" else np.asarray(row[k])
-                                     for k in ("R", "t", "A_f", "b_f", "A_m", "b_m")))
+        Q, c = canonical_placement(
+            *(
+                np.reshape(row[k], (3, 3)) if k[0] in "RA" else np.asarray(row[k])
+                for k in ("R", "t", "A_f", "b_f", "A_m", "b_m")
+            )
+        )
         np.testing.assert_allclose(Q, np.eye(3), atol=0.02)
         np.testing.assert_allclose(c, 0.0, atol=0.05)
 

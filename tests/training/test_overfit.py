@@ -38,8 +38,13 @@ def one_pair(copies: int = 8) -> PosePairs:
     assert len(self_symmetries(fixed)) == len(self_symmetries(moving)) == 1
     R, t = random_rotations(rng), np.array([0.1, -0.2, 0.25])
     repeat = lambda a: np.repeat(a[None], copies, axis=0)  # noqa: E731
-    return PosePairs(np.array(["pair"] * copies), repeat(fixed).astype(np.float32), repeat(moving).astype(np.float32),
-                     repeat(R), repeat(t))
+    return PosePairs(
+        np.array(["pair"] * copies),
+        repeat(fixed).astype(np.float32),
+        repeat(moving).astype(np.float32),
+        repeat(R),
+        repeat(t),
+    )
 
 
 def test_the_warmup_memorises_one_asymmetric_pair_under_so3():
@@ -47,7 +52,8 @@ def test_the_warmup_memorises_one_asymmetric_pair_under_so3():
     and 0.005 RMSE(T) on fresh orientations, the symmetric error equal to the geodesic one."""
     torch.set_num_threads(1)
     cfg = load_params(PROJECT_ROOT / "params.yaml").warmup.model_copy(
-        update={"lr": 5e-3, "batch_size": 8, "grad_clip": 1.0, "warmup_steps": 0, "augment": "so3"})
+        update={"lr": 5e-3, "batch_size": 8, "grad_clip": 1.0, "warmup_steps": 0, "augment": "so3"}
+    )
     config = WarmupPoseConfig(encoder=EncoderConfig(width=16, channels=8, knn=8), head="kabsch", vectors=8, hidden=64)
     _, result = overfit_warmup(one_pair(), config, cfg, steps=600)
     m = result.metrics
@@ -73,8 +79,17 @@ def tiny_assemlm():
 def test_sft_memorises_the_answers_of_sixteen_steps(tiny_assemlm):
     model, processor = tiny_assemlm
     rng = np.random.default_rng(0)
-    steps = [PoseSample(rng.normal(size=(48, 3)).astype(np.float32), rng.normal(size=(48, 3)).astype(np.float32),
-                        _image(rng), _image(rng), "Put the leg under the seat.", _answer(rng)) for _ in range(16)]
+    steps = [
+        PoseSample(
+            rng.normal(size=(48, 3)).astype(np.float32),
+            rng.normal(size=(48, 3)).astype(np.float32),
+            _image(rng),
+            _image(rng),
+            "Put the leg under the seat.",
+            _answer(rng),
+        )
+        for _ in range(16)
+    ]
     result = overfit_sft(model, processor, steps, steps=250, lr=5e-3)
     assert result.metrics["exact"] >= 0.95, result
 
@@ -87,10 +102,13 @@ def test_sft_reads_the_manual_when_nothing_else_tells_the_steps_apart(tiny_assem
     rng = np.random.default_rng(1)
     fixed, moving = rng.normal(size=(48, 3)).astype(np.float32), rng.normal(size=(48, 3)).astype(np.float32)
     before = _image(rng)
-    steps = [PoseSample(fixed, moving, before, _image(rng), "Put the leg under the seat.", _answer(rng))
-             for _ in range(16)]
-    prompts = processor([PoseSample(s.fixed_cloud, s.moving_cloud, s.manual_before, s.manual_after, s.instruction)
-                         for s in steps], train=False)
+    steps = [
+        PoseSample(fixed, moving, before, _image(rng), "Put the leg under the seat.", _answer(rng)) for _ in range(16)
+    ]
+    prompts = processor(
+        [PoseSample(s.fixed_cloud, s.moving_cloud, s.manual_before, s.manual_after, s.instruction) for s in steps],
+        train=False,
+    )
     for key in ("input_ids", "attention_mask", "fixed_cloud", "moving_cloud"):
         assert all(torch.equal(prompts[key][0], row) for row in prompts[key]), key
     result = overfit_sft(model, processor, steps, steps=300, lr=5e-3)

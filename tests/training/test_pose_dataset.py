@@ -24,8 +24,9 @@ def pairs(seed: int = 0, steps: int = 3) -> PosePairs:
     R = random_rotations(rng, steps)
     t = rng.normal(size=(steps, 3))
     moving = np.einsum("bnx,bxy->bny", fixed[:, :ASSEMBLED] - t[:, None], R)
-    return PosePairs(np.array([f"o{i}" for i in range(steps)]), fixed.astype(np.float32),
-                     moving.astype(np.float32), R, t)
+    return PosePairs(
+        np.array([f"o{i}" for i in range(steps)]), fixed.astype(np.float32), moving.astype(np.float32), R, t
+    )
 
 
 def placed_and_fixed(item: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -51,8 +52,9 @@ def test_every_item_label_places_the_moving_cloud_exactly(augment: str):
 def test_rotations_keep_the_shapes_and_are_reproducible_per_epoch_and_index():
     source = pairs()
     a, b = PoseDataset(source, "so3", seed=4), PoseDataset(source, "so3", seed=4)
-    np.testing.assert_allclose(distances(a[0]["fixed"].double().numpy()), distances(source.fixed[0].astype(np.float64)),
-                               atol=2e-5)
+    np.testing.assert_allclose(
+        distances(a[0]["fixed"].double().numpy()), distances(source.fixed[0].astype(np.float64)), atol=2e-5
+    )
     for key in ("fixed", "moving", "pose9"):
         assert (a[1][key] == b[1][key]).all()
     b.set_epoch(1)
@@ -75,8 +77,9 @@ def test_the_rotation_classes_follow_the_moving_cloud_into_its_rotated_frame():
     box = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) * [0.6, 0.3, 0.15] + 0.2
     rng = np.random.default_rng(1)
     R, t = random_rotations(rng), rng.normal(size=3)
-    source = PosePairs(np.array(["box"]), (box @ R.T + t)[None].astype(np.float32), box[None].astype(np.float32),
-                       R[None], t[None])
+    source = PosePairs(
+        np.array(["box"]), (box @ R.T + t)[None].astype(np.float32), box[None].astype(np.float32), R[None], t[None]
+    )
     item = PoseDataset(source, "so3", seed=2, classes=moving_classes(source, progress=False))[0]
     moving, classes = item["moving"].double().numpy(), item["classes"].double().numpy()
     assert classes.shape == (4, 3, 3)
@@ -85,6 +88,7 @@ def test_the_rotation_classes_follow_the_moving_cloud_into_its_rotated_frame():
         assert chamfer_sq(centred @ Q.T, centred) < 1e-9
     R_item, t_item = (a.numpy() for a in rt_from_pose9(item["pose9"].double()))
     for Q in classes:
-        R_s, t_s = symmetric_label(R_item[None], t_item[None], moving.mean(axis=0)[None], classes[None],
-                                   (R_item @ Q)[None])
+        R_s, t_s = symmetric_label(
+            R_item[None], t_item[None], moving.mean(axis=0)[None], classes[None], (R_item @ Q)[None]
+        )
         assert chamfer_sq(moving @ R_s[0].T + t_s[0], moving @ R_item.T + t_item) < 1e-9

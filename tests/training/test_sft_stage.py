@@ -14,6 +14,8 @@ import mlflow
 import numpy as np
 import pytest
 import torch
+from tests.bench.small import SMALL, small_params
+from tests.conftest import subprocess_env
 
 from assemlm.config import PROJECT_ROOT, write_overrides
 from assemlm.eval.evaluate import evaluate
@@ -22,13 +24,23 @@ from assemlm.model.factory import load_assemlm, save_assemlm
 from assemlm.training import registry
 from assemlm.training.checkpoints import list_checkpoints
 from assemlm.training.sft import HISTORY_FILE, MODEL_DIR, OUT_DIR, ablation_params, run_ablations_stage, train_sft
-from tests.bench.small import SMALL, small_params
-from tests.conftest import subprocess_env
 
 #: A few SFT steps: 2 per epoch on the small bench's train split; no warm-up encoder.
-TRAIN = {"model.encoder_width": 16, "model.knn": 4, "model.tokens_per_cloud": 2, "model.use_warmup": False,
-         "sft.batch_size": 2, "sft.epochs": 3, "sft.val_fraction": 0.3, "sft.val_samples": 4, "sft.val_every": 2,
-         "sft.checkpoint_every": 2, "sft.keep_checkpoints": 5, "sft.log_every": 1, "sft.warmup_steps": 0}
+TRAIN = {
+    "model.encoder_width": 16,
+    "model.knn": 4,
+    "model.tokens_per_cloud": 2,
+    "model.use_warmup": False,
+    "sft.batch_size": 2,
+    "sft.epochs": 3,
+    "sft.val_fraction": 0.3,
+    "sft.val_samples": 4,
+    "sft.val_every": 2,
+    "sft.checkpoint_every": 2,
+    "sft.keep_checkpoints": 5,
+    "sft.log_every": 1,
+    "sft.warmup_steps": 0,
+}
 RESUME_TOLERANCE = 1e-5
 
 
@@ -85,8 +97,9 @@ def test_resume_from_a_checkpoint_continues_the_same_loss_curve(trained: Path, t
     assert f"resuming from {checkpoints[0]}" in capsys.readouterr().out
     resumed, reference = history(ws / OUT_DIR)["history"], history(trained / OUT_DIR)["history"]
     assert [r["step"] for r in resumed] == [r["step"] for r in reference]
-    np.testing.assert_allclose([r["loss"] for r in resumed], [r["loss"] for r in reference],
-                               rtol=0, atol=RESUME_TOLERANCE)
+    np.testing.assert_allclose(
+        [r["loss"] for r in resumed], [r["loss"] for r in reference], rtol=0, atol=RESUME_TOLERANCE
+    )
 
 
 def test_gradient_accumulation_takes_fewer_optimizer_steps(trained: Path, bench: Path, tmp_path: Path):
@@ -120,8 +133,12 @@ def test_ablations_train_their_own_models(bench: Path, tmp_path: Path):
     metrics = run_ablations_stage(p, ws)
     model, processor = load_assemlm(ws / "models/sft_ablations/no_manual/model")
     assert list(metrics) == ["no_manual"] and not model.config.use_manual and not processor.use_manual
-    tables = evaluate(p.model_copy(update={"eval": p.eval.model_copy(update={"methods": ["assemlm-no-manual"]})}),
-                      bench, tmp_path / "report", workdir=ws)
+    tables = evaluate(
+        p.model_copy(update={"eval": p.eval.model_copy(update={"methods": ["assemlm-no-manual"]})}),
+        bench,
+        tmp_path / "report",
+        workdir=ws,
+    )
     assert tables["test"]["assemlm-no-manual"]["All"]["n"] > 0
 
 
@@ -171,10 +188,17 @@ def test_the_registry_moves_champion_only_for_a_better_candidate(trained: Path, 
         assert str(client.get_model_version_by_alias("assemlm-test", "champion").version) == "2"
         loaded = mlflow.pyfunc.load_model("models:/assemlm-test@champion")
         rng = np.random.default_rng(0)
-        out = loaded.predict([{"fixed_cloud": rng.normal(size=(64, 3)), "moving_cloud": rng.normal(size=(64, 3)),
-                               "manual_before": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
-                               "manual_after": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
-                               "instruction": "attach it"}])
+        out = loaded.predict(
+            [
+                {
+                    "fixed_cloud": rng.normal(size=(64, 3)),
+                    "moving_cloud": rng.normal(size=(64, 3)),
+                    "manual_before": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
+                    "manual_after": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
+                    "instruction": "attach it",
+                }
+            ]
+        )
         assert len(out) == 1 and len(out[0]["pose9"]) == 9 and out[0]["parsed"]
         assert np.allclose(np.array(out[0]["transform"])[3], [0, 0, 0, 1])
     finally:
@@ -188,8 +212,22 @@ def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
     shutil.copy2(PROJECT_ROOT / "params.yaml", ws / "params.yaml")
     write_overrides(ws / "params.yaml", SMALL | TRAIN | {"sft.epochs": 2})
     accelerate = Path(sys.executable).parent / "accelerate"
-    cmd = [str(accelerate), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
-           "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "assemlm.cli", "sft"]
+    cmd = [
+        str(accelerate),
+        "launch",
+        "--multi_gpu",
+        "--num_processes",
+        "2",
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        "-m",
+        "assemlm.cli",
+        "sft",
+    ]
     env = subprocess_env(MLFLOW_TRACKING_URI=f"sqlite:///{ws / 'mlflow.db'}", ASSEMLM_ROOT=str(ws), OMP_NUM_THREADS="1")
     out = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tests.bench.small import SMALL, small_params
+from tests.conftest import PROJECT_ROOT, subprocess_env
 
 from assemlm.config import write_overrides
 from assemlm.eval.evaluate import evaluate
@@ -23,12 +25,18 @@ from assemlm.model.encoders import encoder_from_pretrained
 from assemlm.model.warmup import WarmupPoseModel
 from assemlm.training.checkpoints import list_checkpoints, read_trainer_state
 from assemlm.training.warmup import HISTORY_FILE, OUT_DIR, run_fingerprint, train_warmup
-from tests.bench.small import SMALL, small_params
-from tests.conftest import PROJECT_ROOT, subprocess_env
 
 #: Tiny training: 2 steps per epoch on the small bench's train split.
-TRAIN = {"warmup.batch_size": 2, "warmup.epochs": 3, "warmup.val_fraction": 0.3, "warmup.val_every": 2,
-         "warmup.checkpoint_every": 2, "warmup.log_every": 1, "model.encoder_width": 16, "model.knn": 4}
+TRAIN = {
+    "warmup.batch_size": 2,
+    "warmup.epochs": 3,
+    "warmup.val_fraction": 0.3,
+    "warmup.val_every": 2,
+    "warmup.checkpoint_every": 2,
+    "warmup.log_every": 1,
+    "model.encoder_width": 16,
+    "model.knn": 4,
+}
 #: Loss curves of an interrupted-and-resumed run equal the uninterrupted one's to this.
 RESUME_TOLERANCE = 1e-6
 
@@ -92,7 +100,7 @@ def test_the_translation_loss_setting_is_the_loss_trained(trained: Path, bench: 
     |e|_1 / sqrt(3) <= |e|_2 <= |e|_1), and the rotation loss is the same."""
     train_warmup(params(**{"warmup.translation_loss": "euclidean"}), bench, tmp_path, progress=False)
     l1, euclidean = history(trained)["history"][0], history(tmp_path)["history"][0]
-    assert 3 ** 0.5 * l1["loss_t"] <= euclidean["loss_t"] <= 3 * l1["loss_t"]
+    assert 3**0.5 * l1["loss_t"] <= euclidean["loss_t"] <= 3 * l1["loss_t"]
     assert euclidean["loss_r"] == pytest.approx(l1["loss_r"], rel=1e-6)
 
 
@@ -141,8 +149,9 @@ def stage_workspace(root: Path, bench: Path, **extra) -> Path:
 
 
 def stage_env(root: Path) -> dict[str, str]:
-    return subprocess_env(MLFLOW_TRACKING_URI=f"sqlite:///{root / 'mlflow.db'}", ASSEMLM_ROOT=str(root),
-                          OMP_NUM_THREADS="1")
+    return subprocess_env(
+        MLFLOW_TRACKING_URI=f"sqlite:///{root / 'mlflow.db'}", ASSEMLM_ROOT=str(root), OMP_NUM_THREADS="1"
+    )
 
 
 def test_kill_and_resume_continue_the_same_loss_curve(bench: Path, tmp_path: Path):
@@ -157,8 +166,9 @@ def test_kill_and_resume_continue_the_same_loss_curve(bench: Path, tmp_path: Pat
     assert uninterrupted.returncode == 0, uninterrupted.stdout + uninterrupted.stderr
     whole = whole_ws / OUT_DIR
     ws = stage_workspace(tmp_path / "ws", bench, **long)
-    proc = subprocess.Popen(cmd, cwd=ws, env=stage_env(ws), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, cwd=ws, env=stage_env(ws), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     checkpoints = ws / OUT_DIR / "checkpoints"
     deadline = time.monotonic() + 300
     while len(list_checkpoints(checkpoints)) < 2 and proc.poll() is None and time.monotonic() < deadline:
@@ -174,8 +184,9 @@ def test_kill_and_resume_continue_the_same_loss_curve(bench: Path, tmp_path: Pat
     assert f"resuming from {checkpoints}" in out.stdout
     resumed, reference = history(ws / OUT_DIR)["history"], history(whole)["history"]
     assert [r["step"] for r in resumed] == [r["step"] for r in reference]
-    np.testing.assert_allclose([r["loss"] for r in resumed], [r["loss"] for r in reference],
-                               rtol=0, atol=RESUME_TOLERANCE)
+    np.testing.assert_allclose(
+        [r["loss"] for r in resumed], [r["loss"] for r in reference], rtol=0, atol=RESUME_TOLERANCE
+    )
     metrics = json.loads((ws / "metrics" / "warmup.json").read_text())
     assert metrics["steps"] == total
 
@@ -187,8 +198,22 @@ def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
 
     ws = stage_workspace(tmp_path / "ws", bench)
     accelerate = Path(sys.executable).parent / "accelerate"
-    cmd = [str(accelerate), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
-           "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "assemlm.cli", "warmup"]
+    cmd = [
+        str(accelerate),
+        "launch",
+        "--multi_gpu",
+        "--num_processes",
+        "2",
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        "-m",
+        "assemlm.cli",
+        "warmup",
+    ]
     out = subprocess.run(cmd, cwd=ws, env=stage_env(ws), capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     metrics = json.loads((ws / "metrics" / "warmup.json").read_text())
@@ -233,6 +258,7 @@ def test_init_from_starts_from_the_saved_weights(trained: Path, bench: Path, tmp
     move anything, its final parameters are the saved ones; a run from random weights ends at
     its (seeded) random start, which the saved model's six training steps have left behind
     (batch-norm statistics move with the data either way)."""
+
     def weights(directory: Path) -> dict[str, torch.Tensor]:
         return dict(WarmupPoseModel.from_pretrained(directory).named_parameters())
 
@@ -259,6 +285,7 @@ def test_the_starting_weights_are_part_of_the_run(trained: Path, bench: Path, tm
     """A checkpoint of a run started from other weights (or from random ones) is not resumed."""
     other = tmp_path / "other"
     shutil.copytree(trained / "model", other)
+
     def fingerprint(init_from: Path | None) -> str:
         return run_fingerprint(params(), bench, "vn_dgcnn", 1, init_from)
 

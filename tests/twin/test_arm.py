@@ -34,8 +34,12 @@ def test_the_arm_follows_a_move_to_the_commanded_pose(world):
 def test_a_grasped_part_rides_with_the_tcp(world):
     client, arm = world
     start = arm.tcp()
-    box = pb.createMultiBody(0.2, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.02] * 3, physicsClientId=client),
-                             basePosition=(start[:3, 3] - (0, 0, 0.02)).tolist(), physicsClientId=client)
+    box = pb.createMultiBody(
+        0.2,
+        pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.02] * 3, physicsClientId=client),
+        basePosition=(start[:3, 3] - (0, 0, 0.02)).tolist(),
+        physicsClientId=client,
+    )
     arm.grasp(box)
     relative = np.linalg.inv(arm.tcp()) @ _pose(client, box)
     goal = start.copy()

@@ -27,8 +27,9 @@ def surface_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
 @pytest.fixture
 def plug_world(tmp_path):
     cfg, task = SimConfig(), TASKS["insert_plug"]()
-    with TwinWorld([m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg,
-                   tmp_path / "urdf") as world:
+    with TwinWorld(
+        [m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg, tmp_path / "urdf"
+    ) as world:
         yield cfg, task, world
 
 
@@ -46,8 +47,9 @@ def test_pixels_unproject_onto_the_planes_pybullet_drew(plug_world):
     assert len(table) > 1000 and np.abs(table[:, 2]).max() < 1e-5
     world.add(0)  # the power strip: a box whose +x end face the camera sees
     strip = task_mesh_x_max(world)
-    points, body = depth_points(world, DepthCamera((0.5, 0.05, 0.02), (0.0, 0.0, 0.02), 64), 0.0,
-                                np.random.default_rng(0))
+    points, body = depth_points(
+        world, DepthCamera((0.5, 0.05, 0.02), (0.0, 0.0, 0.02), 64), 0.0, np.random.default_rng(0)
+    )
     end = points[(body == world.bodies[0]) & (points[:, 0] > strip - 1e-3)]
     assert len(end) > 20 and np.abs(end[:, 0] - strip).max() < 1e-5
 

@@ -10,13 +10,18 @@ from assemlm.config import PROJECT_ROOT, load_params
 from assemlm.model.factory import build_assemlm, save_assemlm
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
-from assemlm.twin.finetune import finetune_task, finetuned_dir, task_params
-from assemlm.twin.methods import MODEL_DIRS, build_method
+from assemlm.twin.finetune import MODEL_DIRS, finetune_task, finetuned_dir, task_params
+from assemlm.twin.methods import build_method
 from assemlm.twin.stage import model_id
 
-SETTINGS = {"bench.points": 64, "bench.surface_samples": 1024, "sim.finetune.instances": 2,
-            "sim.finetune.warmup_epochs": 1, "sim.finetune.sft_epochs": 1,
-            "sim.finetune.methods": ["geometry-only", "assemlm"]}
+SETTINGS = {
+    "bench.points": 64,
+    "bench.surface_samples": 1024,
+    "sim.finetune.instances": 2,
+    "sim.finetune.warmup_epochs": 1,
+    "sim.finetune.sft_epochs": 1,
+    "sim.finetune.methods": ["geometry-only", "assemlm"],
+}
 
 
 def test_task_params_keep_the_task_alone_in_training():

@@ -41,8 +41,9 @@ def test_a_saved_warmup_model_runs_as_a_twin_method(tmp_path):
     WarmupPoseModel(WarmupPoseConfig(encoder=encoder, hidden=16)).save_pretrained(tmp_path / "models/warmup/model")
     method = build_method("geometry-only", tmp_path)
     cfg, task = SimConfig(), TASKS["insert_plug"]()
-    with TwinWorld([m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg,
-                   tmp_path / "urdf") as world:
+    with TwinWorld(
+        [m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg, tmp_path / "urdf"
+    ) as world:
         result = run_trial(task, 0, "geometry-only", method, world, cfg, 64)
     target = result.steps[0].target  # a rigid motion, wherever the untrained model sends the plug
     np.testing.assert_allclose(target[:3, :3] @ target[:3, :3].T, np.eye(3), atol=1e-9)
@@ -80,8 +81,9 @@ def test_a_saved_assemlm_reads_the_recorded_inputs_and_manuals(tmp_path):
     cfg, task = SimConfig(), TASKS["insert_plug"]()
     prompts = task_prompts(task, params)
     inputs = Inputs()
-    with TwinWorld([m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg,
-                   tmp_path / "urdf") as world:
+    with TwinWorld(
+        [m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg, tmp_path / "urdf"
+    ) as world:
         result = run_trial(task, 0, "assemlm", method, world, cfg, 64, inputs, prompts)
         with pytest.raises(ValueError, match="insert_plug: step 0: assemlm needs the step's manuals"):
             run_trial(task, 1, "assemlm", assemlm, world, cfg, 64)

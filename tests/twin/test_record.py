@@ -23,8 +23,12 @@ def test_a_recorded_trial_reads_back_with_its_outcome_and_inputs(tmp_path):
     cfg, task = SimConfig(), TASKS["insert_plug"]()
     prompts = task_prompts(task, load_params(PROJECT_ROOT / "params.yaml"))
     path = trial_log_path(tmp_path, task.name, "identity", 1)
-    with (TwinWorld([m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg,
-                    tmp_path / "urdf") as world, Recorder(path, world, task, cfg.time_step_s, "ab12") as recorder):
+    with (
+        TwinWorld(
+            [m for _, m in task.parts], ConvexCache(tmp_path / "convex", cfg.decomposition), cfg, tmp_path / "urdf"
+        ) as world,
+        Recorder(path, world, task, cfg.time_step_s, "ab12") as recorder,
+    ):
         result = run_trial(task, 1, "identity", METHODS["identity"], world, cfg, 1024, recorder, prompts)
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
         topics = {c.topic: c.msgtype for c in reader.connections}
@@ -32,9 +36,15 @@ def test_a_recorded_trial_reads_back_with_its_outcome_and_inputs(tmp_path):
         assert topics["/Rizon4s_SIM0001/tcp_pose"] == "geometry_msgs/msg/PoseStamped"
         assert topics["/Rizon4s_SIM0001/external_wrench_in_tcp"] == "geometry_msgs/msg/WrenchStamped"
         assert topics["/Rizon4s_SIM0001/flexiv_robot_states"] == "flexiv_msgs/msg/RobotStates"
-        assert {"/flexiv_gripper_node/gripper_joint_states", "/assemlm/episode", "/assemlm/predicted_pose",
-                "/assemlm/fixed_cloud", "/assemlm/moving_cloud", "/assemlm/manual/before",
-                "/assemlm/manual/after"} <= set(topics)
+        assert {
+            "/flexiv_gripper_node/gripper_joint_states",
+            "/assemlm/episode",
+            "/assemlm/predicted_pose",
+            "/assemlm/fixed_cloud",
+            "/assemlm/moving_cloud",
+            "/assemlm/manual/before",
+            "/assemlm/manual/after",
+        } <= set(topics)
         messages = {t: [] for t in topics}
         for connection, stamp, raw in reader.messages():
             messages[connection.topic].append((stamp, reader.deserialize(raw, connection.msgtype)))

@@ -48,8 +48,10 @@ def robot(tmp_path_factory):
     path.write_text(urdf_text())
     client = pb.connect(pb.DIRECT)
     body = pb.loadURDF(str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
-    links = {pb.getJointInfo(body, i, physicsClientId=client)[12].decode(): i
-             for i in range(pb.getNumJoints(body, physicsClientId=client))}
+    links = {
+        pb.getJointInfo(body, i, physicsClientId=client)[12].decode(): i
+        for i in range(pb.getNumJoints(body, physicsClientId=client))
+    }
     yield client, body, links
     pb.disconnect(client)
 
@@ -60,7 +62,8 @@ def test_urdf_joints_carry_the_table(robot):
         info = pb.getJointInfo(body, links[f"link{k + 1}"], physicsClientId=client)
         assert info[1].decode() == f"joint{k + 1}" and info[2] == pb.JOINT_REVOLUTE
         assert (info[8], info[9], info[10], info[11]) == pytest.approx(
-            (joint.lower, joint.upper, joint.effort, joint.velocity))
+            (joint.lower, joint.upper, joint.effort, joint.velocity)
+        )
         dynamics = pb.getDynamicsInfo(body, links[f"link{k + 1}"], physicsClientId=client)
         assert dynamics[0] == pytest.approx((3.6, 2.7, 2.4, 2.4, 2.3, 2.2, 1.4)[k])
         # pybullet states the axis in the link's inertial frame

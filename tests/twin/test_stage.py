@@ -39,10 +39,20 @@ def test_other_settings_start_over_and_more_seeds_extend(tmp_path):
 
 
 def test_tables_count_successes_and_the_cans_steps():
-    rows = [{"task": "store_cans", "method": "m", "seed": s, "success": d == 4, "steps_done": d, "steps": 4,
-             "outcomes": [{"success": True, "reason": ""}] * d + ([{"success": False, "reason": "tipped"}] if d < 4
-                                                                  else []), "wall_s": 1.0}
-            for s, d in enumerate((4, 2, 0))]
+    rows = [
+        {
+            "task": "store_cans",
+            "method": "m",
+            "seed": s,
+            "success": d == 4,
+            "steps_done": d,
+            "steps": 4,
+            "outcomes": [{"success": True, "reason": ""}] * d
+            + ([{"success": False, "reason": "tipped"}] if d < 4 else []),
+            "wall_s": 1.0,
+        }
+        for s, d in enumerate((4, 2, 0))
+    ]
     table = tables(rows)
     assert table["success"]["m"]["store_cans"] == [1, 3]
     assert table["cumulative"]["m"]["store_cans"] == [2, 2, 1, 1]

@@ -29,37 +29,61 @@ def judge(task_name: str, part: int, relative: np.ndarray, base: np.ndarray = I4
     return task.criteria[part](relative, base, task.parts[part][1])
 
 
-@pytest.mark.parametrize("relative, reason", [
-    (I4, ""), (moved(dx=0.0009), ""), (moved(dy=0.0011), "lateral_error"), (moved(dz=0.003), "not_inserted"),
-])
+@pytest.mark.parametrize(
+    "relative, reason",
+    [
+        (I4, ""),
+        (moved(dx=0.0009), ""),
+        (moved(dy=0.0011), "lateral_error"),
+        (moved(dz=0.003), "not_inserted"),
+    ],
+)
 def test_plug_criterion(relative, reason):
     assert judge("insert_plug", 1, relative).reason == reason
 
 
-@pytest.mark.parametrize("relative, reason", [
-    (I4, ""), (moved(dx=0.002), ""), (moved(dx=0.004), "outside_compartment"),
-    (moved(dz=0.02), "outside_compartment"), (moved(tilt_deg=30.0), "tipped"),
-])
+@pytest.mark.parametrize(
+    "relative, reason",
+    [
+        (I4, ""),
+        (moved(dx=0.002), ""),
+        (moved(dx=0.004), "outside_compartment"),
+        (moved(dz=0.02), "outside_compartment"),
+        (moved(tilt_deg=30.0), "tipped"),
+    ],
+)
 def test_can_criterion(relative, reason):
     for part in (1, 2, 3, 4):
         assert judge("store_cans", part, relative).reason == reason
 
 
-@pytest.mark.parametrize("relative, base, reason", [
-    (I4, I4, ""), (moved(dx=0.03), I4, ""), (moved(dx=0.1), I4, "stem_outside"), (moved(dz=0.25), I4, "stem_outside"),
-    (I4, moved(tilt_deg=15.0), "vase_tipped"),
-])
+@pytest.mark.parametrize(
+    "relative, base, reason",
+    [
+        (I4, I4, ""),
+        (moved(dx=0.03), I4, ""),
+        (moved(dx=0.1), I4, "stem_outside"),
+        (moved(dz=0.25), I4, "stem_outside"),
+        (I4, moved(tilt_deg=15.0), "vase_tipped"),
+    ],
+)
 def test_flower_criterion(relative, base, reason):
     outcome = judge("insert_flower", 1, relative, base)
     assert outcome.reason == reason and outcome.success == (reason == "")
 
 
-@pytest.mark.parametrize("part, relative, reason", [
-    (1, I4, ""), (1, moved(dx=0.0009), ""), (1, moved(dx=0.002), "not_on_pegs"),
-    (1, moved(dz=0.008), "not_on_pegs"),  # resting on the pegs' tops
-    (2, moved(dy=0.004), ""), (2, moved(dy=0.008), "backrest_misplaced"),
-    (2, moved(tilt_deg=10.0, about=(0.0, 0.032, 0.052)), "backrest_misplaced"),
-])
+@pytest.mark.parametrize(
+    "part, relative, reason",
+    [
+        (1, I4, ""),
+        (1, moved(dx=0.0009), ""),
+        (1, moved(dx=0.002), "not_on_pegs"),
+        (1, moved(dz=0.008), "not_on_pegs"),  # resting on the pegs' tops
+        (2, moved(dy=0.004), ""),
+        (2, moved(dy=0.008), "backrest_misplaced"),
+        (2, moved(tilt_deg=10.0, about=(0.0, 0.032, 0.052)), "backrest_misplaced"),
+    ],
+)
 def test_blocks_criteria(part, relative, reason):
     assert judge("build_blocks", part, relative).reason == reason
 

@@ -27,6 +27,8 @@ Changes = list[str]
 def _count(n: int, noun: str, plural: str | None = None) -> str:
     """``1 hole``, ``2 holes``."""
     return f"{n} {noun}" if n == 1 else f"{n} {plural or noun + 's'}"
+
+
 #: Bisection steps of the vertex-clustering grid size.
 CLUSTER_STEPS = 40
 
@@ -64,8 +66,9 @@ def remove_floaters(mesh: trimesh.Trimesh, min_share: float) -> tuple[trimesh.Tr
     out = trimesh.util.concatenate([bodies[i] for i in keep]) if len(keep) > 1 else bodies[largest]
     changes = []
     if dropped:
-        changes.append(f"removed {_count(len(dropped), 'floating fragment')} "
-                       f"({100 * share[dropped].sum():.2g}% of area)")
+        changes.append(
+            f"removed {_count(len(dropped), 'floating fragment')} ({100 * share[dropped].sum():.2g}% of area)"
+        )
     if len(keep) > 1:
         changes.append(f"kept {len(keep)} separate bodies, each at least {100 * min_share:.2g}% of the area")
     return out, changes

@@ -60,8 +60,9 @@ def stored_objects(store: Path) -> list[StoredObject]:
     objects = []
     for path in iter_object_dirs(store):
         record = read_record(path)
-        objects.append(StoredObject(path, record.source, record.id, record.category,
-                                    record.macro_category, len(record.parts)))
+        objects.append(
+            StoredObject(path, record.source, record.id, record.category, record.macro_category, len(record.parts))
+        )
     if not objects:
         raise AssetsCommandError(f"the asset store at {store} holds no objects: run `assemlm ingest`")
     return objects
@@ -101,8 +102,13 @@ def category_rows(objects: Iterable[StoredObject]) -> list[CategoryRow]:
     for obj in objects:
         groups.setdefault((obj.source, obj.category), []).append(obj)
     return [
-        CategoryRow(source, category, "/".join(sorted({o.macro_category for o in group})),
-                    len(group), sum(o.n_parts for o in group))
+        CategoryRow(
+            source,
+            category,
+            "/".join(sorted({o.macro_category for o in group})),
+            len(group),
+            sum(o.n_parts for o in group),
+        )
         for (source, category), group in sorted(groups.items())
     ]
 
@@ -193,6 +199,13 @@ def add_assets_commands(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("fetch", help="let an adapter obtain its source inputs")
     p.add_argument("adapter")
     p.add_argument("--path", help=f"where to put them (default: {RAW_DIR}/<adapter>)")
-    p.add_argument("-O", "--option", action="append", type=parse_option, default=[],
-                   metavar="KEY=VALUE", help="an adapter option (value read as YAML)")
+    p.add_argument(
+        "-O",
+        "--option",
+        action="append",
+        type=parse_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="an adapter option (value read as YAML)",
+    )
     p.set_defaults(func=cmd_fetch)

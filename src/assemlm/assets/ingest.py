@@ -18,11 +18,12 @@ from typing import Any
 
 import numpy as np
 import trimesh
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationError
 from rich.progress import Progress
 
 from assemlm.assets.adapters import ADAPTERS, Adapter, ObjectRef, RawObject
 from assemlm.assets.naming import descriptive_names
+from assemlm.assets.procedural import GENERATORS
 from assemlm.assets.store import (
     MacroCategory,
     ObjectRecord,
@@ -32,10 +33,11 @@ from assemlm.assets.store import (
     write_object,
 )
 from assemlm.assets.validate import check_parts, validate_object
-from assemlm.config import Params
+from assemlm.config import AssetsConfig, Params, format_validation_error, settings_error
 from assemlm.emptiness import require_output
 from assemlm.fileio import write_text_atomic
 from assemlm.geometry.frames import CanonicalTransform, UpAxis, canonical_transform
+from assemlm.registry import unknown_names
 from assemlm.seeding import stable_seed
 
 #: The asset store, relative to the workspace (DESIGN 7).
@@ -127,30 +129,36 @@ class IngestReport(BaseModel):
             f"Accepted {s['objects_accepted']} objects ({s['parts']} parts), "
             f"rejected {s['objects_rejected']}, repairs {s['repairs']}.",
             "",
-            *_table(["source", "category", "accepted", "rejected"],
-                    [[source, c, n["accepted"], n["rejected"]]
-                     for source, categories in s["per_category"].items() for c, n in categories.items()]),
+            *_table(
+                ["source", "category", "accepted", "rejected"],
+                [
+                    [source, c, n["accepted"], n["rejected"]]
+                    for source, categories in s["per_category"].items()
+                    for c, n in categories.items()
+                ],
+            ),
             "",
             "## Rejected inputs",
             "",
-            *_table(["source", "object", "file", "reason"],
-                    [[r.source, r.object_id, r.file, r.reason] for r in self.rejected]),
+            *_table(
+                ["source", "object", "file", "reason"],
+                [[r.source, r.object_id, r.file, r.reason] for r in self.rejected],
+            ),
             "",
             "## Skipped sources",
             "",
-            *_table(["source", "path", "reason"],
-                    [[r.source, r.path, r.reason] for r in self.skipped_sources]),
+            *_table(["source", "path", "reason"], [[r.source, r.path, r.reason] for r in self.skipped_sources]),
             "",
             "## Repairs",
             "",
-            *_table(["source", "object", "repair"],
-                    [[r.source, r.object_id, r.repair] for r in self.repairs]),
+            *_table(["source", "object", "repair"], [[r.source, r.object_id, r.repair] for r in self.repairs]),
             "",
             "## Accepted objects",
             "",
-            *_table(["object", "source", "category", "macro", "parts"],
-                    [[a.id, a.source, a.category, a.macro_category, a.n_parts]
-                     for a in self.accepted]),
+            *_table(
+                ["object", "source", "category", "macro", "parts"],
+                [[a.id, a.source, a.category, a.macro_category, a.n_parts] for a in self.accepted],
+            ),
         ]
         return "\n".join(lines) + "\n"
 
@@ -198,6 +206,24 @@ class SourceInput:
         return str(self.ref.path)
 
 
+def setting_problems(assets: AssetsConfig) -> list[str]:
+    """What in ``assets`` no registry knows, one ``key: problem`` line each: unknown procedural
+    categories, file sources' adapters (``procedural`` is not one) and their options."""
+    problems = unknown_names("assets.procedural.categories", assets.procedural.categories, GENERATORS, "categories")
+    file_adapters = {name: a for name, a in ADAPTERS.items() if a.needs_path}
+    for i, source in enumerate(assets.sources):
+        key = f"assets.sources.{i}"
+        unknown = unknown_names(f"{key}.adapter", [source.adapter], file_adapters, "adapter")
+        problems += unknown
+        if not unknown:
+            try:
+                file_adapters[source.adapter].options(source.options)
+            except ValidationError as err:
+                detail = format_validation_error(err, f"options of adapter {source.adapter!r}").replace("\n", ";")
+                problems.append(f"{key}.options: {detail}")
+    return problems
+
+
 def source_inputs(params: Params, workdir: Path, report: IngestReport) -> list[SourceInput]:
     """The procedural objects, then every configured file-based source's, in order. A missing
     optional source (``required: false``) is recorded in ``report`` and skipped; a missing or
@@ -211,7 +237,8 @@ def source_inputs(params: Params, workdir: Path, report: IngestReport) -> list[S
         root = workdir / cfg.path
         if not root.exists() and not cfg.required:
             report.skipped_sources.append(
-                SkippedSource(source=cfg.source_name, path=str(root), reason="path does not exist (required: false)"))
+                SkippedSource(source=cfg.source_name, path=str(root), reason="path does not exist (required: false)")
+            )
             continue
         adapter = ADAPTERS[cfg.adapter]
         options = adapter.options(cfg.options)
@@ -221,9 +248,7 @@ def source_inputs(params: Params, workdir: Path, report: IngestReport) -> list[S
 
 
 # ----------------------------------------------------------------------------- one object
-def canonicalize(
-    meshes: list[trimesh.Trimesh], up: UpAxis
-) -> tuple[list[trimesh.Trimesh], CanonicalTransform]:
+def canonicalize(meshes: list[trimesh.Trimesh], up: UpAxis) -> tuple[list[trimesh.Trimesh], CanonicalTransform]:
     """Copies of the assembled part meshes moved into the canonical frame (DESIGN 3.1)."""
     transform = canonical_transform(np.concatenate([m.vertices for m in meshes]), up)
     moved = []
@@ -279,8 +304,13 @@ def ingest_one(item: SourceInput, params: Params, out_dir: Path) -> tuple[Accept
         parts=[PartRecord(file=part_file_name(i), name=n) for i, n in enumerate(names)],
     )
     write_object(out_dir, record, result.meshes)
-    row = AcceptedObject(id=record.id, source=record.source, category=record.category,
-                         macro_category=record.macro_category, n_parts=len(record.parts))
+    row = AcceptedObject(
+        id=record.id,
+        source=record.source,
+        category=record.category,
+        macro_category=record.macro_category,
+        n_parts=len(record.parts),
+    )
     return row, obj.changes + raw.repairs + result.repairs + renamed
 
 
@@ -329,6 +359,8 @@ def ingest(params: Params, out_dir: Path, progress: bool = True, workdir: Path |
     the store and the report do not depend on the number of workers."""
     out_dir = Path(out_dir)
     workdir = Path(workdir) if workdir is not None else Path.cwd()
+    if problems := setting_problems(params.assets):
+        raise settings_error("assets", problems)
     report = IngestReport()
     written: set[Path] = set()
     items = source_inputs(params, workdir, report)
@@ -337,9 +369,15 @@ def ingest(params: Params, out_dir: Path, progress: bool = True, workdir: Path |
         task = bar.add_task("ingest assets", total=len(items))
         for item, outcome in zip(items, _outcomes(tasks, params.assets.workers)):
             if outcome.row is None:
-                report.rejected.append(Rejection(
-                    source=item.source, object_id=item.object_id, category=outcome.category or item.category,
-                    file=item.file, reason=outcome.reason))
+                report.rejected.append(
+                    Rejection(
+                        source=item.source,
+                        object_id=item.object_id,
+                        category=outcome.category or item.category,
+                        file=item.file,
+                        reason=outcome.reason,
+                    )
+                )
             else:
                 report.accepted.append(outcome.row)
                 report.repairs += [

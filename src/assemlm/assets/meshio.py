@@ -51,8 +51,7 @@ def _as_mesh(loaded: object, path: Path) -> trimesh.Trimesh:
         geometry = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geometry:
             raise MeshReadError(
-                f"{path}: the scene holds no triangle meshes (empty, truncated or not a "
-                f"{path.suffix[1:].upper()} file)"
+                f"{path}: the scene holds no triangle meshes (empty, truncated or not a {path.suffix[1:].upper()} file)"
             )
         return trimesh.util.concatenate(geometry) if len(geometry) > 1 else geometry[0]
     raise MeshReadError(f"{path}: holds {type(loaded).__name__}, not a triangle mesh")

@@ -54,21 +54,66 @@ import trimesh
 from assemlm.geometry.descriptors import principal_axes
 from assemlm.geometry.sampling import sample_surface
 
-GENERIC_STEMS = frozenset({
-    "part", "parts", "mesh", "meshes", "submesh", "piece", "pieces", "obj", "object",
-    "objects", "geometry", "geom", "component", "components", "comp", "node", "group",
-    "shape", "model", "item", "element", "solid", "instance", "polysurface", "brep", "asset",
-    "untitled", "unnamed", "noname", "default", "copy", "export", "tmp", "temp", "new",
-})
-SYNONYMS = {"leg": "post", "bar": "rail", "pin": "peg", "board": "plank", "panel": "sheet",
-            "plate": "tab", "frame": "support", "block": "brick"}
+GENERIC_STEMS = frozenset(
+    {
+        "part",
+        "parts",
+        "mesh",
+        "meshes",
+        "submesh",
+        "piece",
+        "pieces",
+        "obj",
+        "object",
+        "objects",
+        "geometry",
+        "geom",
+        "component",
+        "components",
+        "comp",
+        "node",
+        "group",
+        "shape",
+        "model",
+        "item",
+        "element",
+        "solid",
+        "instance",
+        "polysurface",
+        "brep",
+        "asset",
+        "untitled",
+        "unnamed",
+        "noname",
+        "default",
+        "copy",
+        "export",
+        "tmp",
+        "temp",
+        "new",
+    }
+)
+SYNONYMS = {
+    "leg": "post",
+    "bar": "rail",
+    "pin": "peg",
+    "board": "plank",
+    "panel": "sheet",
+    "plate": "tab",
+    "frame": "support",
+    "block": "brick",
+}
 #: Position modifiers per axis (0 x, 1 y, 2 z) and number of clusters, in increasing
 #: coordinate: left is -x, front is -y.
 AXIS_WORDS: dict[int, dict[int, tuple[str, ...]]] = {
     0: {2: ("left", "right"), 3: ("left", "center", "right")},
     1: {2: ("front", "back"), 3: ("front", "middle", "back")},
-    2: {2: ("lower", "upper"), 3: ("lower", "middle", "upper"),
-        4: ("bottom", "lower", "upper", "top"), 5: ("bottom", "lower", "middle", "upper", "top")},
+    2: {
+        2: ("lower", "upper"),
+        3: ("lower", "middle", "upper"),
+        4: ("bottom", "lower", "upper", "top"),
+        5: ("bottom", "lower", "middle", "upper", "top"),
+    },
 }
 SPLIT_PREFERENCE = (1, 0, 2)
 MODIFIER_ORDER = (2, 1, 0)
@@ -206,12 +251,12 @@ def _clusters(members: list[int], shapes: list[PartShape], axis: int) -> list[li
 
 
 def _smallest_gap(clusters: list[list[int]], shapes: list[PartShape], axis: int) -> float:
-    return min(shapes[nxt[0]].centre[axis] - shapes[cur[-1]].centre[axis]
-               for cur, nxt in zip(clusters, clusters[1:]))
+    return min(shapes[nxt[0]].centre[axis] - shapes[cur[-1]].centre[axis] for cur, nxt in zip(clusters, clusters[1:]))
 
 
-def _best_split(members: list[int], shapes: list[PartShape],
-                used: frozenset[int]) -> tuple[int, list[list[int]]] | None:
+def _best_split(
+    members: list[int], shapes: list[PartShape], used: frozenset[int]
+) -> tuple[int, list[list[int]]] | None:
     """(axis, clusters) that separates ``members`` most clearly, or None."""
     options = []
     for rank, axis in enumerate(SPLIT_PREFERENCE):
@@ -231,8 +276,9 @@ def _by_position(members: list[int], shapes: list[PartShape]) -> list[int]:
     return sorted(members, key=lambda p: (*np.round(shapes[p].centre[::-1], 6), p))
 
 
-def position_words(members: list[int], shapes: list[PartShape],
-                   used: frozenset[int] = frozenset()) -> dict[int, dict[int, str]]:
+def position_words(
+    members: list[int], shapes: list[PartShape], used: frozenset[int] = frozenset()
+) -> dict[int, dict[int, str]]:
     """``{part: {axis: modifier}}`` telling ``members`` apart (key :data:`ORDINAL`: an
     ordinal for parts no unused axis separates)."""
     if len(members) == 1:
@@ -258,8 +304,7 @@ def _ambiguous(names: list[str]) -> bool:
     return any(i != j and a <= b for i, a in enumerate(words) for j, b in enumerate(words))
 
 
-def _group_names(word: str, members: list[int], shapes: list[PartShape],
-                 taken: set[str]) -> dict[int, str]:
+def _group_names(word: str, members: list[int], shapes: list[PartShape], taken: set[str]) -> dict[int, str]:
     """Unique names for the parts ``members`` that share ``word``, none in ``taken``."""
     named = {p: _joined(word, mods) for p, mods in position_words(members, shapes).items()}
     if len(members) > 1 and (_ambiguous(list(named.values())) or set(named.values()) & taken):
@@ -270,8 +315,7 @@ def _group_names(word: str, members: list[int], shapes: list[PartShape],
                 k += 1
             named[p] = f"{word}_{k}"
     elif set(named.values()) & taken:
-        named = {members[0]: next(f"{word}_{k}" for k in range(1, len(taken) + 2)
-                                  if f"{word}_{k}" not in taken)}
+        named = {members[0]: next(f"{word}_{k}" for k in range(1, len(taken) + 2) if f"{word}_{k}" not in taken)}
     return named
 
 

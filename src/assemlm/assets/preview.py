@@ -46,9 +46,26 @@ DEFAULT_SIZE = (1200, 600)
 DPI = 100
 #: First colours: matplotlib's tab10, then tab20's light shades; more parts get golden-ratio hues.
 PALETTE = (
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
-    "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94",
-    "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+    "#aec7e8",
+    "#ffbb78",
+    "#98df8a",
+    "#ff9896",
+    "#c5b0d5",
+    "#c49c94",
+    "#f7b6d2",
+    "#c7c7c7",
+    "#dbdb8d",
+    "#9edae5",
 )
 
 
@@ -115,13 +132,13 @@ def drawable_triangles(mesh: trimesh.Trimesh, max_edge: float = MAX_EDGE) -> tup
     return triangles, normals
 
 
-def draw_view(ax, parts: Sequence[tuple[np.ndarray, np.ndarray]], colours: np.ndarray,
-              offsets: np.ndarray, title: str) -> None:
+def draw_view(
+    ax, parts: Sequence[tuple[np.ndarray, np.ndarray]], colours: np.ndarray, offsets: np.ndarray, title: str
+) -> None:
     """Draw the parts (triangles, normals), each moved by its offset, into the 3D axes ``ax``."""
     triangles = np.concatenate([t + o for (t, _), o in zip(parts, offsets)])
     face_rgb = np.concatenate([shade(n, c) for (_, n), c in zip(parts, colours)])
-    ax.add_collection3d(Poly3DCollection(triangles, facecolors=face_rgb, edgecolors=face_rgb,
-                                         linewidths=0.6))
+    ax.add_collection3d(Poly3DCollection(triangles, facecolors=face_rgb, edgecolors=face_rgb, linewidths=0.6))
     points = triangles.reshape(-1, 3)
     lo, hi = points.min(axis=0), points.max(axis=0)
     sides = np.maximum(hi - lo, 0.02 * float((hi - lo).max()) + 1e-12)  # flat objects too
@@ -158,10 +175,8 @@ def render_preview(
     views = (("assembled", np.zeros((len(meshes), 3))), ("exploded", exploded_offsets(meshes)))
     for k, (label, offsets) in enumerate(views):
         draw_view(figure.add_subplot(1, 2, k + 1, projection="3d"), parts, colours, offsets, label)
-    handles = [Patch(facecolor=c, edgecolor="black", label=f"{i}: {n}")
-               for i, (n, c) in enumerate(zip(names, colours))]
-    figure.legend(handles=handles, loc="lower center", ncol=min(len(handles), 6), frameon=False,
-                  fontsize="small")
+    handles = [Patch(facecolor=c, edgecolor="black", label=f"{i}: {n}") for i, (n, c) in enumerate(zip(names, colours))]
+    figure.legend(handles=handles, loc="lower center", ncol=min(len(handles), 6), frameon=False, fontsize="small")
     if title:
         figure.suptitle(title)
     out = Path(out)

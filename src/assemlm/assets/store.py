@@ -67,7 +67,8 @@ class ObjectRecord(_Record):
         default=None, description="Explicit assembly order (part indices); wins over contacts."
     )
     product: str | None = Field(
-        default=None, min_length=1,
+        default=None,
+        min_length=1,
         description="The real product modelled (lower case, e.g. 'lack'); null: none.",
     )
     parts: list[PartRecord] = Field(min_length=2)
@@ -78,9 +79,7 @@ class ObjectRecord(_Record):
         if len(set(files)) != len(files):
             raise ValueError(f"part files listed twice: {files}")
         if self.order is not None and sorted(self.order) != list(range(len(self.parts))):
-            raise ValueError(
-                f"order must be a permutation of 0..{len(self.parts) - 1}, got {self.order}"
-            )
+            raise ValueError(f"order must be a permutation of 0..{len(self.parts) - 1}, got {self.order}")
         return self
 
 

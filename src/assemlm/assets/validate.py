@@ -178,8 +178,7 @@ def contact_problems(
     distances = min_distance_matrix(clouds)
     adjacency = (distances < contact_tau) & ~np.eye(len(meshes), dtype=bool)
     base = base_part(meshes)
-    reached = breadth_first_order(adjacency.astype(np.int8), base, directed=False,
-                                  return_predecessors=False)
+    reached = breadth_first_order(adjacency.astype(np.int8), base, directed=False, return_predecessors=False)
     missing = sorted(set(range(len(meshes))) - {int(i) for i in reached})
     if not missing:
         return []
@@ -210,9 +209,7 @@ def overlap_fraction(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
     return float(abs(shared.volume) / smaller) if smaller > 0 else 0.0
 
 
-def penetration_problems(
-    meshes: list[trimesh.Trimesh], names: list[str], tol: float = PENETRATION_TOL
-) -> list[str]:
+def penetration_problems(meshes: list[trimesh.Trimesh], names: list[str], tol: float = PENETRATION_TOL) -> list[str]:
     """One reason per pair of watertight parts overlapping by more than ``tol`` of the smaller
     part's volume."""
     closed = [i for i, m in enumerate(meshes) if m.is_watertight]

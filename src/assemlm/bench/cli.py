@@ -60,8 +60,10 @@ def bench_shards(bench: Path) -> dict[str, list]:
     shards = {split: split_shards(bench, split) for split in SPLITS}
     shards = {split: files for split, files in shards.items() if files}
     if not shards:
-        raise BenchCommandError(f"{bench} holds no AssemBench shards (<split>-NNNNN-of-NNNNN.parquet): "
-                                f"run `assemlm generate` first (or pass --bench DIR)")
+        raise BenchCommandError(
+            f"{bench} holds no AssemBench shards (<split>-NNNNN-of-NNNNN.parquet): "
+            f"run `assemlm generate` first (or pass --bench DIR)"
+        )
     return shards
 
 
@@ -138,8 +140,9 @@ def find_step(bench: Path, sample_id: str) -> dict[str, Any]:
             return _row_at(shard, path, hit)
     close = closest_ids(sample_id, seen)
     hint = f"; closest: {', '.join(close)}" if close else ""
-    raise BenchCommandError(f"unknown sample {sample_id!r} in {bench} "
-                            f"(ids look like <source>/<object_id>/<step:03d>){hint}")
+    raise BenchCommandError(
+        f"unknown sample {sample_id!r} in {bench} (ids look like <source>/<object_id>/<step:03d>){hint}"
+    )
 
 
 # ----------------------------------------------------------------------------- stats
@@ -179,15 +182,18 @@ def bench_stats(bench: Path) -> dict[str, Any]:
     category: dict[str, Counter] = defaultdict(Counter)
     category_macro: dict[str, set] = defaultdict(set)
     category_objects: dict[str, set] = defaultdict(set)
-    inst = {k: {"steps": 0, "scored": 0, "score_sum": 0.0, "min_score": None, "rejected": 0}
-            for k in INSTRUCTION_KINDS}
+    inst = {k: {"steps": 0, "scored": 0, "score_sum": 0.0, "min_score": None, "rejected": 0} for k in INSTRUCTION_KINDS}
     missing_inst: set[str] = set()
     for file_split, files in shards.items():
         for path in files:
             shard = _parquet(path)
             names = set(shard.schema_arrow.names)
-            extra = [c for k in INSTRUCTION_KINDS
-                     for c in (f"{instruction_column(k)}_score", f"{instruction_column(k)}_rejected") if c in names]
+            extra = [
+                c
+                for k in INSTRUCTION_KINDS
+                for c in (f"{instruction_column(k)}_score", f"{instruction_column(k)}_rejected")
+                if c in names
+            ]
             table = _read(shard, path, [*ID_COLUMNS, *extra])
             cols = {c: table.column(c).to_pylist() for c in ID_COLUMNS}
             stray = sum(split != file_split for split in cols["split"])
@@ -218,24 +224,33 @@ def bench_stats(bench: Path) -> dict[str, Any]:
         warnings.append(f"some shards have no {instruction_column(kind)} score/rejected columns")
 
     split_order = [s for s in shards if steps[s]] + sorted(s for s in steps if s not in shards)
-    splits = {s: {"steps": steps[s], "objects": len(objects[s]), "samples": steps[s] * per_step}
-              for s in split_order}
+    splits = {s: {"steps": steps[s], "objects": len(objects[s]), "samples": steps[s] * per_step} for s in split_order}
     total_steps = sum(steps.values())
     stats: dict[str, Any] = {
         "bench": str(bench),
         "splits": splits,
-        "total": {"steps": total_steps, "objects": len(set().union(*objects.values())),
-                  "samples": total_steps * per_step},
+        "total": {
+            "steps": total_steps,
+            "objects": len(set().union(*objects.values())),
+            "samples": total_steps * per_step,
+        },
         "macro": {m: {**{s: c[s] for s in split_order}, "all": sum(c.values())} for m, c in sorted(macro.items())},
         "category": {
-            cat: {"macro": "/".join(sorted(category_macro[cat])), "objects": len(category_objects[cat]),
-                  "steps": {**{s: c[s] for s in split_order}, "all": sum(c.values())}}
+            cat: {
+                "macro": "/".join(sorted(category_macro[cat])),
+                "objects": len(category_objects[cat]),
+                "steps": {**{s: c[s] for s in split_order}, "all": sum(c.values())},
+            }
             for cat, c in sorted(category.items())
         },
         "instructions": {
-            kind: {"steps": e["steps"], "scored": e["scored"],
-                   "mean_score": _number(e["score_sum"] / e["scored"]) if e["scored"] else None,
-                   "min_score": _number(e["min_score"]), "rejected": e["rejected"]}
+            kind: {
+                "steps": e["steps"],
+                "scored": e["scored"],
+                "mean_score": _number(e["score_sum"] / e["scored"]) if e["scored"] else None,
+                "min_score": _number(e["min_score"]),
+                "rejected": e["rejected"],
+            }
             for kind, e in inst.items()
         },
         "manifest": None,
@@ -265,8 +280,10 @@ def _manifest_stats(bench: Path, splits: dict[str, dict[str, int]], warnings: li
     listed = {s.get("file") for s in manifest.get("shards", [])}
     present = {p.name for p in bench.glob("*-*-of-*.parquet")}
     if listed != present:
-        warnings.append(f"manifest.json lists {len(listed)} shards, {bench} holds {len(present)} "
-                        f"({len(listed - present)} missing, {len(present - listed)} not listed)")
+        warnings.append(
+            f"manifest.json lists {len(listed)} shards, {bench} holds {len(present)} "
+            f"({len(listed - present)} missing, {len(present - listed)} not listed)"
+        )
     return {
         "params_hash": manifest.get("params_hash"),
         "content_hash": manifest.get("content_hash"),

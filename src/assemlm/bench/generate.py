@@ -48,7 +48,7 @@ from assemlm.bench.shards import (
     write_table_atomic,
 )
 from assemlm.bench.splits import SPLITS, excluded_from_training, split_of, zeroshot_products
-from assemlm.config import Params, params_hash
+from assemlm.config import GENERATE_SETTINGS, Params, params_hash
 from assemlm.emptiness import require_output
 from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry.perturb import apply_rigid, perturbation_for, pose_label
@@ -56,13 +56,9 @@ from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.sampling import fps_points, sample_surface
 from assemlm.geometry.tokenizer import PoseTokenizer
 from assemlm.seeding import stable_seed
-from assemlm.stages import STAGE_BY_NAME
 
 ASSETS_DIR = "data/assets"
 BENCH_DIR = "data/bench"
-#: The settings that decide the shards' bytes (the stage's DVC params; recorded as the
-#: manifest's params hash): not ``bench.workers`` nor ``bench.dask_address``.
-GENERATE_KEYS = STAGE_BY_NAME["generate"].params
 
 
 @dataclass
@@ -97,8 +93,9 @@ def step_instructions(geometry: StepGeometry, params: Params, seed_parts: tuple,
     columns: dict[str, Any] = {}
     for kind in INSTRUCTION_KINDS:
         rng = np.random.default_rng(stable_seed(params.seed, *seed_parts, "instruction", kind))
-        result = rejection_sample_detail(geometry, rng, cfg.candidates, kind, cfg.threshold,
-                                         llm=llm, llm_candidates=cfg.llm.candidates)
+        result = rejection_sample_detail(
+            geometry, rng, cfg.candidates, kind, cfg.threshold, llm=llm, llm_candidates=cfg.llm.candidates
+        )
         if result.best is None:
             return None
         col = instruction_column(kind)
@@ -132,8 +129,12 @@ def object_steps(object_dir: Path, params: Params, llm=None) -> ObjectSteps:
         moving = clouds[order[k]]
         seed = stable_seed(params.seed, record.source, record.id, "step", k)
         perturbation = perturbation_for(
-            params.bench.perturbation, fixed, moving, np.random.default_rng(seed),
-            max_rot_deg=params.bench.local.max_rot_deg, max_trans=params.bench.local.max_trans,
+            params.bench.perturbation,
+            fixed,
+            moving,
+            np.random.default_rng(seed),
+            max_rot_deg=params.bench.local.max_rot_deg,
+            max_trans=params.bench.local.max_trans,
         )
         R, t = pose_label(perturbation)
         pose9 = pose9_from_rt(R, t)
@@ -141,8 +142,12 @@ def object_steps(object_dir: Path, params: Params, llm=None) -> ObjectSteps:
             result.out_of_range += 1
             continue
         geometry = StepGeometry(
-            names[order[k]], moving, [(names[i], clouds[i]) for i in fixed_parts],
-            record.category, record.macro_category, tau=params.assets.contact_tau,
+            names[order[k]],
+            moving,
+            [(names[i], clouds[i]) for i in fixed_parts],
+            record.category,
+            record.macro_category,
+            tau=params.assets.contact_tau,
         )
         instructions = step_instructions(geometry, params, (record.source, record.id, k), llm)
         if instructions is None:
@@ -150,36 +155,39 @@ def object_steps(object_dir: Path, params: Params, llm=None) -> ObjectSteps:
             continue
         manuals = {
             manual_column(state, style): manuals_by_step[k].images[state][style]
-            for state in MANUAL_STATES for style in STYLES
+            for state in MANUAL_STATES
+            for style in STYLES
         }
-        result.rows.append({
-            "sample_id": f"{key}/{k:03d}",
-            "object_id": record.id,
-            "source": record.source,
-            "category": record.category,
-            "macro_category": record.macro_category,
-            "split": split,
-            "step": k,
-            "n_steps": n_steps,
-            "seed": seed,
-            "moving_part": order[k],
-            "fixed_parts": fixed_parts,
-            "moving_part_name": names[order[k]],
-            "fixed_part_names": [names[i] for i in fixed_parts],
-            "fixed_cloud": apply_rigid(fixed, perturbation.A_f, perturbation.b_f),
-            "moving_cloud": apply_rigid(moving, perturbation.A_m, perturbation.b_m),
-            "label_R": R,
-            "label_t": t,
-            "pose9": pose9,
-            "pose_bins": tokenizer.encode(pose9),
-            "A_f": perturbation.A_f,
-            "b_f": perturbation.b_f,
-            "A_m": perturbation.A_m,
-            "b_m": perturbation.b_m,
-            **manuals,
-            "manual_new_part_share": manuals_by_step[k].new_part_share,
-            **instructions,
-        })
+        result.rows.append(
+            {
+                "sample_id": f"{key}/{k:03d}",
+                "object_id": record.id,
+                "source": record.source,
+                "category": record.category,
+                "macro_category": record.macro_category,
+                "split": split,
+                "step": k,
+                "n_steps": n_steps,
+                "seed": seed,
+                "moving_part": order[k],
+                "fixed_parts": fixed_parts,
+                "moving_part_name": names[order[k]],
+                "fixed_part_names": [names[i] for i in fixed_parts],
+                "fixed_cloud": apply_rigid(fixed, perturbation.A_f, perturbation.b_f),
+                "moving_cloud": apply_rigid(moving, perturbation.A_m, perturbation.b_m),
+                "label_R": R,
+                "label_t": t,
+                "pose9": pose9,
+                "pose_bins": tokenizer.encode(pose9),
+                "A_f": perturbation.A_f,
+                "b_f": perturbation.b_f,
+                "A_m": perturbation.A_m,
+                "b_m": perturbation.b_m,
+                **manuals,
+                "manual_new_part_share": manuals_by_step[k].new_part_share,
+                **instructions,
+            }
+        )
         result.manual_floor_applied += manuals_by_step[k].floor_applied
         result.manual_new_part_unseen += not manuals_by_step[k].new_part_visible
     return result
@@ -236,7 +244,9 @@ def shard_key(params_digest: str, split: str, index: int, objects: list[Path]) -
     return h.hexdigest()
 
 
-def write_shard(split: str, index: int, count: int, objects: list[Path], params: Params, out_dir: Path) -> dict[str, Any]:
+def write_shard(
+    split: str, index: int, count: int, objects: list[Path], params: Params, out_dir: Path
+) -> dict[str, Any]:
     """Generate the steps of ``objects`` and write them as shard ``index`` of ``count`` of
     ``split`` (atomically); returns the shard's manifest entry (``file`` None when it has no
     rows). One Prefect task of the fan-out (:mod:`assemlm.bench.fanout`)."""
@@ -254,13 +264,21 @@ def write_shard(split: str, index: int, count: int, objects: list[Path], params:
         rows.extend(steps.rows)
     counts = Counter()
     for row in rows:
-        counts.update(["steps", f"category/{row['category']}", f"macro/{row['macro_category']}",
-                       f"source/{row['source']}"])
+        counts.update(
+            ["steps", f"category/{row['category']}", f"macro/{row['macro_category']}", f"source/{row['source']}"]
+        )
     counts["objects"] = len({r["object_id"] for r in rows})
     counts.update({f"manual_{k}": n for k, n in manuals.items() if n})
-    entry = {"file": None, "split": split, "rows": len(rows), "sha256": None, "counts": dict(counts),
-             "label_out_of_range": rejected["label_out_of_range"], "no_instruction": rejected["no_instruction"],
-             "invalid_objects": invalid}
+    entry = {
+        "file": None,
+        "split": split,
+        "rows": len(rows),
+        "sha256": None,
+        "counts": dict(counts),
+        "label_out_of_range": rejected["label_out_of_range"],
+        "no_instruction": rejected["no_instruction"],
+        "invalid_objects": invalid,
+    }
     if rows:  # fewer objects than shards: no empty files (readers reject them)
         entry["file"] = shard_name(split, index, count)
         entry["sha256"] = write_table_atomic(rows_to_table(rows), out_dir / entry["file"])
@@ -269,8 +287,9 @@ def write_shard(split: str, index: int, count: int, objects: list[Path], params:
 
 #: The fan-out's task (module level, and ``write_shard`` keeps its name: worker processes
 #: import both by name).
-write_shard_task = task(write_shard, name="generate-shard", task_run_name="shard-{split}-{index}",
-                        cache_policy=NO_CACHE)
+write_shard_task = task(
+    write_shard, name="generate-shard", task_run_name="shard-{split}-{index}", cache_policy=NO_CACHE
+)
 
 
 def _reusable(out_dir: Path) -> dict[str, dict[str, Any]]:
@@ -310,7 +329,7 @@ def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = T
     if not object_dirs:
         raise FileNotFoundError(f"{assets_dir}: no objects in the asset store (run `assemlm ingest`)")
     plan = plan_shards(object_dirs, params)
-    digest = params_hash(params, GENERATE_KEYS)
+    digest = params_hash(params, GENERATE_SETTINGS)
     done = _reusable(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     keys: list[str] = []  # plan order: the manifest's order, whatever the completion order
@@ -323,8 +342,11 @@ def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = T
                 jobs.append((key, (split, index, len(shards), objects, params, out_dir)))
     entries = {k: done[k] for k in keys if k in done}
     with Progress(disable=not progress) as bar:
-        task = bar.add_task(f"generate: {len(jobs)} of {len(keys)} shards on a {describe_runner(params)}",
-                            total=len(keys), completed=len(entries))
+        task = bar.add_task(
+            f"generate: {len(jobs)} of {len(keys)} shards on a {describe_runner(params)}",
+            total=len(keys),
+            completed=len(entries),
+        )
 
         def record(key: str, entry: dict[str, Any]) -> None:
             entries[key] = entry
@@ -350,10 +372,12 @@ def empty_splits(manifest: dict[str, Any], plan: ShardPlan) -> list[str]:
         objects = sum(len(s) for s in shards)
         if objects and not manifest["counts"].get(split, {}).get("steps"):
             why = manifest["rejected_by_split"].get(split, {})
-            lines.append(f"split {split!r}: {objects} objects gave no steps "
-                         f"(rejected steps: {why.get('label_out_of_range', 0)} label out of range, "
-                         f"{why.get('no_instruction', 0)} without an instruction above the judge's threshold; "
-                         f"invalid objects: {why.get('invalid_objects', 0)})")
+            lines.append(
+                f"split {split!r}: {objects} objects gave no steps "
+                f"(rejected steps: {why.get('label_out_of_range', 0)} label out of range, "
+                f"{why.get('no_instruction', 0)} without an instruction above the judge's threshold; "
+                f"invalid objects: {why.get('invalid_objects', 0)})"
+            )
     return lines
 
 
@@ -363,8 +387,10 @@ def _manifest(entries: list[dict[str, Any]], digest: str, excluded: list[dict[st
     for e in entries:
         counts.setdefault(e["split"], Counter()).update(e["counts"])
         by_split.setdefault(e["split"], Counter()).update(
-            label_out_of_range=e["label_out_of_range"], no_instruction=e["no_instruction"],
-            invalid_objects=len(e["invalid_objects"]))
+            label_out_of_range=e["label_out_of_range"],
+            no_instruction=e["no_instruction"],
+            invalid_objects=len(e["invalid_objects"]),
+        )
     written = [e for e in entries if e["file"]]
     return {
         "schema_version": SCHEMA_VERSION,
@@ -393,8 +419,7 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage entry: returns small metrics (steps and objects per split, rejections)."""
     manifest = generate(params, workdir / ASSETS_DIR, workdir / BENCH_DIR)
     metrics: dict[str, Any] = {
-        split: {"steps": c.get("steps", 0), "objects": c.get("objects", 0)}
-        for split, c in manifest["counts"].items()
+        split: {"steps": c.get("steps", 0), "objects": c.get("objects", 0)} for split, c in manifest["counts"].items()
     }
     metrics["rejected_label_out_of_range"] = manifest["rejected"]["label_out_of_range"]
     metrics["rejected_no_instruction"] = manifest["rejected"]["no_instruction"]

@@ -95,11 +95,25 @@ ABOVE_SHARE = 0.7  # share of the moving points above the fixed top for "on top 
 
 SIDES = ("left", "right", "front", "back")
 MODIFIERS = frozenset(
-    {"front", "back", "rear", "left", "right", "top", "bottom", "upper", "lower", "inner",
-     "outer", "middle", "center", "centre", "side"}
+    {
+        "front",
+        "back",
+        "rear",
+        "left",
+        "right",
+        "top",
+        "bottom",
+        "upper",
+        "lower",
+        "inner",
+        "outer",
+        "middle",
+        "center",
+        "centre",
+        "side",
+    }
 )
-NUMBER_WORDS = {"two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
-                "both": 2}
+NUMBER_WORDS = {"two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8, "both": 2}
 _NUM_SPOKEN = {v: k for k, v in NUMBER_WORDS.items() if k != "both"}
 PRONOUNS = frozenset({"it", "this", "that", "one", "piece", "part"})
 
@@ -107,20 +121,30 @@ PRONOUNS = frozenset({"it", "this", "that", "one", "piece", "part"})
 # ("sits on"): it would take the "on" of "sits on the left side of" ("rests on" and "sits on"
 # read as the plain "on").
 RELATION_PHRASES: list[tuple[str, str, str | None]] = [
-    ("on top of", "on_top_of", None), ("onto", "on_top_of", None), ("on", "on_top_of", None),
-    ("underneath", "under", None), ("under", "under", None), ("beneath", "under", None),
+    ("on top of", "on_top_of", None),
+    ("onto", "on_top_of", None),
+    ("on", "on_top_of", None),
+    ("underneath", "under", None),
+    ("under", "under", None),
+    ("beneath", "under", None),
     ("below", "under", None),
-    ("into", "into", None), ("inside", "into", None), ("in", "into", None),
+    ("into", "into", None),
+    ("inside", "into", None),
+    ("in", "into", None),
     ("around", "around", None),
-    ("in front of", "in_front_of", None), ("behind", "behind", None),
+    ("in front of", "in_front_of", None),
+    ("behind", "behind", None),
     ("at the back of", "behind", None),
-    ("attached to", "attached_to", None), ("to", "attached_to", None),
+    ("attached to", "attached_to", None),
+    ("to", "attached_to", None),
 ]
 for _s in SIDES:
-    RELATION_PHRASES += [(f"to the {_s} of", "beside", _s), (f"on the {_s} of", "beside", _s),
-                         (f"on the {_s} side of", "beside", _s)]
-_PHRASES = sorted(((tuple(p.split()), k, s) for p, k, s in RELATION_PHRASES),
-                  key=lambda t: -len(t[0]))
+    RELATION_PHRASES += [
+        (f"to the {_s} of", "beside", _s),
+        (f"on the {_s} of", "beside", _s),
+        (f"on the {_s} side of", "beside", _s),
+    ]
+_PHRASES = sorted(((tuple(p.split()), k, s) for p, k, s in RELATION_PHRASES), key=lambda t: -len(t[0]))
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -137,8 +161,15 @@ class Relation:
 class StepGeometry:
     """One step, canonical frame, assembled: moving cloud and named fixed clouds."""
 
-    def __init__(self, moving_name: str, moving: np.ndarray, fixed: list[tuple[str, np.ndarray]],
-                 category: str, macro_category: str, tau: float = TAU):
+    def __init__(
+        self,
+        moving_name: str,
+        moving: np.ndarray,
+        fixed: list[tuple[str, np.ndarray]],
+        category: str,
+        macro_category: str,
+        tau: float = TAU,
+    ):
         self.moving_name = moving_name
         self.moving = np.asarray(moving, dtype=float)
         self.fixed = [(n, np.asarray(c, dtype=float)) for n, c in fixed]
@@ -208,14 +239,12 @@ def pair_relations(moving: np.ndarray, fixed: np.ndarray, target: str, tau: floa
     gap_top = mlo[2] - fhi[2]
     above = float(np.mean(moving[:, 2] >= fhi[2] - EPS_Z))
     if touching and gap_top <= tau and xy_overlap >= 0.5 and above >= ABOVE_SHARE:
-        out.append(Relation("on_top_of", None, target,
-                            _clip01(min(xy_overlap, 1 - abs(gap_top) / tau, above))))
+        out.append(Relation("on_top_of", None, target, _clip01(min(xy_overlap, 1 - abs(gap_top) / tau, above))))
         specific = True
     gap_bot = flo[2] - mhi[2]
     below = float(np.mean(moving[:, 2] <= flo[2] + EPS_Z))
     if touching and gap_bot <= tau and xy_overlap >= 0.5 and below >= ABOVE_SHARE:
-        out.append(Relation("under", None, target,
-                            _clip01(min(xy_overlap, 1 - abs(gap_bot) / tau, below))))
+        out.append(Relation("under", None, target, _clip01(min(xy_overlap, 1 - abs(gap_bot) / tau, below))))
         specific = True
     # into / around
     top = fhi[2] - EPS_Z
@@ -227,18 +256,14 @@ def pair_relations(moving: np.ndarray, fixed: np.ndarray, target: str, tau: floa
             fixed = fixed[in_band]
         hull_m_in_f = float(np.mean(_in_hull_xy(fixed, moving)))
         inside_z = float(np.mean((moving[:, 2] >= flo[2] - EPS_Z) & (moving[:, 2] < top)))
-        if (hull_m_in_f >= 0.8 and inside_z >= 0.3
-                and _hull_area(moving) < 0.9 * _hull_area(fixed)):
-            out.append(Relation("into", None, target,
-                                _clip01(min((hull_m_in_f - 0.8) / 0.2 + 0.5, inside_z / 0.6))))
+        if hull_m_in_f >= 0.8 and inside_z >= 0.3 and _hull_area(moving) < 0.9 * _hull_area(fixed):
+            out.append(Relation("into", None, target, _clip01(min((hull_m_in_f - 0.8) / 0.2 + 0.5, inside_z / 0.6))))
             specific = True
         else:
             hull_f_in_m = float(np.mean(_in_hull_xy(moving, fixed)))
             lower = float(np.mean(moving[:, 2] < top))
-            if (hull_f_in_m >= 0.8 and lower >= 0.3
-                    and _hull_area(fixed) < 0.9 * _hull_area(moving)):
-                out.append(Relation("around", None, target,
-                                    _clip01(min((hull_f_in_m - 0.8) / 0.2 + 0.5, lower / 0.6))))
+            if hull_f_in_m >= 0.8 and lower >= 0.3 and _hull_area(fixed) < 0.9 * _hull_area(moving):
+                out.append(Relation("around", None, target, _clip01(min((hull_f_in_m - 0.8) / 0.2 + 0.5, lower / 0.6))))
                 specific = True
     # horizontal relations
     oz = _interval_overlap(mlo[2], mhi[2], flo[2], fhi[2])
@@ -383,7 +408,7 @@ def parse(text: str, geometry: StepGeometry) -> Claim:
     i = 0
     while i < len(words):
         for ph, kind, side in _PHRASES:
-            if tuple(words[i:i + len(ph)]) == ph and not names & set(range(i, i + len(ph))):
+            if tuple(words[i : i + len(ph)]) == ph and not names & set(range(i, i + len(ph))):
                 found.append((i, i + len(ph), kind, side))
                 i += len(ph)
                 break
@@ -397,8 +422,7 @@ def parse(text: str, geometry: StepGeometry) -> Claim:
     start, end, kind, side = pick
     nxt = [f[0] for f in found if f[0] >= end]
     stop = nxt[0] if nxt else len(words)
-    return Claim(kind, side, _mention(words[:start], vocab, plurals),
-                 _mention(words[end:stop], vocab, plurals))
+    return Claim(kind, side, _mention(words[:start], vocab, plurals), _mention(words[end:stop], vocab, plurals))
 
 
 def match_parts(m: Mention, names: list[str]) -> list[str]:
@@ -449,8 +473,7 @@ def _check_relation(claim: Claim, targets: list[str], rels: list[Relation]) -> f
         if r is None:
             return 0.0
         factor = min(factor, 0.6 + 0.4 * r.margin)
-        if claim.kind == "attached_to" and any(
-                x.target_part == t and x.kind != "attached_to" for x in rels):
+        if claim.kind == "attached_to" and any(x.target_part == t and x.kind != "attached_to" for x in rels):
             factor = min(factor, 0.8)  # true but less informative than what is known
     return factor
 
@@ -554,12 +577,28 @@ _TEMPLATES: dict[str, dict[str, list[str]]] = {
     },
 }
 PRECISE_FAMILIES = tuple(_TEMPLATES)
-WEAK_TEMPLATES = ["Attach it.", "Put this part on.", "Place it {rel} the {t}.",
-                  "Attach the {m} to the {tb}.", "Place the {mb} {rel} the {tb}."]
-_REL_WORD = {"on_top_of": "on top of", "under": "under", "into": "into", "around": "around",
-             "in_front_of": "in front of", "behind": "behind", "attached_to": "next to"}
-VAGUE_TEMPLATES = ["Assemble the next part of the {c}.", "Add the next piece to the {c}.",
-                   "Continue building the {c}.", "Attach the next component of the {c}."]
+WEAK_TEMPLATES = [
+    "Attach it.",
+    "Put this part on.",
+    "Place it {rel} the {t}.",
+    "Attach the {m} to the {tb}.",
+    "Place the {mb} {rel} the {tb}.",
+]
+_REL_WORD = {
+    "on_top_of": "on top of",
+    "under": "under",
+    "into": "into",
+    "around": "around",
+    "in_front_of": "in front of",
+    "behind": "behind",
+    "attached_to": "next to",
+}
+VAGUE_TEMPLATES = [
+    "Assemble the next part of the {c}.",
+    "Add the next piece to the {c}.",
+    "Continue building the {c}.",
+    "Attach the next component of the {c}.",
+]
 FRAGMENT_TEMPLATES = ["Fit the next fragment to the broken {c}.", "Restore the next fragment of the {c}."]
 
 
@@ -591,8 +630,7 @@ def _target_options(geometry: StepGeometry) -> list[tuple[Relation, str]]:
         for kind, side in sorted(kinds or set(), key=lambda x: (x[0], x[1] or "")):
             num = _NUM_SPOKEN.get(len(members))
             spoken = f"{num} {_plural(head)}" if num else _plural(head)
-            margin = min(r.margin for n in members for r in by_target[n]
-                         if r.kind == kind and r.side == side)
+            margin = min(r.margin for n in members for r in by_target[n] if r.kind == kind and r.side == side)
             opts.append((Relation(kind, side, members[0], margin), spoken))
     return opts
 
@@ -618,8 +656,7 @@ def weak_candidates(geometry: StepGeometry) -> list[Candidate]:
             continue
         tb = " ".join(part_heads(rel.target_part)) or tname
         for tpl in WEAK_TEMPLATES[2:]:
-            out.append(Candidate(tpl.format(m=m, mb=mb, t=tname, tb=tb, rel=_REL_WORD[rel.kind]),
-                                 "precise", "weak"))
+            out.append(Candidate(tpl.format(m=m, mb=mb, t=tname, tb=tb, rel=_REL_WORD[rel.kind]), "precise", "weak"))
     return out
 
 
@@ -659,9 +696,16 @@ class SampleResult:
     llm_scores: dict[tuple[str, str], float] = field(default_factory=dict)
 
 
-def rejection_sample_detail(geometry: StepGeometry, rng: np.random.Generator, n_candidates: int = 8,
-                            kind: str = "precise", threshold: float = THRESHOLD, *,
-                            llm: ChatClient | None = None, llm_candidates: int = 2) -> SampleResult:
+def rejection_sample_detail(
+    geometry: StepGeometry,
+    rng: np.random.Generator,
+    n_candidates: int = 8,
+    kind: str = "precise",
+    threshold: float = THRESHOLD,
+    *,
+    llm: ChatClient | None = None,
+    llm_candidates: int = 2,
+) -> SampleResult:
     """Draw ``n_candidates``: a family uniformly (precise: the three families + weak, plus
     ``llm`` when an endpoint is given), then a candidate of that family uniformly; score,
     reject under ``threshold``, keep the best (ties: the earliest drawn). With ``llm`` the
@@ -693,11 +737,16 @@ def rejection_sample_detail(geometry: StepGeometry, rng: np.random.Generator, n_
     return res
 
 
-def rejection_sample(geometry: StepGeometry, rng: np.random.Generator, n_candidates: int = 8,
-                     kind: str = "precise", threshold: float = THRESHOLD, *,
-                     llm: ChatClient | None = None,
-                     llm_candidates: int = 2) -> tuple[str | None, float, int]:
+def rejection_sample(
+    geometry: StepGeometry,
+    rng: np.random.Generator,
+    n_candidates: int = 8,
+    kind: str = "precise",
+    threshold: float = THRESHOLD,
+    *,
+    llm: ChatClient | None = None,
+    llm_candidates: int = 2,
+) -> tuple[str | None, float, int]:
     """(best instruction text or None when all were rejected, its score, number rejected)."""
-    r = rejection_sample_detail(geometry, rng, n_candidates, kind, threshold,
-                                llm=llm, llm_candidates=llm_candidates)
+    r = rejection_sample_detail(geometry, rng, n_candidates, kind, threshold, llm=llm, llm_candidates=llm_candidates)
     return (r.best.text if r.best else None), r.score, r.n_rejected

@@ -63,10 +63,14 @@ _RELATION_WORDS = {
 }
 
 _KIND_RULES = {
-    "precise": ("precise: it names the moving part, one target part from the facts and the "
-                "relation between them, exactly as stated in the facts"),
-    "vague": ("vague: it is category-level, naming the object category ({c}) but no specific "
-              "part and no part-level spatial relation"),
+    "precise": (
+        "precise: it names the moving part, one target part from the facts and the "
+        "relation between them, exactly as stated in the facts"
+    ),
+    "vague": (
+        "vague: it is category-level, naming the object category ({c}) but no specific "
+        "part and no part-level spatial relation"
+    ),
 }
 
 
@@ -95,13 +99,15 @@ def relation_facts(geometry: StepGeometry) -> list[str]:
 def _step_block(geometry: StepGeometry) -> str:
     facts = relation_facts(geometry) or ["(none: the moving part touches no fixed part)"]
     fixed = "; ".join(spoken_name(n) for n in geometry.fixed_names) or "(none)"
-    return "\n".join([
-        f"Object category: {category_spoken(geometry.category)}",
-        f"Moving part: {spoken_name(geometry.moving_name)}",
-        f"Fixed parts: {fixed}",
-        "Facts (computed from the geometry, all true):",
-        *(f"- {f}" for f in facts),
-    ])
+    return "\n".join(
+        [
+            f"Object category: {category_spoken(geometry.category)}",
+            f"Moving part: {spoken_name(geometry.moving_name)}",
+            f"Fixed parts: {fixed}",
+            "Facts (computed from the geometry, all true):",
+            *(f"- {f}" for f in facts),
+        ]
+    )
 
 
 def _kind_rule(kind: str, geometry: StepGeometry) -> str:
@@ -111,40 +117,44 @@ def _kind_rule(kind: str, geometry: StepGeometry) -> str:
 
 
 def propose_messages(geometry: StepGeometry, kind: str, n: int) -> list[dict[str, str]]:
-    user = "\n".join([
-        _step_block(geometry),
-        "",
-        f"Task: write {n} different short instructions for this assembly step.",
-        f"Each instruction must be {_kind_rule(kind, geometry)}.",
-        "Answer with the instructions only, one per line, without numbering or commentary.",
-    ])
+    user = "\n".join(
+        [
+            _step_block(geometry),
+            "",
+            f"Task: write {n} different short instructions for this assembly step.",
+            f"Each instruction must be {_kind_rule(kind, geometry)}.",
+            "Answer with the instructions only, one per line, without numbering or commentary.",
+        ]
+    )
     return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": user}]
 
 
 def score_messages(text: str, geometry: StepGeometry, kind: str) -> list[dict[str, str]]:
-    user = "\n".join([
-        _step_block(geometry),
-        "",
-        f"Instruction kind: {_kind_rule(kind, geometry)}.",
-        f"Instruction: {json.dumps(text)}",
-        "",
-        "Task: rate this instruction from 0 to 1 for correctness (everything it states agrees "
-        "with the facts) and clarity (it is unambiguous which parts are meant).",
-        "Reply with a single number between 0 and 1 and nothing else.",
-    ])
+    user = "\n".join(
+        [
+            _step_block(geometry),
+            "",
+            f"Instruction kind: {_kind_rule(kind, geometry)}.",
+            f"Instruction: {json.dumps(text)}",
+            "",
+            "Task: rate this instruction from 0 to 1 for correctness (everything it states agrees "
+            "with the facts) and clarity (it is unambiguous which parts are meant).",
+            "Reply with a single number between 0 and 1 and nothing else.",
+        ]
+    )
     return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": user}]
 
 
 # ----------------------------------------------------------------------------- parsing
 
 _THINK = re.compile(r"<think>.*?</think>", re.S | re.I)
-_LEAD = re.compile(r"^\s*(?:[-*+\u2022\u2013\u2014>]+|\(?\d{1,3}\s*[.):\]]|\(?[a-z][.)]\s|#+\s*\d*[.):]?)\s*",
-                   re.I)
+_LEAD = re.compile(r"^\s*(?:[-*+\u2022\u2013\u2014>]+|\(?\d{1,3}\s*[.):\]]|\(?[a-z][.)]\s|#+\s*\d*[.):]?)\s*", re.I)
 _QUOTES = "\"'`\u201c\u201d\u2018\u2019\u00ab\u00bb"
 _NUMBER = re.compile(
     r"(?<![\w.])([-+]?(?:\d+(?:\.\d*)?|\.\d+))"  # the number
     r"\s*(%|/\s*(\d+(?:\.\d+)?)|out of\s+(\d+(?:\.\d+)?))?",  # an optional scale
-    re.I)
+    re.I,
+)
 
 
 def _strip_think(text: str) -> str:
@@ -213,8 +223,16 @@ class ChatClient:
     the connection pool is not pickled) opens nothing.
     """
 
-    def __init__(self, url: str, model: str, api_key: str | None = None, timeout_s: float = 30,
-                 *, temperature: float = 0.8, seed: int | None = None):
+    def __init__(
+        self,
+        url: str,
+        model: str,
+        api_key: str | None = None,
+        timeout_s: float = 30,
+        *,
+        temperature: float = 0.8,
+        seed: int | None = None,
+    ):
         if not url:
             raise ValueError("ChatClient needs a base url")
         if not model:
@@ -263,8 +281,9 @@ class ChatClient:
     def _fail(self, problem: str) -> LLMError:
         return LLMError(f"LLM endpoint {self.endpoint} (model {self.model!r}): {problem}")
 
-    def chat(self, messages: list[dict[str, str]], *, temperature: float | None = None,
-             seed: int | None = None, n: int = 1) -> list[str]:
+    def chat(
+        self, messages: list[dict[str, str]], *, temperature: float | None = None, seed: int | None = None, n: int = 1
+    ) -> list[str]:
         """POST one chat completion; the ``n`` choices' message contents."""
         import httpx
 
@@ -287,8 +306,7 @@ class ChatClient:
             raise self._fail(f"request failed ({type(exc).__name__}: {exc})") from exc
         if resp.status_code != 200:
             snippet = resp.text[:300].strip()
-            raise self._fail(f"HTTP {resp.status_code} {resp.reason_phrase}"
-                             + (f": {snippet}" if snippet else ""))
+            raise self._fail(f"HTTP {resp.status_code} {resp.reason_phrase}" + (f": {snippet}" if snippet else ""))
         try:
             data = resp.json()
         except ValueError as exc:
@@ -312,16 +330,16 @@ class ChatClient:
 
     # ------------------------------------------------------------------ the two uses
 
-    def propose(self, geometry: StepGeometry, kind: str, n: int, *,
-                seed: int | None = None) -> list[Candidate]:
+    def propose(self, geometry: StepGeometry, kind: str, n: int, *, seed: int | None = None) -> list[Candidate]:
         """Up to ``n`` candidates of ``kind`` (family ``"llm"``), one chat call."""
         if n <= 0:
             return []
         contents = self.chat(propose_messages(geometry, kind, n), seed=seed)
         return [Candidate(t, kind, FAMILY) for t in parse_lines("\n".join(contents), n)]
 
-    def score(self, text: Candidate | str, geometry: StepGeometry, *, kind: str | None = None,
-              seed: int | None = None) -> float:
+    def score(
+        self, text: Candidate | str, geometry: StepGeometry, *, kind: str | None = None, seed: int | None = None
+    ) -> float:
         """The model's [0, 1] rating of an instruction against the step's facts
         (temperature 0); an unusable reply raises :class:`LLMError`."""
         if isinstance(text, Candidate):

@@ -12,7 +12,7 @@ One item (:class:`BenchSample`) is a dict; units are canonical (the frame the sh
 - ids: ``sample_id``, ``object_id``, ``source``, ``category``, ``macro_category``,
   ``split`` (str), ``step``, ``n_steps`` (int);
 - ``fixed_cloud``, ``moving_cloud``: float32 tensors (N, 3), as the model sees them;
-- ``pose9``: float32 (9,) (rotation 6D + translation); ``pose_bins``: int64 (9,) tokens;
+- ``pose9``: float32 (9,) (translation, then the first two columns of R: DESIGN 3.6); ``pose_bins``: int64 (9,) tokens;
 - ``label_R`` (3, 3), ``label_t`` (3,), ``A_f`` (3, 3), ``b_f`` (3,), ``A_m`` (3, 3),
   ``b_m`` (3,): float64, exactly as stored (the label and the perturbation terms);
 - ``instruction``: str of the variant's kind; ``moving_part_name`` (str),
@@ -50,8 +50,16 @@ from assemlm.bench.shards import (
 
 #: Per-step id and name columns, returned as Python values.
 VALUE_COLUMNS = (
-    "sample_id", "object_id", "source", "category", "macro_category", "split", "step", "n_steps",
-    "moving_part_name", "fixed_part_names",
+    "sample_id",
+    "object_id",
+    "source",
+    "category",
+    "macro_category",
+    "split",
+    "step",
+    "n_steps",
+    "moving_part_name",
+    "fixed_part_names",
 )
 #: Cloud columns -> float32 (N, 3).
 CLOUD_COLUMNS = ("fixed_cloud", "moving_cloud")
@@ -190,8 +198,9 @@ class _Rows:
     def __init__(self, table: pa.Table, variant: Variant, with_images: bool) -> None:
         self.num_rows = table.num_rows
         self.tensors = {c: clouds(table, c) for c in CLOUD_COLUMNS}
-        self.tensors |= {c: fixed_arrays(table, c, shape).astype(dtype, copy=False)
-                         for c, (shape, dtype) in ARRAY_COLUMNS.items()}
+        self.tensors |= {
+            c: fixed_arrays(table, c, shape).astype(dtype, copy=False) for c, (shape, dtype) in ARRAY_COLUMNS.items()
+        }
         self.values = {c: table.column(c).combine_chunks() for c in VALUE_COLUMNS}
         self.values |= {key: table.column(c).combine_chunks() for c, key in variant.renames(with_images).items()}
 
@@ -220,8 +229,15 @@ class BenchDataset(Dataset):
     than memory use :class:`BenchIterableDataset`; under DDP use a ``DistributedSampler``.
     """
 
-    def __init__(self, bench_dir: Path, split: str, variant: Variant = Variant(), *,
-                 with_images: bool = True, decoder: Callable[[bytes], Any] = decode_png) -> None:
+    def __init__(
+        self,
+        bench_dir: Path,
+        split: str,
+        variant: Variant = Variant(),
+        *,
+        with_images: bool = True,
+        decoder: Callable[[bytes], Any] = decode_png,
+    ) -> None:
         self.bench_dir, self.split, self.variant = Path(bench_dir), split, variant
         self.with_images, self.decoder = with_images, decoder
         self.files = required_split_shards(self.bench_dir, split)
@@ -251,8 +267,10 @@ class BenchDataset(Dataset):
         return _decoded(self.raw(index), self.decoder)
 
     def __repr__(self) -> str:
-        return (f"BenchDataset({str(self.bench_dir)!r}, split={self.split!r}, {self.variant}, "
-                f"steps={len(self)}, with_images={self.with_images})")
+        return (
+            f"BenchDataset({str(self.bench_dir)!r}, split={self.split!r}, {self.variant}, "
+            f"steps={len(self)}, with_images={self.with_images})"
+        )
 
 
 # ----------------------------------------------------------------------------- streaming
@@ -296,10 +314,22 @@ class BenchIterableDataset(IterableDataset):
     ``persistent_workers``). Images are decoded as items leave the buffer.
     """
 
-    def __init__(self, bench_dir: Path, split: str, variant: Variant = Variant(), *,
-                 with_images: bool = True, shuffle: bool = False, seed: int = 0, epoch: int = 0,
-                 buffer_size: int = 256, read_batch: int = 64, rank: int | None = None,
-                 world_size: int | None = None, decoder: Callable[[bytes], Any] = decode_png) -> None:
+    def __init__(
+        self,
+        bench_dir: Path,
+        split: str,
+        variant: Variant = Variant(),
+        *,
+        with_images: bool = True,
+        shuffle: bool = False,
+        seed: int = 0,
+        epoch: int = 0,
+        buffer_size: int = 256,
+        read_batch: int = 64,
+        rank: int | None = None,
+        world_size: int | None = None,
+        decoder: Callable[[bytes], Any] = decode_png,
+    ) -> None:
         if buffer_size < 1 or read_batch < 1:
             raise ValueError(f"buffer_size and read_batch must be >= 1, got {buffer_size}, {read_batch}")
         default_rank, default_world = _distributed()
@@ -376,8 +406,15 @@ def collate_samples(batch: list[BenchSample]) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- Hugging Face
-def hf_dataset(bench_dir: Path, split: str, variant: Variant = Variant(), *, streaming: bool = False,
-               with_images: bool = True, cache_dir: str | Path | None = None) -> Any:
+def hf_dataset(
+    bench_dir: Path,
+    split: str,
+    variant: Variant = Variant(),
+    *,
+    streaming: bool = False,
+    with_images: bool = True,
+    cache_dir: str | Path | None = None,
+) -> Any:
     """The split as a Hugging Face ``datasets.Dataset`` (``IterableDataset`` with
     ``streaming=True``) over the shard files, reading only the variant's columns, renamed to
     ``instruction``, ``manual_before``, ``manual_after``. The images are ``datasets.Image()``
@@ -390,9 +427,14 @@ def hf_dataset(bench_dir: Path, split: str, variant: Variant = Variant(), *, str
     columns = sample_columns(variant, with_images)
     for f in files:
         shard_rows(f, columns)
-    ds = datasets.load_dataset("parquet", data_files={split: [str(f) for f in files]}, split=split,
-                               columns=columns, streaming=streaming,
-                               cache_dir=None if cache_dir is None else str(cache_dir))
+    ds = datasets.load_dataset(
+        "parquet",
+        data_files={split: [str(f) for f in files]},
+        split=split,
+        columns=columns,
+        streaming=streaming,
+        cache_dir=None if cache_dir is None else str(cache_dir),
+    )
     ds = ds.rename_columns(variant.renames(with_images))
     for key in IMAGE_KEYS if with_images else ():
         ds = ds.cast_column(key, datasets.Image())
@@ -400,8 +442,9 @@ def hf_dataset(bench_dir: Path, split: str, variant: Variant = Variant(), *, str
 
 
 # ----------------------------------------------------------------------------- factory
-def dataset_from_params(params: Any, bench_dir: Path, split: str, streaming: bool = False,
-                        with_images: bool = True, **kwargs: Any) -> BenchDataset | BenchIterableDataset:
+def dataset_from_params(
+    params: Any, bench_dir: Path, split: str, streaming: bool = False, with_images: bool = True, **kwargs: Any
+) -> BenchDataset | BenchIterableDataset:
     """The torch dataset of ``split`` for the params' variant (``sft.manual_style`` x
     ``sft.instruction``): :class:`BenchIterableDataset` when ``streaming`` (``kwargs`` such
     as ``shuffle``, ``seed`` go to it), else :class:`BenchDataset`."""

@@ -33,8 +33,7 @@ def assembly_order(part_clouds: list[np.ndarray], tau: float) -> list[int]:
         if len(candidates) == 0:
             missing = sorted(set(range(k)) - set(order))
             raise DisconnectedPartsError(
-                f"parts {missing} never touch the assembled parts {sorted(order)} "
-                f"(contact distance {tau})"
+                f"parts {missing} never touch the assembled parts {sorted(order)} (contact distance {tau})"
             )
         best = candidates[np.lexsort((candidates, min_z[candidates]))[0]]
         order.append(int(best))

@@ -95,8 +95,7 @@ def _manual_panel(ax, image: np.ndarray | None, title: str) -> None:
 def _scatter_panel(ax, clouds: Sequence[tuple[np.ndarray, str]], title: str) -> None:
     """Draw the clouds (points, colour), one scale on all axes, the box around them all."""
     for points, colour in clouds:
-        ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=MARKER, c=colour, depthshade=False,
-                   linewidths=0)
+        ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=MARKER, c=colour, depthshade=False, linewidths=0)
     every = np.concatenate([p for p, _ in clouds])
     lo, hi = every.min(axis=0), every.max(axis=0)
     sides = np.maximum(hi - lo, 0.1 * float((hi - lo).max()) + 1e-9)  # flat clouds too
@@ -115,8 +114,9 @@ def _wrapped(text: str, width: int, lines: int, indent: str = "") -> str:
     """``text`` filled to ``width`` characters, at most ``lines`` lines (then " …"); runs of
     ASCII whitespace become one space, no-break spaces stay (and do not break)."""
     flat = re.sub(r"[ \t\r\n\f\v]+", " ", str(text)).strip()
-    return textwrap.fill(flat, width=width, max_lines=lines, placeholder=" …",
-                         initial_indent=indent, subsequent_indent=indent)
+    return textwrap.fill(
+        flat, width=width, max_lines=lines, placeholder=" …", initial_indent=indent, subsequent_indent=indent
+    )
 
 
 def _clipped(text: str, width: int) -> str:
@@ -171,8 +171,18 @@ def preview_figure(row: Mapping[str, Any], size: tuple[int, int] = DEFAULT_SIZE)
         raise ValueError(f"preview size {width}x{height} px is too small (at least 800x600)")
     figure = Figure(figsize=(width / DPI, height / DPI), dpi=DPI)
     FigureCanvasAgg(figure)
-    grid = figure.add_gridspec(3, 5, height_ratios=(1.0, 1.0, 0.75), width_ratios=(1, 1, 1, 1.05, 1.05),
-                               left=0.015, right=0.99, top=0.9, bottom=0.01, wspace=0.06, hspace=0.14)
+    grid = figure.add_gridspec(
+        3,
+        5,
+        height_ratios=(1.0, 1.0, 0.75),
+        width_ratios=(1, 1, 1, 1.05, 1.05),
+        left=0.015,
+        right=0.99,
+        top=0.9,
+        bottom=0.01,
+        wspace=0.06,
+        hspace=0.14,
+    )
     k = row["step"]
     for r, state in enumerate(MANUAL_STATES):
         for c, style in enumerate(STYLES):
@@ -182,28 +192,65 @@ def preview_figure(row: Mapping[str, Any], size: tuple[int, int] = DEFAULT_SIZE)
 
     fixed_c, moving_c = canonical_clouds(row)
     ax = figure.add_subplot(grid[0, 3:5], projection="3d")
-    _scatter_panel(ax, [(fixed_c, FIXED_GREY), (moving_c, ACCENT)],
-                   "(a) canonical frame, assembled\n(to_canonical of both inputs)")
-    ax.legend(handles=[
-        Line2D([], [], marker="o", ls="", color=FIXED_GREY, label=f"fixed: {len(row['fixed_parts'])} part(s)"),
-        Line2D([], [], marker="o", ls="", color=ACCENT,
-               label=f"moving: {_clipped(row['moving_part_name'], LEGEND_NAME)}"),
-    ], loc="upper left", fontsize=8, frameon=False)
+    _scatter_panel(
+        ax, [(fixed_c, FIXED_GREY), (moving_c, ACCENT)], "(a) canonical frame, assembled\n(to_canonical of both inputs)"
+    )
+    ax.legend(
+        handles=[
+            Line2D([], [], marker="o", ls="", color=FIXED_GREY, label=f"fixed: {len(row['fixed_parts'])} part(s)"),
+            Line2D(
+                [],
+                [],
+                marker="o",
+                ls="",
+                color=ACCENT,
+                label=f"moving: {_clipped(row['moving_part_name'], LEGEND_NAME)}",
+            ),
+        ],
+        loc="upper left",
+        fontsize=8,
+        frameon=False,
+    )
     X_f = _matrix(row, "fixed_cloud", (-1, 3))
     X_m = _matrix(row, "moving_cloud", (-1, 3))
-    _scatter_panel(figure.add_subplot(grid[1, 3], projection="3d"), [(X_f, FIXED_GREY)],
-                   f"(b) as the model sees it, own frame:\nfixed X_f ({len(X_f)} points)")
-    _scatter_panel(figure.add_subplot(grid[1, 4], projection="3d"), [(X_m, ACCENT)],
-                   f"(b) as the model sees it, own frame:\nmoving X_m ({len(X_m)} points)")
+    _scatter_panel(
+        figure.add_subplot(grid[1, 3], projection="3d"),
+        [(X_f, FIXED_GREY)],
+        f"(b) as the model sees it, own frame:\nfixed X_f ({len(X_f)} points)",
+    )
+    _scatter_panel(
+        figure.add_subplot(grid[1, 4], projection="3d"),
+        [(X_m, ACCENT)],
+        f"(b) as the model sees it, own frame:\nmoving X_m ({len(X_m)} points)",
+    )
 
     text_ax = figure.add_subplot(grid[2, :])
     text_ax.set_axis_off()
-    text_ax.text(0.0, 0.97, instruction_lines(row), va="top", ha="left", fontsize=10,
-                 transform=text_ax.transAxes, linespacing=1.35)
-    text_ax.text(0.6, 0.97, info_lines(row), va="top", ha="left", fontsize=9, family="monospace",
-                 transform=text_ax.transAxes, linespacing=1.35)
-    figure.suptitle(f"{row['sample_id']}   ·   {row['category']} ({row['macro_category']})   ·   "
-                    f"step {k} of {row['n_steps']}", fontsize=13)
+    text_ax.text(
+        0.0,
+        0.97,
+        instruction_lines(row),
+        va="top",
+        ha="left",
+        fontsize=10,
+        transform=text_ax.transAxes,
+        linespacing=1.35,
+    )
+    text_ax.text(
+        0.6,
+        0.97,
+        info_lines(row),
+        va="top",
+        ha="left",
+        fontsize=9,
+        family="monospace",
+        transform=text_ax.transAxes,
+        linespacing=1.35,
+    )
+    figure.suptitle(
+        f"{row['sample_id']}   ·   {row['category']} ({row['macro_category']})   ·   step {k} of {row['n_steps']}",
+        fontsize=13,
+    )
     return figure
 
 

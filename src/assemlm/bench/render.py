@@ -164,17 +164,16 @@ def camera_for(
 #: from lower down (under a table top), then from higher up (into a box). The first that
 #: shows every new part well enough wins.
 VIEW_CANDIDATES = tuple(
-    (azimuth, elevation)
-    for elevation in (ELEVATION_DEG, 15.0, 55.0)
-    for azimuth in (AZIMUTH_DEG, -180.0 - AZIMUTH_DEG)
+    (azimuth, elevation) for elevation in (ELEVATION_DEG, 15.0, 55.0) for azimuth in (AZIMUTH_DEG, -180.0 - AZIMUTH_DEG)
 )
 #: Probe render size and the share of its pixels a new part must cover to count as shown.
 PROBE_SIZE = 64
 MIN_VISIBLE_SHARE = 0.002
 
 
-def new_part_visibility(meshes: list[trimesh.Trimesh], order: list[int], camera: ManualCamera,
-                        size: int = PROBE_SIZE) -> list[float]:
+def new_part_visibility(
+    meshes: list[trimesh.Trimesh], order: list[int], camera: ManualCamera, size: int = PROBE_SIZE
+) -> list[float]:
     """For each step k = 1..K-1: the share of the image's pixels where part ``order[k]`` is
     seen (not hidden by the parts before it) in the state after the step."""
     shares = []
@@ -240,8 +239,11 @@ def write_flat_obj(mesh: trimesh.Trimesh, path: Path) -> None:
     face_normal = np.arange(1, len(faces) + 1, dtype=np.int64)[:, None]
     corners = np.stack([faces, np.broadcast_to(face_normal, faces.shape)], axis=-1).reshape(len(faces), 6)
     with open(path, "w", encoding="ascii") as out:
-        for line, rows in (("v %.17g %.17g %.17g\n", vertices), ("vn %.17g %.17g %.17g\n", normals),
-                           ("f %d//%d %d//%d %d//%d\n", corners)):
+        for line, rows in (
+            ("v %.17g %.17g %.17g\n", vertices),
+            ("vn %.17g %.17g %.17g\n", normals),
+            ("f %d//%d %d//%d %d//%d\n", corners),
+        ):
             out.write((line * len(rows)) % tuple(rows.ravel().tolist()))
 
 
@@ -412,8 +414,10 @@ def _foreground_window(foreground: np.ndarray, pad: int = 2) -> tuple[slice, sli
     if not len(rows):
         return slice(0, 0), slice(0, 0)
     h, w = foreground.shape
-    return (slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
-            slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)))
+    return (
+        slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+        slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)),
+    )
 
 
 def _pairs(a: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
@@ -513,7 +517,9 @@ def lineart(r: StateRender, lines: np.ndarray | None = None, halo: np.ndarray | 
     return _paint(image, halo)
 
 
-def all_styles(r: StateRender, lines: np.ndarray | None = None, halo: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def all_styles(
+    r: StateRender, lines: np.ndarray | None = None, halo: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """The three styles of one render, computing the line mask once (unless given)."""
     lines = feature_lines(r) if lines is None else lines
     return {
@@ -602,8 +608,9 @@ def _pngs(images: dict[str, np.ndarray]) -> dict[str, bytes]:
     return {style: encode_png(image) for style, image in images.items()}
 
 
-def manual_steps(meshes: list[trimesh.Trimesh], order: list[int], size: int,
-                 camera: ManualCamera | None = None) -> dict[int, StepManuals]:
+def manual_steps(
+    meshes: list[trimesh.Trimesh], order: list[int], size: int, camera: ManualCamera | None = None
+) -> dict[int, StepManuals]:
     """The manuals of steps k = 1..K-1 (keys) of an object with parts ``meshes`` assembled in
     ``order``, from one fixed camera (default :func:`manual_camera`), ``size`` px square.
     before(k): parts ``order[:k]``, nothing highlighted; after(k): parts ``order[:k + 1]``,

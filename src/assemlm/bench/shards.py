@@ -36,8 +36,9 @@ def manual_column(state: str, style: str) -> str:
     """The PNG column of one manual image, e.g. ``manual_column("after", "lineart")``
     -> ``"manual_after_lineart"``."""
     if state not in MANUAL_STATES or style not in STYLES:
-        raise ValueError(f"no manual column for state {state!r} and style {style!r}: "
-                         f"states {MANUAL_STATES}, styles {STYLES}")
+        raise ValueError(
+            f"no manual column for state {state!r} and style {style!r}: states {MANUAL_STATES}, styles {STYLES}"
+        )
     return f"manual_{state}_{style}"
 
 

@@ -23,16 +23,16 @@ import pyarrow as pa
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.shards import read_pose_arrays, write_table_atomic
-from assemlm.config import Params
+from assemlm.config import Params, settings_error
 from assemlm.eval import plots
-from assemlm.eval.methods import METHODS, StepBatch, StepSource
+from assemlm.eval.methods import METHODS, setting_problems
 from assemlm.eval.tables import METRICS, SampleMetrics, markdown_table, table_rows
 from assemlm.fileio import write_json_atomic, write_text_atomic
-from assemlm.geometry import metrics as gm
 from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.rotations import random_rotations
 from assemlm.geometry.symmetry import rotation_classes
 from assemlm.seeding import stable_seed
+from assemlm.steps import StepBatch, StepSource, sample_metrics
 
 REPORT_DIR = "reports/eval"
 #: Splits evaluated, with the "All" weighting of their tables (DESIGN 6).
@@ -47,12 +47,20 @@ FRAME_COLUMNS = ("A_f", "b_f", "A_m", "b_m")
 PREDICTIONS_FILE = "predictions.parquet"
 #: One row per split, step and method: the predicted pose ``(R row-major, t)`` in the fixed
 #: input frame, and the frames ``(A_f, b_f, A_m, b_m)`` of the inputs the method saw.
-PREDICTION_SCHEMA = pa.schema([
-    ("split", pa.string()), ("sample_id", pa.string()), ("method", pa.string()),
-    ("R", pa.list_(pa.float64(), 9)), ("t", pa.list_(pa.float64(), 3)), ("parsed", pa.bool_()),
-    ("A_f", pa.list_(pa.float64(), 9)), ("b_f", pa.list_(pa.float64(), 3)),
-    ("A_m", pa.list_(pa.float64(), 9)), ("b_m", pa.list_(pa.float64(), 3)),
-])
+PREDICTION_SCHEMA = pa.schema(
+    [
+        ("split", pa.string()),
+        ("sample_id", pa.string()),
+        ("method", pa.string()),
+        ("R", pa.list_(pa.float64(), 9)),
+        ("t", pa.list_(pa.float64(), 3)),
+        ("parsed", pa.bool_()),
+        ("A_f", pa.list_(pa.float64(), 9)),
+        ("b_f", pa.list_(pa.float64(), 3)),
+        ("A_m", pa.list_(pa.float64(), 9)),
+        ("b_m", pa.list_(pa.float64(), 3)),
+    ]
+)
 
 
 def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.ndarray]]:
@@ -73,8 +81,11 @@ def load_batch(bench_dir: Path, split: str) -> tuple[StepBatch, dict[str, np.nda
 def input_rotations(sample_ids: np.ndarray, seed: int) -> np.ndarray:
     """(B, 2, 3, 3): the uniform rotations of each step's fixed and moving input clouds in
     ``test_so3``, drawn from ``(seed, sample_id)``."""
-    return np.stack([random_rotations(np.random.default_rng(stable_seed(seed, ROTATED_SPLIT, s)), 2)
-                     for s in sample_ids]) if len(sample_ids) else np.zeros((0, 2, 3, 3))
+    return (
+        np.stack([random_rotations(np.random.default_rng(stable_seed(seed, ROTATED_SPLIT, s)), 2) for s in sample_ids])
+        if len(sample_ids)
+        else np.zeros((0, 2, 3, 3))
+    )
 
 
 def rotated_batch(batch: StepBatch, sample_ids: np.ndarray, seed: int) -> StepBatch:
@@ -82,8 +93,9 @@ def rotated_batch(batch: StepBatch, sample_ids: np.ndarray, seed: int) -> StepBa
     rotations (:func:`input_rotations`), labels carried by
     :func:`~assemlm.geometry.perturb.rotate_inputs`."""
     rotations = input_rotations(sample_ids, seed)
-    X_f, X_m, R, t = rotate_inputs(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t,
-                                   rotations[:, 0], rotations[:, 1])
+    X_f, X_m, R, t = rotate_inputs(
+        batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, rotations[:, 0], rotations[:, 1]
+    )
     return StepBatch(X_f, X_m, R, t, batch.source)
 
 
@@ -92,8 +104,12 @@ def rotated_frames(ids: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarra
     has the frame ``(Q A, Q b)``."""
     rotations = input_rotations(ids["sample_id"], seed)
     Q_f, Q_m = rotations[:, 0], rotations[:, 1]
-    return ids | {"A_f": Q_f @ ids["A_f"], "b_f": np.einsum("bij,bj->bi", Q_f, ids["b_f"]),
-                  "A_m": Q_m @ ids["A_m"], "b_m": np.einsum("bij,bj->bi", Q_m, ids["b_m"])}
+    return ids | {
+        "A_f": Q_f @ ids["A_f"],
+        "b_f": np.einsum("bij,bj->bi", Q_f, ids["b_f"]),
+        "A_m": Q_m @ ids["A_m"],
+        "b_m": np.einsum("bij,bj->bi", Q_m, ids["b_m"]),
+    }
 
 
 def split_batches(params: Params, bench_dir: Path):
@@ -111,20 +127,15 @@ def split_batches(params: Params, bench_dir: Path):
             yield split, weighting, batch, ids
 
 
-def sample_metrics(batch: StepBatch, R_hat: np.ndarray, t_hat: np.ndarray, threshold: float,
-                   classes: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Per-sample values of every table metric (:func:`assemlm.geometry.metrics.pose_metrics`),
-    with the steps' rotation ``classes`` also the symmetric rotation error."""
-    return gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat, threshold,
-                           classes)
-
-
-def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path | None = None,
-             workdir: Path | None = None) -> dict[str, Any]:
+def evaluate(
+    params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path | None = None, workdir: Path | None = None
+) -> dict[str, Any]:
     """Evaluate every configured method; writes the reports (and the plots into
     ``plots_dir`` when given); trained methods read their models under ``workdir``
     (default: the current directory); returns ``tables[split][method]``."""
     workdir = Path(workdir) if workdir is not None else Path.cwd()
+    if problems := setting_problems(params.eval.methods):
+        raise settings_error("eval", problems)
     if not (bench_dir / "manifest.json").exists():
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
     tables: dict[str, dict[str, Any]] = {}
@@ -146,12 +157,24 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
                 SampleMetrics(ids["category"], ids["macro_category"], values, ids["source"]), weighting
             )
             for i, sample_id in enumerate(ids["sample_id"]):
-                per_sample.append({"split": split, "method": name, "sample_id": sample_id,
-                                   "source": ids["source"][i], "category": ids["category"][i]} | {k: float(v[i]) for k, v in values.items()})
+                per_sample.append(
+                    {
+                        "split": split,
+                        "method": name,
+                        "sample_id": sample_id,
+                        "source": ids["source"][i],
+                        "category": ids["category"][i],
+                    }
+                    | {k: float(v[i]) for k, v in values.items()}
+                )
         if plots_dir is not None:
             plots.write_prediction_png(
-                plots_dir / f"{split}-predictions.png", batch.fixed_cloud[picked], batch.moving_cloud[picked],
-                (batch.label_R[picked], batch.label_t[picked]), predictions, list(ids["sample_id"][picked]),
+                plots_dir / f"{split}-predictions.png",
+                batch.fixed_cloud[picked],
+                batch.moving_cloud[picked],
+                (batch.label_R[picked], batch.label_t[picked]),
+                predictions,
+                list(ids["sample_id"][picked]),
             )
     if not tables:
         raise ValueError(f"{bench_dir}: the test split has no steps to evaluate")
@@ -163,8 +186,9 @@ def evaluate(params: Params, bench_dir: Path, report_dir: Path, plots_dir: Path 
     return tables
 
 
-def prediction_table(split: str, method: str, ids: dict[str, np.ndarray], R: np.ndarray, t: np.ndarray,
-                     parsed: np.ndarray) -> pa.Table:
+def prediction_table(
+    split: str, method: str, ids: dict[str, np.ndarray], R: np.ndarray, t: np.ndarray, parsed: np.ndarray
+) -> pa.Table:
     """One method's poses on one split as rows of :data:`PREDICTION_SCHEMA`."""
     n = len(t)
 
@@ -172,8 +196,14 @@ def prediction_table(split: str, method: str, ids: dict[str, np.ndarray], R: np.
         values = pa.array(np.asarray(a, dtype=np.float64).reshape(n * width))
         return pa.FixedSizeListArray.from_arrays(values, width)
 
-    columns = {"split": pa.array([split] * n), "sample_id": pa.array(list(ids["sample_id"])),
-               "method": pa.array([method] * n), "R": flat(R, 9), "t": flat(t, 3), "parsed": pa.array(parsed)}
+    columns = {
+        "split": pa.array([split] * n),
+        "sample_id": pa.array(list(ids["sample_id"])),
+        "method": pa.array([method] * n),
+        "R": flat(R, 9),
+        "t": flat(t, 3),
+        "parsed": pa.array(parsed),
+    }
     columns |= {c: flat(ids[c], 9 if c.startswith("A") else 3) for c in FRAME_COLUMNS}
     return pa.table(columns, schema=PREDICTION_SCHEMA)
 
@@ -194,13 +224,19 @@ def tables_markdown(tables: dict[str, Any]) -> str:
     parts = []
     for split, by_method in tables.items():
         parts.append(f"## {split} split\n\n" + markdown_table(by_method))
-        parts.append(f"### {split}: secondary columns\n\n"
-                     + markdown_table(by_method, ("scd_r", "geodesic_deg", "symmetric_deg", "symmetric_deg_median",
-                                                "scd_shape", "parse_failure")))
+        parts.append(
+            f"### {split}: secondary columns\n\n"
+            + markdown_table(
+                by_method,
+                ("scd_r", "geodesic_deg", "symmetric_deg", "symmetric_deg_median", "scd_shape", "parse_failure"),
+            )
+        )
     legend = ", ".join(f"{METRICS[k]} = {k}" for k in EVAL_COLUMNS)
-    return ("# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent. The symmetric rotation "
-            "error is the geodesic error against the nearest rotation the moving part's self-symmetries allow; "
-            "medians are over the row's steps.\n")
+    return (
+        "# Evaluation\n\n" + "\n".join(parts) + f"\nColumns: {legend}. SR in percent. The symmetric rotation "
+        "error is the geodesic error against the nearest rotation the moving part's self-symmetries allow; "
+        "medians are over the row's steps.\n"
+    )
 
 
 def champion_update(params: Params, workdir: Path, test_sr: float) -> str:
@@ -222,7 +258,11 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     if "assemlm" in params.eval.methods and "test" in tables:
         print(champion_update(params, workdir, tables["test"]["assemlm"]["All"]["sr"]))
     return {
-        method: {split: {k: r for k, r in rows.items() if not k.startswith("category/")}
-                 for split, by_method in tables.items() for m, rows in by_method.items() if m == method}
+        method: {
+            split: {k: r for k, r in rows.items() if not k.startswith("category/")}
+            for split, by_method in tables.items()
+            for m, rows in by_method.items()
+            if m == method
+        }
         for method in params.eval.methods
     }

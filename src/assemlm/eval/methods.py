@@ -30,28 +30,8 @@ import numpy as np
 from assemlm.config import SFT_ABLATIONS, Params
 from assemlm.geometry.pose import pose9_from_rt, rotations_from_pose9, rt_from_pose9
 from assemlm.geometry.tokenizer import PoseTokenizer
-
-
-@dataclass(frozen=True)
-class StepSource:
-    """Where a batch's steps are stored: methods that also read manuals and instructions
-    (AssemLM) look their rows up by ``sample_ids`` in ``split`` of ``bench_dir``."""
-
-    bench_dir: Path
-    split: str
-    sample_ids: np.ndarray  # (B,) str
-
-
-@dataclass(frozen=True)
-class StepBatch:
-    """B steps as the model sees them, with their labels (canonical units, fixed input frame)."""
-
-    fixed_cloud: np.ndarray  # (B, N, 3)
-    moving_cloud: np.ndarray  # (B, N, 3)
-    label_R: np.ndarray  # (B, 3, 3)
-    label_t: np.ndarray  # (B, 3)
-    source: StepSource | None = None
-
+from assemlm.registry import unknown_names
+from assemlm.steps import StepBatch, StepSource
 
 #: ``predict(batch, params, workdir) -> (R_hat (B, 3, 3), t_hat (B, 3))``, or with a third
 #: ``parsed (B,)`` bool array for methods whose answers can fail to parse (free decoding).
@@ -66,6 +46,11 @@ class Method:
 
 
 METHODS: dict[str, Method] = {}
+
+
+def setting_problems(names: list[str], key: str = "eval.methods") -> list[str]:
+    """``key: problem`` lines for ``names`` that are not registered methods (empty: none)."""
+    return unknown_names(key, names, METHODS, "methods")
 
 
 def register(name: str, description: str) -> Callable[[PredictFunction], PredictFunction]:
@@ -95,14 +80,20 @@ def predict_oracle_quantized(batch: StepBatch, params: Params, workdir: Path) ->
     return rt_from_pose9(tokenizer.quantize(pose9_from_rt(batch.label_R, batch.label_t)))
 
 
-@register("symmetry-floor", "The label with the translation the fixed cloud's rotational symmetries hide removed "
-                            "(the least RMSE(T) of any rotation-equivariant geometry-only method, so3 inputs).")
+@register(
+    "symmetry-floor",
+    "The label with the translation the fixed cloud's rotational symmetries hide removed "
+    "(the least RMSE(T) of any rotation-equivariant geometry-only method, so3 inputs).",
+)
 def predict_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     return _label_less_symmetries(batch, improper=False)
 
 
-@register("mirror-symmetry-floor", "As symmetry-floor with the fixed cloud's mirror symmetries too (the least RMSE(T) "
-                                   "of a method also equivariant to reflections, e.g. the warm-up points head).")
+@register(
+    "mirror-symmetry-floor",
+    "As symmetry-floor with the fixed cloud's mirror symmetries too (the least RMSE(T) "
+    "of a method also equivariant to reflections, e.g. the warm-up points head).",
+)
 def predict_mirror_symmetry_floor(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     return _label_less_symmetries(batch, improper=True)
 
@@ -111,7 +102,9 @@ def _label_less_symmetries(batch: StepBatch, improper: bool) -> tuple[np.ndarray
     """The label's rotation, and its translation less what the fixed cloud's symmetries hide."""
     from assemlm.geometry.symmetry import projected_translation
 
-    t_hat = projected_translation(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, improper=improper)
+    t_hat = projected_translation(
+        batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, improper=improper
+    )
     return np.asarray(batch.label_R, dtype=np.float64).copy(), t_hat
 
 
@@ -137,8 +130,11 @@ def _neighbour_table(bench_dir: Path, manifest_mtime_ns: int) -> tuple[np.ndarra
     return np.asarray(descriptors).reshape(-1, 32), np.asarray(offsets).reshape(-1, 3)
 
 
-@register("nearest-neighbours", f"No training: the mean offset of the {NEIGHBOURS} training steps with the most similar "
-                                "clouds, in the fixed cloud's principal frame; R = I.")
+@register(
+    "nearest-neighbours",
+    f"No training: the mean offset of the {NEIGHBOURS} training steps with the most similar "
+    "clouds, in the fixed cloud's principal frame; R = I.",
+)
 def predict_nearest_neighbours(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     from assemlm.geometry.descriptors import shape_descriptor, signed_principal_frame
 
@@ -177,12 +173,28 @@ def _slot_table(bench_dir: Path, split: str, manifest_mtime_ns: int) -> dict[str
     from assemlm.bench.shards import clouds, fixed_arrays, read_split
     from assemlm.geometry.descriptors import THIRD_MOMENTS, shape_descriptor
 
-    table = read_split(bench_dir, split, columns=["sample_id", "object_id", "moving_part", "fixed_parts", "fixed_cloud",
-                                                  "moving_cloud", "A_f", "b_f", "A_m", "b_m"])
+    table = read_split(
+        bench_dir,
+        split,
+        columns=[
+            "sample_id",
+            "object_id",
+            "moving_part",
+            "fixed_parts",
+            "fixed_cloud",
+            "moving_cloud",
+            "A_f",
+            "b_f",
+            "A_m",
+            "b_m",
+        ],
+    )
     X_f, X_m = clouds(table, "fixed_cloud").astype(np.float64), clouds(table, "moving_cloud").astype(np.float64)
     A_f, b_f = fixed_arrays(table, "A_f", (3, 3)), fixed_arrays(table, "b_f", (3,))
     A_m, b_m = fixed_arrays(table, "A_m", (3, 3)), fixed_arrays(table, "b_m", (3,))
-    ids, objects, moving, fixed = (table.column(c).to_pylist() for c in ("sample_id", "object_id", "moving_part", "fixed_parts"))
+    ids, objects, moving, fixed = (
+        table.column(c).to_pylist() for c in ("sample_id", "object_id", "moving_part", "fixed_parts")
+    )
     assembled: dict[str, dict[int, np.ndarray]] = {}  # object -> part -> canonical assembled cloud
     for i, obj in enumerate(objects):
         parts = assembled.setdefault(obj, {})
@@ -190,21 +202,29 @@ def _slot_table(bench_dir: Path, split: str, manifest_mtime_ns: int) -> dict[str
         if len(fixed[i]) == 1:
             parts[fixed[i][0]] = (X_f[i] - b_f[i]) @ A_f[i]
     centroids = {obj: {p: c.mean(axis=0) for p, c in parts.items()} for obj, parts in assembled.items()}
-    shapes = {obj: {p: np.delete(shape_descriptor(c), THIRD_MOMENTS) for p, c in parts.items()}
-              for obj, parts in assembled.items()}
+    shapes = {
+        obj: {p: np.delete(shape_descriptor(c), THIRD_MOMENTS) for p, c in parts.items()}
+        for obj, parts in assembled.items()
+    }
     out = {}
     for i, obj in enumerate(objects):
         own = shapes[obj][moving[i]]
-        alike = [p for p in centroids[obj] if p not in fixed[i]
-                 and np.linalg.norm(shapes[obj][p] - own) <= SAME_SHAPE_TOLERANCE * np.linalg.norm(own)]
+        alike = [
+            p
+            for p in centroids[obj]
+            if p not in fixed[i] and np.linalg.norm(shapes[obj][p] - own) <= SAME_SHAPE_TOLERANCE * np.linalg.norm(own)
+        ]
         shift = np.mean([centroids[obj][p] for p in alike], axis=0) - centroids[obj][moving[i]]
         out[ids[i]] = (X_f[i], A_f[i] @ shift)
     return out
 
 
-@register("slot-ambiguity", "Knows the finished object: the label's rotation, the moving centroid at the mean assembled "
-                            "centroid of the parts not yet assembled that have the moving part's shape (what not knowing "
-                            "which of identical parts comes next costs).")
+@register(
+    "slot-ambiguity",
+    "Knows the finished object: the label's rotation, the moving centroid at the mean assembled "
+    "centroid of the parts not yet assembled that have the moving part's shape (what not knowing "
+    "which of identical parts comes next costs).",
+)
 def predict_slot_ambiguity(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     if batch.source is None:
         raise ValueError("slot-ambiguity needs the split's other steps: the batch has no StepSource")
@@ -266,7 +286,9 @@ def _split_columns(bench_dir: Path, split: str, columns: tuple[str, ...], manife
     return read_split(bench_dir, split, list(columns)).to_pydict()
 
 
-def _variant_inputs(source: StepSource, params: Params, with_images: bool) -> list[tuple[bytes | None, bytes | None, str]]:
+def _variant_inputs(
+    source: StepSource, params: Params, with_images: bool
+) -> list[tuple[bytes | None, bytes | None, str]]:
     """``(before PNG, after PNG, instruction)`` of each step of ``source``, in its order, for
     the variant ``sft.manual_style`` x ``sft.instruction``."""
     from assemlm.bench.loaders import variant_from_params
@@ -283,8 +305,9 @@ def _variant_inputs(source: StepSource, params: Params, with_images: bool) -> li
     return [(before[rows[s]], after[rows[s]], table[variant.text_column][rows[s]]) for s in source.sample_ids]
 
 
-def _assemlm_predict(batch: StepBatch, params: Params, model_dir: Path, stage: str, mode: str,
-                     expected_value: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _assemlm_predict(
+    batch: StepBatch, params: Params, model_dir: Path, stage: str, mode: str, expected_value: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from assemlm.bench.shards import decode_png
     from assemlm.model.decoding import predict_samples
     from assemlm.model.processor import PoseSample
@@ -296,17 +319,24 @@ def _assemlm_predict(batch: StepBatch, params: Params, model_dir: Path, stage: s
         raise ValueError("AssemLM needs the steps' manuals and instructions: the batch has no StepSource")
     model, processor = _load_assemlm(model_dir.resolve(), weights.stat().st_mtime_ns)
     inputs = _variant_inputs(batch.source, params, processor.use_manual)
-    samples = [PoseSample(f, m, decode_png(b) if b is not None else None, decode_png(a) if a is not None else None, text)
-               for f, m, (b, a, text) in zip(batch.fixed_cloud, batch.moving_cloud, inputs)]
+    samples = [
+        PoseSample(f, m, decode_png(b) if b is not None else None, decode_png(a) if a is not None else None, text)
+        for f, m, (b, a, text) in zip(batch.fixed_cloud, batch.moving_cloud, inputs)
+    ]
     pose9, parsed, _ = predict_samples(model, processor, samples, mode, expected_value, params.pose.translation_range)
     return (*rotations_from_pose9(pose9), parsed)
 
 
-def _register_assemlm(name: str, description: str, model_dir: str, stage: str, mode: str | None,
-                      expected_value: bool | None) -> None:
+def _register_assemlm(
+    name: str, description: str, model_dir: str, stage: str, mode: str | None, expected_value: bool | None
+) -> None:
     def predict(batch: StepBatch, params: Params, workdir: Path) -> tuple[np.ndarray, ...]:
         return _assemlm_predict(
-            batch, params, workdir / model_dir, stage, mode or params.model.decoding,
+            batch,
+            params,
+            workdir / model_dir,
+            stage,
+            mode or params.model.decoding,
             params.model.expected_value_decoding if expected_value is None else expected_value,
         )
 
@@ -314,10 +344,18 @@ def _register_assemlm(name: str, description: str, model_dir: str, stage: str, m
 
 
 _register_assemlm("assemlm", "AssemLM (models/sft), decoding as model.decoding.", "models/sft/model", "sft", None, None)
-_register_assemlm("assemlm-expected", "AssemLM, constrained, expected-value decoding.", "models/sft/model", "sft",
-                  "constrained", True)
-_register_assemlm("assemlm-free", "AssemLM, free (unconstrained) greedy decoding.", "models/sft/model", "sft",
-                  "free", False)
+_register_assemlm(
+    "assemlm-expected", "AssemLM, constrained, expected-value decoding.", "models/sft/model", "sft", "constrained", True
+)
+_register_assemlm(
+    "assemlm-free", "AssemLM, free (unconstrained) greedy decoding.", "models/sft/model", "sft", "free", False
+)
 for _ablation in SFT_ABLATIONS:
-    _register_assemlm(f"assemlm-{_ablation.replace('_', '-')}", f"AssemLM ablation {_ablation} (sft_ablations).",
-                      f"models/sft_ablations/{_ablation}/model", "sft_ablations", None, None)
+    _register_assemlm(
+        f"assemlm-{_ablation.replace('_', '-')}",
+        f"AssemLM ablation {_ablation} (sft_ablations).",
+        f"models/sft_ablations/{_ablation}/model",
+        "sft_ablations",
+        None,
+        None,
+    )

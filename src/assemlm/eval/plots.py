@@ -142,7 +142,11 @@ def prediction_figure(
             R_hat, t_hat = predictions[method]
             guess = moving[i] @ R_hat[i].T + t_hat[i]
             ax = fig.add_subplot(rows, cols, i * cols + j + 1, projection="3d")
-            for cloud, colour in ((fixed[i], COLOURS["fixed"]), (placed, COLOURS["label"]), (guess, COLOURS["prediction"])):
+            for cloud, colour in (
+                (fixed[i], COLOURS["fixed"]),
+                (placed, COLOURS["label"]),
+                (guess, COLOURS["prediction"]),
+            ):
                 ax.scatter(*cloud.T, s=1.5, c=colour, depthshade=False)
             every = np.concatenate([fixed[i], placed, guess])
             centre, half = every.mean(axis=0), np.abs(every - every.mean(axis=0)).max()

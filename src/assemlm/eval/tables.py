@@ -54,8 +54,9 @@ class SampleMetrics:
     def category_keys(self) -> np.ndarray:
         """(B,) the category row of each sample: the category, with ``(<source>)`` after it
         for file sources."""
-        return np.array([c if s == PROCEDURAL else f"{c} ({s})" for c, s in zip(self.category, self.sources)],
-                        dtype=object)
+        return np.array(
+            [c if s == PROCEDURAL else f"{c} ({s})" for c, s in zip(self.category, self.sources)], dtype=object
+        )
 
 
 def _row(mask: np.ndarray, m: SampleMetrics) -> dict[str, float]:
@@ -87,8 +88,11 @@ def table_rows(m: SampleMetrics, weighting: Weighting = "weighted") -> dict[str,
     macro_rows = [r for k, r in rows.items() if k.startswith("macro/")]
     total = sum(r["n"] for r in macro_rows)
     weights = [r["n"] / total if weighting == "weighted" else 1 / len(macro_rows) for r in macro_rows]
-    rows["All"] = ({name: sum(w * r[name] for w, r in zip(weights, macro_rows)) for name in m.values}
-                   | _medians(np.ones(len(m.category), dtype=bool), m) | {"n": total})
+    rows["All"] = (
+        {name: sum(w * r[name] for w, r in zip(weights, macro_rows)) for name in m.values}
+        | _medians(np.ones(len(m.category), dtype=bool), m)
+        | {"n": total}
+    )
     return rows
 
 

@@ -114,7 +114,9 @@ def contact_loss(logits: torch.Tensor, targets: torch.Tensor, reduction: str = "
     """Binary cross-entropy of per-point logits ``(B, N)`` against soft targets in ``[0, 1]``
     (:func:`contact_targets`), averaged over the points: ``(B,)`` or its mean."""
     if logits.shape != targets.shape:
-        raise ValueError(f"contact logits and targets must have the same shape, got {tuple(logits.shape)} and {tuple(targets.shape)}")
+        raise ValueError(
+            f"contact logits and targets must have the same shape, got {tuple(logits.shape)} and {tuple(targets.shape)}"
+        )
     per_point = torch.nn.functional.binary_cross_entropy_with_logits(logits, targets, reduction="none")
     return _reduce(per_point.mean(dim=-1), reduction)
 

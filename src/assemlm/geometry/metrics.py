@@ -65,18 +65,14 @@ def place_points(X: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Ten
 
 
 @torch_or_numpy
-def scd(
-    X_m: torch.Tensor, R: torch.Tensor, t: torch.Tensor, R_hat: torch.Tensor, t_hat: torch.Tensor
-) -> torch.Tensor:
+def scd(X_m: torch.Tensor, R: torch.Tensor, t: torch.Tensor, R_hat: torch.Tensor, t_hat: torch.Tensor) -> torch.Tensor:
     """SCD: :func:`chamfer_sq` between the moving cloud placed by the prediction,
     ``S_hat = X_m @ R_hat.T + t_hat``, and by the label, ``S = X_m @ R.T + t``. -> ``(...)``."""
     return chamfer_sq(place_points(X_m, R_hat, t_hat), place_points(X_m, R, t))
 
 
 @torch_or_numpy
-def scd_rotation(
-    X_m: torch.Tensor, R: torch.Tensor, t: torch.Tensor, R_hat: torch.Tensor
-) -> torch.Tensor:
+def scd_rotation(X_m: torch.Tensor, R: torch.Tensor, t: torch.Tensor, R_hat: torch.Tensor) -> torch.Tensor:
     """SCD(R): like :func:`scd` with the label's translation, ``S_hat_R = X_m @ R_hat.T + t``
     (rotation error only). -> ``(...)``."""
     return chamfer_sq(place_points(X_m, R_hat, t), place_points(X_m, R, t))
@@ -140,8 +136,14 @@ def success_rate(scd_values: Any, threshold: float = SUCCESS_THRESHOLD) -> float
 
 
 def pose_metrics(
-    X_f: np.ndarray, X_m: np.ndarray, R: np.ndarray, t: np.ndarray, R_hat: np.ndarray, t_hat: np.ndarray,
-    threshold: float = SUCCESS_THRESHOLD, classes: np.ndarray | None = None,
+    X_f: np.ndarray,
+    X_m: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    R_hat: np.ndarray,
+    t_hat: np.ndarray,
+    threshold: float = SUCCESS_THRESHOLD,
+    classes: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Every table metric per sample (numpy, ``(B,)`` each): ``rmse_t``, ``scd``, ``sr`` (0/1
     success: SCD < ``threshold``), ``scd_r``, ``geodesic_deg``, ``scd_shape``, and with the

@@ -101,9 +101,7 @@ def _centroid(points: np.ndarray, name: str) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- policies
-def sample_so3_perturbation(
-    P_f: np.ndarray, P_m: np.ndarray, rng: np.random.Generator
-) -> RigidPerturbation:
+def sample_so3_perturbation(P_f: np.ndarray, P_m: np.ndarray, rng: np.random.Generator) -> RigidPerturbation:
     """The ``so3`` policy: each cloud centred on its centroid ``c`` and rotated by its own
     uniform rotation ``R``: ``A = R``, ``b = -R @ c``. Draws ``R_f`` then ``R_m`` from ``rng``."""
     c_f, c_m = _centroid(P_f, "P_f"), _centroid(P_m, "P_m")

@@ -57,9 +57,7 @@ def _check_fps_args(points: np.ndarray, n: int, start_index: int) -> np.ndarray:
     return points
 
 
-def farthest_point_sampling_reference(
-    points: np.ndarray, n: int, start_index: int = 0
-) -> np.ndarray:
+def farthest_point_sampling_reference(points: np.ndarray, n: int, start_index: int = 0) -> np.ndarray:
     """Plain numpy FPS, ``O(n N)``, float64; ties go to the lowest index (``np.argmax``).
 
     ``points`` ``(N, 3)`` -> int64 ``(min(n, N),)`` indices in selection order, starting with

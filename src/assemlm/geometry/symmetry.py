@@ -53,8 +53,12 @@ def candidate_rotations(points: np.ndarray) -> np.ndarray:
     axes = principal_axes(points)
     cube = Rotation.create_group("O").as_matrix()
     cube = cube[np.argsort([np.abs(q - np.eye(3)).sum() for q in cube], kind="stable")]
-    turns = [Rotation.from_rotvec(axes[:, i] * 2 * np.pi * k / n).as_matrix()
-             for i in range(3) for n in TURN_ORDERS for k in range(1, n)]
+    turns = [
+        Rotation.from_rotvec(axes[:, i] * 2 * np.pi * k / n).as_matrix()
+        for i in range(3)
+        for n in TURN_ORDERS
+        for k in range(1, n)
+    ]
     candidates = np.concatenate([axes @ cube @ axes.T, np.asarray(turns)])
     distinct = [0]
     for i in range(1, len(candidates)):
@@ -87,8 +91,14 @@ def fixed_directions(rotations: np.ndarray, eps: float = 1e-6) -> np.ndarray:
     return vt[np.concatenate([singular, np.zeros(3 - len(singular))]) < eps]
 
 
-def translation_floor(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R: np.ndarray, label_t: np.ndarray,
-                      tolerance: float = DEFAULT_TOLERANCE, improper: bool = False) -> np.ndarray:
+def translation_floor(
+    fixed_cloud: np.ndarray,
+    moving_cloud: np.ndarray,
+    label_R: np.ndarray,
+    label_t: np.ndarray,
+    tolerance: float = DEFAULT_TOLERANCE,
+    improper: bool = False,
+) -> np.ndarray:
     """Per step, the translation error ``(B,)`` (RMSE(T), canonical units) that no
     rotation-equivariant (with ``improper``: rotation- and reflection-equivariant)
     geometry-only method can avoid: ``|v - P v| / sqrt(3)`` with ``v`` the labelled offset of
@@ -99,8 +109,14 @@ def translation_floor(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R
     return np.sqrt(np.mean((t_hat - np.asarray(label_t, dtype=np.float64)) ** 2, axis=1))
 
 
-def projected_translation(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, label_R: np.ndarray, label_t: np.ndarray,
-                          tolerance: float = DEFAULT_TOLERANCE, improper: bool = False) -> np.ndarray:
+def projected_translation(
+    fixed_cloud: np.ndarray,
+    moving_cloud: np.ndarray,
+    label_R: np.ndarray,
+    label_t: np.ndarray,
+    tolerance: float = DEFAULT_TOLERANCE,
+    improper: bool = False,
+) -> np.ndarray:
     """``(B, 3)`` translations that place the moving part's centroid (rotated by the label)
     at the fixed centroid plus ``P v`` (see :func:`translation_floor`): the label's
     translation with its symmetry-hidden part removed."""
@@ -111,7 +127,6 @@ def projected_translation(fixed_cloud: np.ndarray, moving_cloud: np.ndarray, lab
         basis = fixed_directions(self_symmetries(f, tolerance, improper))
         out.append(c_f + basis.T @ (basis @ v) - R @ c_m)
     return np.asarray(out, dtype=np.float64)
-
 
 
 # ----------------------------------------------------------------------------- rotation classes
@@ -131,7 +146,7 @@ def pad_classes(groups: list[np.ndarray]) -> np.ndarray:
     size = max((len(g) for g in groups), default=1)
     out = np.tile(np.eye(3), (len(groups), size, 1, 1))
     for i, g in enumerate(groups):
-        out[i, :len(g)] = g
+        out[i, : len(g)] = g
     return out
 
 
@@ -151,8 +166,9 @@ def nearest_member(R: torch.Tensor, classes: torch.Tensor, R_hat: torch.Tensor) 
 
 
 @torch_or_numpy
-def symmetric_label(R: torch.Tensor, t: torch.Tensor, moving_centroid: torch.Tensor, classes: torch.Tensor,
-                    R_hat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def symmetric_label(
+    R: torch.Tensor, t: torch.Tensor, moving_centroid: torch.Tensor, classes: torch.Tensor, R_hat: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The member of each label's class nearest to the prediction's rotation ``R_hat``:
     ``(R Q, t + R (c_m - Q c_m))`` with ``Q`` from :func:`nearest_member`. Inputs ``R, R_hat
     (B, 3, 3)``, ``t`` and the moving clouds' centroids ``c_m (B, 3)``, ``classes (B, S, 3, 3)``;
@@ -160,4 +176,3 @@ def symmetric_label(R: torch.Tensor, t: torch.Tensor, moving_centroid: torch.Ten
     Q = classes[torch.arange(len(R)), nearest_member(R, classes, R_hat)]
     shift = moving_centroid - (Q @ moving_centroid[..., None])[..., 0]
     return R @ Q, t + (R @ shift[..., None])[..., 0]
-

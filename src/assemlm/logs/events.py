@@ -64,8 +64,9 @@ def _rigid_transform(rows: list[list[float]]) -> list[list[float]]:
     if not np.isfinite(matrix).all():
         raise ValueError("a perturbation must be finite")
     rotation = matrix[:3, :3]
-    if not np.allclose(matrix[3], [0, 0, 0, 1], atol=1e-9) or not np.allclose(rotation.T @ rotation, np.eye(3),
-                                                                                atol=1e-6):
+    if not np.allclose(matrix[3], [0, 0, 0, 1], atol=1e-9) or not np.allclose(
+        rotation.T @ rotation, np.eye(3), atol=1e-6
+    ):
         raise ValueError("a perturbation must be a rigid transform (orthonormal rotation, last row 0 0 0 1)")
     return rows
 
@@ -183,9 +184,19 @@ class AnnotatedTrial(_Strict):
         done = sum(s.success for s in self.steps)
         start = self.steps[0].start_ns if self.start_ns is None else self.start_ns
         end = self.steps[-1].end_ns if self.end_ns is None else self.end_ns
-        out: list[tuple[int, Event]] = [(start, TrialStart(task=self.task, seed=self.seed, method=self.method,
-                                                           steps=planned, simulated=self.simulated,
-                                                           model_run_id=self.model_run_id))]
+        out: list[tuple[int, Event]] = [
+            (
+                start,
+                TrialStart(
+                    task=self.task,
+                    seed=self.seed,
+                    method=self.method,
+                    steps=planned,
+                    simulated=self.simulated,
+                    model_run_id=self.model_run_id,
+                ),
+            )
+        ]
         for k, s in enumerate(self.steps):
             out.append((s.start_ns, StepStart(step=k, part=s.part, perturbation=s.perturbation)))
             out.append((s.end_ns, StepEnd(step=k, part=s.part, success=s.success, reason=s.reason, errors=s.errors)))
@@ -235,10 +246,14 @@ def episode_events(recording: Recording) -> list[tuple[int, Event]]:
     (:func:`annotation_file`). Raises ValueError when it has neither or an event is invalid."""
     topics = [name for name in match_topic(EPISODE, recording.topics) if recording.topics[name].count != 0]
     if topics:
-        return [(m.stamp_ns, parse_event(m.data.data, f"{recording.path} at {m.stamp_ns} ns"))
-                for m in recording.messages(topics)]
+        return [
+            (m.stamp_ns, parse_event(m.data.data, f"{recording.path} at {m.stamp_ns} ns"))
+            for m in recording.messages(topics)
+        ]
     sidecar = annotation_file(recording.path)
     if sidecar is None:
-        raise ValueError(f"{recording.path} has no {EPISODE} events and no annotation file "
-                         f"({' or '.join('<name>' + s for s in ANNOTATION_SUFFIXES)})")
+        raise ValueError(
+            f"{recording.path} has no {EPISODE} events and no annotation file "
+            f"({' or '.join('<name>' + s for s in ANNOTATION_SUFFIXES)})"
+        )
     return annotation_events(sidecar)

@@ -189,8 +189,11 @@ class _BinaryFile(_StorageFile):
         if offset + size <= self.size:  # a corrupt length must not allocate its claim
             self._file.seek(offset)
             data = self._file.read(size)
-        _check(len(data) == size, f"{self.path}: truncated: {what} needs {size} bytes at offset {offset}, "
-                                  f"the file has {max(self.size - offset, 0)}")
+        _check(
+            len(data) == size,
+            f"{self.path}: truncated: {what} needs {size} bytes at offset {offset}, "
+            f"the file has {max(self.size - offset, 0)}",
+        )
         return data
 
     def close(self) -> None:
@@ -200,8 +203,10 @@ class _BinaryFile(_StorageFile):
 def _check_magic(path: Path, head: bytes, magic: bytes, kind: str) -> None:
     if not head:
         raise RecordingError(f"{path}: the file is empty (0 bytes)")
-    _check(not magic.startswith(head) or head == magic,
-           f"{path}: truncated inside the magic: {len(head)} of its {len(magic)} bytes at offset 0")
+    _check(
+        not magic.startswith(head) or head == magic,
+        f"{path}: truncated inside the magic: {len(head)} of its {len(magic)} bytes at offset 0",
+    )
     _check(head == magic, f"{path}: not {kind} (bad magic {head!r} at offset 0)")
 
 
@@ -256,7 +261,7 @@ class _Fields:
     def blob(self, length: struct.Struct = _U32) -> bytes:
         (size,) = self.unpack(length)
         start = self._take(size)
-        return self.buf[start:start + size]
+        return self.buf[start : start + size]
 
     def string(self) -> str:
         return self.blob().decode()
@@ -296,7 +301,7 @@ def _mcap_messages(buf: bytes, routes: dict[int, _Route], where: str) -> list[_I
                 channel, _, stamp = unpack_message(buf, body)
                 route = route_of(channel)
                 if route is not None:
-                    append((stamp, route, buf[body + 22:pos]))
+                    append((stamp, route, buf[body + 22 : pos]))
     except struct.error:
         raise RecordingError(f"{where}: the record at {pos} is cut short") from None
     _check(pos == end, f"{where}: its last record runs past its end")
@@ -322,8 +327,9 @@ class _McapFile(_BinaryFile):
         name, schema_encoding, text = self._schemas.get(schema_id, ("", "", ""))
         definition = (_SCHEMA_FORMATS[schema_encoding], text) if schema_encoding in _SCHEMA_FORMATS and text else None
         count = None if self._counts is None else self._counts.get(key, 0)
-        return _Conn(key, topic, name or "<no schema>", definition, count, encoding,
-                     _qos(metadata.get("offered_qos_profiles")))
+        return _Conn(
+            key, topic, name or "<no schema>", definition, count, encoding, _qos(metadata.get("offered_qos_profiles"))
+        )
 
     def _read_header(self) -> None:
         _check_magic(self.path, self._file.read(len(MCAP_MAGIC)), MCAP_MAGIC, "an MCAP file")
@@ -356,11 +362,14 @@ class _McapFile(_BinaryFile):
             return False
         unindexed = not chunks and (self._counts is None or sum(self._counts.values()) > 0)
         if unindexed or chunks and not self._channels:
-            self.notes.append(f"{self.path}: the summary lacks chunk indexes, statistics or channels: "
-                              "scanned the data section")
+            self.notes.append(
+                f"{self.path}: the summary lacks chunk indexes, statistics or channels: scanned the data section"
+            )
             return False
-        self.segments = [_Segment(start, end, keys, partial(self._load_chunk, offset, length))
-                         for start, end, offset, length, keys in chunks]
+        self.segments = [
+            _Segment(start, end, keys, partial(self._load_chunk, offset, length))
+            for start, end, offset, length, keys in chunks
+        ]
         return True
 
     def _parse_summary(self, summary: bytes, offset: int) -> list[tuple]:
@@ -396,8 +405,10 @@ class _McapFile(_BinaryFile):
         pos = 8
         try:
             while True:
-                _check(pos < self.size, f"{self.path}: truncated: the file ends at offset {pos}, before its "
-                                        "data-end record")
+                _check(
+                    pos < self.size,
+                    f"{self.path}: truncated: the file ends at offset {pos}, before its data-end record",
+                )
                 op, length = _RECORD.unpack(self._read(pos, 9, "a record header"))
                 if op in (_OP_DATA_END, _OP_FOOTER):
                     return
@@ -407,8 +418,10 @@ class _McapFile(_BinaryFile):
                 try:
                     self._scan_record(op, body, pos, pos + 9 + length)
                 except (struct.error, UnicodeDecodeError) as exc:
-                    raise RecordingError(f"{self.path}: the record at offset {pos} (opcode 0x{op:02x}) is broken "
-                                         f"({type(exc).__name__}: {exc})") from None
+                    raise RecordingError(
+                        f"{self.path}: the record at offset {pos} (opcode 0x{op:02x}) is broken "
+                        f"({type(exc).__name__}: {exc})"
+                    ) from None
                 pos += 9 + length
         finally:
             self._end_run()
@@ -437,8 +450,9 @@ class _McapFile(_BinaryFile):
                     stamps.append(stamp)
                     keys.add(channel)
             if stamps:
-                self.segments.append(_Segment(min(stamps), max(stamps), frozenset(keys),
-                                              partial(self._load_chunk, pos, end - pos)))
+                self.segments.append(
+                    _Segment(min(stamps), max(stamps), frozenset(keys), partial(self._load_chunk, pos, end - pos))
+                )
 
     def _end_run(self) -> None:
         if self._run is not None:
@@ -468,8 +482,9 @@ class _McapFile(_BinaryFile):
         return _mcap_messages(self._chunk_records(record[9:], where), routes, where)
 
     def _load_run(self, start: int, end: int, routes: dict[int, _Route]) -> list[_Item]:
-        return _mcap_messages(self._read(start, end - start, "the messages"), routes,
-                              f"{self.path}: the messages at offset {start}")
+        return _mcap_messages(
+            self._read(start, end - start, "the messages"), routes, f"{self.path}: the messages at offset {start}"
+        )
 
 
 def _qos(profiles: str | list | None) -> tuple:
@@ -560,9 +575,11 @@ class _Ros1File(_BinaryFile):
         except (KeyError, struct.error) as exc:
             raise RecordingError(f"{self.path}: the bag header lacks or breaks {exc}") from None
         if index_pos == 0 or index_pos > self.size:
-            self.notes.append(f"{self.path}: " + ("not closed (no index)" if index_pos == 0 else
-                                                  "truncated (its index is beyond the end)")
-                              + ": scanned the chunks")
+            self.notes.append(
+                f"{self.path}: "
+                + ("not closed (no index)" if index_pos == 0 else "truncated (its index is beyond the end)")
+                + ": scanned the chunks"
+            )
             self._scan(data_start, self.size)
             return
         try:
@@ -579,8 +596,10 @@ class _Ros1File(_BinaryFile):
         header = self._read(pos + 4, header_size, what)
         (data_size,) = _U32.unpack(self._read(pos + 4 + header_size, 4, what))
         data = pos + 8 + header_size
-        _check(data + data_size <= self.size, f"{self.path}: truncated: {what} needs {data + data_size - pos} "
-                                              f"bytes, the file has {self.size - pos}")
+        _check(
+            data + data_size <= self.size,
+            f"{self.path}: truncated: {what} needs {data + data_size - pos} bytes, the file has {self.size - pos}",
+        )
         try:
             return _ros1_fields(header, 0, header_size), data, data + data_size
         except RecordingError as exc:
@@ -589,9 +608,17 @@ class _Ros1File(_BinaryFile):
     def _connection(self, header: dict[bytes, bytes], data: dict[bytes, bytes]) -> None:
         (key,) = _U32.unpack(header[b"conn"])
         text = data.get(b"message_definition", b"").decode()
-        self._conns.setdefault(key, _Conn(key, _topic_name(header[b"topic"].decode()),
-                                          normalize_msgtype(data[b"type"].decode()), ("msg", text) if text else None,
-                                          None, "ros1"))
+        self._conns.setdefault(
+            key,
+            _Conn(
+                key,
+                _topic_name(header[b"topic"].decode()),
+                normalize_msgtype(data[b"type"].decode()),
+                ("msg", text) if text else None,
+                None,
+                "ros1",
+            ),
+        )
 
     def _read_index(self, pos: int, conn_count: int, chunk_count: int) -> None:
         where = f"{self.path}: the index at offset {pos}"
@@ -608,8 +635,14 @@ class _Ros1File(_BinaryFile):
                 per_conn = dict(struct.iter_unpack("<II", index[start:end]))
                 for key, count in per_conn.items():
                     counts[key] = counts.get(key, 0) + count
-                self.segments.append(_Segment(_ros1_time(header[b"start_time"]), _ros1_time(header[b"end_time"]),
-                                              frozenset(per_conn), partial(self._load_chunk, chunk_pos)))
+                self.segments.append(
+                    _Segment(
+                        _ros1_time(header[b"start_time"]),
+                        _ros1_time(header[b"end_time"]),
+                        frozenset(per_conn),
+                        partial(self._load_chunk, chunk_pos),
+                    )
+                )
         except (StopIteration, KeyError, struct.error, UnicodeDecodeError) as exc:
             raise RecordingError(f"{where}: ends early or lacks a field ({type(exc).__name__} {exc})") from None
         self._conns = {k: replace(c, count=counts.get(k, 0)) for k, c in self._conns.items()}
@@ -626,11 +659,14 @@ class _Ros1File(_BinaryFile):
                     self._scan_chunk(pos, counts)
                 elif op == _OP_ROS1_CONNECTION:
                     try:
-                        self._connection(header, _ros1_fields(self._read(data, next_pos - data, "the connection"),
-                                                              0, next_pos - data))
+                        self._connection(
+                            header,
+                            _ros1_fields(self._read(data, next_pos - data, "the connection"), 0, next_pos - data),
+                        )
                     except (KeyError, struct.error, UnicodeDecodeError) as exc:
-                        raise RecordingError(f"{self.path}: the connection at offset {pos} lacks or breaks {exc}") \
-                            from None
+                        raise RecordingError(
+                            f"{self.path}: the connection at offset {pos} lacks or breaks {exc}"
+                        ) from None
                 pos = next_pos
         finally:
             self._conns = {k: replace(c, count=counts.get(k, 0)) for k, c in self._conns.items()}
@@ -683,9 +719,17 @@ class _Sqlite3File(_StorageFile):
             return
         for c in self._reader.connections:
             kind = _DEFINITION_FORMATS.get(c.msgdef.format)
-            self.connections.append(_Conn(c.id, c.topic, c.msgtype, (kind, c.msgdef.data) if kind and c.msgdef.data
-                                          else None, c.msgcount, c.ext.serialization_format,
-                                          tuple(c.ext.offered_qos_profiles)))
+            self.connections.append(
+                _Conn(
+                    c.id,
+                    c.topic,
+                    c.msgtype,
+                    (kind, c.msgdef.data) if kind and c.msgdef.data else None,
+                    c.msgcount,
+                    c.ext.serialization_format,
+                    tuple(c.ext.offered_qos_profiles),
+                )
+            )
         metadata = self._reader.metadata
         if metadata.message_count:
             self.segments.append(_Segment(metadata.start_time, metadata.end_time, None, self._rows))
@@ -697,8 +741,9 @@ class _Sqlite3File(_StorageFile):
                 rows += 1
                 yield stamp, routes[conn.id], raw
         except Exception as exc:  # apsw's errors on a damaged database
-            raise RecordingError(f"{self.path}: message {rows + 1} in time order: {type(exc).__name__}: {exc}") \
-                from None
+            raise RecordingError(
+                f"{self.path}: message {rows + 1} in time order: {type(exc).__name__}: {exc}"
+            ) from None
 
     def close(self) -> None:
         if self._reader is not None:
@@ -734,8 +779,11 @@ def _open_rosbag2(directory: Path) -> tuple[list[_StorageFile], list[str]]:
     files = []
     try:
         for path in paths:
-            files.append(_open_storage(path, _file_kind(path)) if path.exists() else
-                         _MissingFile(path, directory / "metadata.yaml"))
+            files.append(
+                _open_storage(path, _file_kind(path))
+                if path.exists()
+                else _MissingFile(path, directory / "metadata.yaml")
+            )
     except BaseException:
         for file in files:
             file.close()
@@ -763,11 +811,14 @@ def _metadata_mismatches(directory: Path, info: dict, conns: list[_Conn]) -> lis
             miscounted.append(f"{meta['name']} ({listed} listed, {stored} stored)")
     notes = []
     if silent:
-        notes.append(f"{directory}: metadata yields no messages for {', '.join(silent)} (its QoS profiles differ "
-                     "from the storage files'): read the storage files directly")
+        notes.append(
+            f"{directory}: metadata yields no messages for {', '.join(silent)} (its QoS profiles differ "
+            "from the storage files'): read the storage files directly"
+        )
     if miscounted:
-        notes.append(f"{directory}: metadata.yaml's message counts differ from the storage files': "
-                     + ", ".join(miscounted))
+        notes.append(
+            f"{directory}: metadata.yaml's message counts differ from the storage files': " + ", ".join(miscounted)
+        )
     return notes
 
 
@@ -818,8 +869,16 @@ def _overlapping(segments: list[tuple[_Segment, dict]]) -> Iterator[list[tuple[_
 
 
 def _time_ordered(files: list[tuple[_StorageFile, dict[int, _Route]]]) -> Iterator[_Item]:
-    segments = sorted(((s, routes) for f, routes in files if routes for s in f.segments
-                       if s.keys is None or not s.keys.isdisjoint(routes)), key=lambda item: item[0].start_ns)
+    segments = sorted(
+        (
+            (s, routes)
+            for f, routes in files
+            if routes
+            for s in f.segments
+            if s.keys is None or not s.keys.isdisjoint(routes)
+        ),
+        key=lambda item: item[0].start_ns,
+    )
     for run in _overlapping(segments):
         if len(run) == 1:
             yield from run[0][0].load(run[0][1])
@@ -842,9 +901,11 @@ class Recording:
         for conn in (c for f in files for c in f.connections):
             by_topic.setdefault(conn.topic, []).append(conn)
         self.topics: dict[str, TopicInfo] = {
-            name: TopicInfo(name, conns[0].msgtype,
-                            None if any(c.count is None for c in conns) else sum(c.count for c in conns))
-            for name, conns in sorted(by_topic.items())}
+            name: TopicInfo(
+                name, conns[0].msgtype, None if any(c.count is None for c in conns) else sum(c.count for c in conns)
+            )
+            for name, conns in sorted(by_topic.items())
+        }
 
     @property
     def files(self) -> list[Path]:
@@ -874,8 +935,10 @@ class Recording:
             raise ValueError(f"on_error is 'raise' or 'report', not {on_error!r}")
         report = self.report = ReadReport(notes=list(self._notes))
         wanted = None if topics is None else self._matching([topics] if isinstance(topics, str) else topics, report)
-        routes = [(f, {c.key: self._route(f, c, report) for c in f.connections if wanted is None or c.topic in wanted})
-                  for f in self._files]
+        routes = [
+            (f, {c.key: self._route(f, c, report) for c in f.connections if wanted is None or c.topic in wanted})
+            for f in self._files
+        ]
         return self._stream(routes, report, on_error)
 
     def _matching(self, suffixes: Iterable[str], report: ReadReport) -> set[str]:
@@ -893,8 +956,9 @@ class Recording:
             return _Route(conn, file.path, None, None, report.skipped_unknown)
         method = "deserialize_ros1" if conn.encoding == "ros1" else "deserialize_cdr"
         default = default_typestore(file.ros_version)
-        fallback = partial(getattr(default, method), typename=conn.msgtype) if conn.msgtype in default.fielddefs \
-            else None
+        fallback = (
+            partial(getattr(default, method), typename=conn.msgtype) if conn.msgtype in default.fielddefs else None
+        )
         store = self._stored_types(file, conn, fallback is not None, report) if conn.definition else None
         if store is not None:
             return _Route(conn, file.path, partial(getattr(store, method), typename=conn.msgtype), fallback, None)
@@ -906,13 +970,16 @@ class Recording:
         try:
             return _store_for(conn.msgtype, *conn.definition)
         except Exception as exc:  # rosbags' parser and code generator raise several types
-            report.notes.append(f"{file.path}: the stored definition of {conn.msgtype} is unusable "
-                                f"({type(exc).__name__}: {exc}): "
-                                + ("using the default typestore" if has_default else "its messages are skipped"))
+            report.notes.append(
+                f"{file.path}: the stored definition of {conn.msgtype} is unusable "
+                f"({type(exc).__name__}: {exc}): "
+                + ("using the default typestore" if has_default else "its messages are skipped")
+            )
             return None
 
-    def _stream(self, routes: list[tuple[_StorageFile, dict[int, _Route]]], report: ReadReport,
-                on_error: OnError) -> Iterator[Message]:
+    def _stream(
+        self, routes: list[tuple[_StorageFile, dict[int, _Route]]], report: ReadReport, on_error: OnError
+    ) -> Iterator[Message]:
         counts, read = report.counts, 0
         try:
             for stamp, route, raw in _time_ordered(routes):
@@ -923,8 +990,9 @@ class Recording:
                 try:
                     data = decode(raw)
                 except Exception as exc:  # rosbags' SerdeError and the struct/numpy errors below it
-                    data = self._decode_again(route, raw, exc, f"message {read + 1} of this read ({route.topic} "
-                                                               f"at {stamp} ns)", report)
+                    data = self._decode_again(
+                        route, raw, exc, f"message {read + 1} of this read ({route.topic} at {stamp} ns)", report
+                    )
                 counts[route.topic] = counts.get(route.topic, 0) + 1
                 read += 1
                 yield Message(route.topic, route.msgtype, stamp, data)
@@ -951,8 +1019,10 @@ class Recording:
                 pass
             else:
                 route.decode, route.fallback = route.fallback, None
-                report.notes.append(f"{route.file}: the stored definition of {route.msgtype} does not fit the "
-                                    f"messages on {route.topic} ({problem}): decoded with the default typestore")
+                report.notes.append(
+                    f"{route.file}: the stored definition of {route.msgtype} does not fit the "
+                    f"messages on {route.topic} ({problem}): decoded with the default typestore"
+                )
                 return data
         raise RecordingError(f"{route.file}: {where} cannot be decoded as {route.msgtype}: {problem}")
 
@@ -963,7 +1033,7 @@ _KIND_FORMATS: dict[str, Format] = {"mcap": "mcap", "sqlite3": "rosbag2", "ros1"
 
 
 def _file_kind(path: Path) -> str:
-    """"mcap", "ros1" or "sqlite3", by content, else by name; ValueError for neither."""
+    """ "mcap", "ros1" or "sqlite3", by content, else by name; ValueError for neither."""
     try:
         with path.open("rb") as f:
             head = f.read(16)
@@ -974,8 +1044,9 @@ def _file_kind(path: Path) -> str:
             return kind
     if path.suffix in _STORAGE_SUFFIXES:
         return _STORAGE_SUFFIXES[path.suffix]
-    raise ValueError(f"{path} is not a recording (neither an MCAP file, a ROS 1 bag nor a rosbag2 database, by "
-                     "content or by name)")
+    raise ValueError(
+        f"{path} is not a recording (neither an MCAP file, a ROS 1 bag nor a rosbag2 database, by content or by name)"
+    )
 
 
 def _open_storage(path: Path, kind: str) -> _StorageFile:

@@ -175,8 +175,10 @@ def robot_states_generation(msg: object) -> int:
             return generation
     nearest = min(_GENERATION_FIELDS, key=lambda g: len(fields ^ _GENERATION_FIELDS[g]))
     known = _GENERATION_FIELDS[nearest]
-    raise ValueError(f"RobotStates fields match no known generation; the nearest, generation {nearest}, has "
-                     f"{sorted(known - fields)} besides and not {sorted(fields - known)}")
+    raise ValueError(
+        f"RobotStates fields match no known generation; the nearest, generation {nearest}, has "
+        f"{sorted(known - fields)} besides and not {sorted(fields - known)}"
+    )
 
 
 def project_types(generation: int = CURRENT_GENERATION) -> dict:
@@ -185,7 +187,8 @@ def project_types(generation: int = CURRENT_GENERATION) -> dict:
     if generation not in ROBOT_STATES_MSG:
         raise ValueError(f"RobotStates generation {generation} is not one of {sorted(ROBOT_STATES_MSG)}")
     return get_types_from_msg(ROBOT_STATES_MSG[generation], ROBOT_STATES_TYPE) | get_types_from_msg(
-        GRIPPER_STATES_MSG, GRIPPER_STATES_TYPE)
+        GRIPPER_STATES_MSG, GRIPPER_STATES_TYPE
+    )
 
 
 def _with_project_types(store: Typestore, generation: int) -> Typestore:

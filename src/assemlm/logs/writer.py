@@ -58,13 +58,24 @@ from assemlm.logs.schema import (
 
 Format = Literal["rosbag2-mcap", "rosbag2-sqlite3", "mcap", "ros1"]
 #: Chunk compressions per format (the first is the default).
-COMPRESSIONS: dict[str, tuple[str, ...]] = {"rosbag2-mcap": ("none",), "rosbag2-sqlite3": ("none",),
-                                            "mcap": ("zstd", "lz4", "none"), "ros1": ("none", "bz2", "lz4")}
+COMPRESSIONS: dict[str, tuple[str, ...]] = {
+    "rosbag2-mcap": ("none",),
+    "rosbag2-sqlite3": ("none",),
+    "mcap": ("zstd", "lz4", "none"),
+    "ros1": ("none", "bz2", "lz4"),
+}
 _MCAP_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 # kept for the twin's imports
 EPISODE_TOPIC, PREDICTED_TOPIC, GRIPPER_TOPIC = EPISODE, PREDICTED_POSE, GRIPPER_JOINT_STATES
-__all__ = ["COMPRESSIONS", "EPISODE_TOPIC", "GRIPPER_TOPIC", "JOINT_NAMES", "PREDICTED_TOPIC", "RobotLogWriter",
-           "serial_topic"]
+__all__ = [
+    "COMPRESSIONS",
+    "EPISODE_TOPIC",
+    "GRIPPER_TOPIC",
+    "JOINT_NAMES",
+    "PREDICTED_TOPIC",
+    "RobotLogWriter",
+    "serial_topic",
+]
 
 
 # ---------------------------------------------------------------------------- the containers
@@ -108,8 +119,9 @@ class _Ros1Sink(_RosbagsSink):
 class _McapSink:
     def __init__(self, path: Path, compression: str, chunk_bytes: int | None):
         self._file = path.open("xb")
-        self._writer = McapWriter(self._file, chunk_size=chunk_bytes or 1 << 20,
-                                  compression=_MCAP_COMPRESSION[compression])
+        self._writer = McapWriter(
+            self._file, chunk_size=chunk_bytes or 1 << 20, compression=_MCAP_COMPRESSION[compression]
+        )
         self._writer.start(profile="ros2", library="assemlm")
         self._schemas: dict[str, int] = {}
 
@@ -138,9 +150,17 @@ class RobotLogWriter:
     ``definitions=False`` leaves the message definitions out (readers then need a typestore).
     """
 
-    def __init__(self, path: Path, serial: str, format: Format = "rosbag2-mcap", *,
-                 robot_states_generation: int = CURRENT_GENERATION, compression: str | None = None,
-                 chunk_bytes: int | None = None, definitions: bool = True):
+    def __init__(
+        self,
+        path: Path,
+        serial: str,
+        format: Format = "rosbag2-mcap",
+        *,
+        robot_states_generation: int = CURRENT_GENERATION,
+        compression: str | None = None,
+        chunk_bytes: int | None = None,
+        definitions: bool = True,
+    ):
         if format not in COMPRESSIONS:
             raise ValueError(f"format {format!r} is not one of {sorted(COMPRESSIONS)}")
         compression = compression or COMPRESSIONS[format][0]
@@ -202,8 +222,10 @@ class RobotLogWriter:
     def _pose(self, matrix):
         T, matrix = self.types, np.asarray(matrix, dtype=np.float64)
         x, y, z, w = Rotation.from_matrix(matrix[:3, :3]).as_quat()
-        return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](*map(float, matrix[:3, 3])),
-                                           orientation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w))
+        return T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](*map(float, matrix[:3, 3])),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
+        )
 
     def _vectors(self, msgtype: str, six) -> object:
         """A ``Twist`` (linear, angular) or ``Wrench`` (force, torque) from ``six`` (6,)."""
@@ -214,24 +236,46 @@ class RobotLogWriter:
     # ------------------------------------------------------------------ the robot
     def joint_states(self, stamp_ns: int, q, dq, tau) -> None:
         f64 = np.float64
-        self._write(JOINT_STATES, self.types["sensor_msgs/msg/JointState"](
-            header=self._header(stamp_ns, ""), name=list(JOINT_NAMES), position=np.asarray(q, f64),
-            velocity=np.asarray(dq, f64), effort=np.asarray(tau, f64)), stamp_ns)
+        self._write(
+            JOINT_STATES,
+            self.types["sensor_msgs/msg/JointState"](
+                header=self._header(stamp_ns, ""),
+                name=list(JOINT_NAMES),
+                position=np.asarray(q, f64),
+                velocity=np.asarray(dq, f64),
+                effort=np.asarray(tau, f64),
+            ),
+            stamp_ns,
+        )
 
     def tcp_pose(self, stamp_ns: int, pose: np.ndarray) -> None:
         """``pose`` (4, 4) in the robot's base frame."""
-        self._write(serial_topic(self.serial, TCP_POSE), self.types["geometry_msgs/msg/PoseStamped"](
-            header=self._header(stamp_ns, "world"), pose=self._pose(pose)), stamp_ns)
+        self._write(
+            serial_topic(self.serial, TCP_POSE),
+            self.types["geometry_msgs/msg/PoseStamped"](header=self._header(stamp_ns, "world"), pose=self._pose(pose)),
+            stamp_ns,
+        )
 
     def wrench_in_tcp(self, stamp_ns: int, force, torque) -> None:
         wrench = self._vectors("geometry_msgs/msg/Wrench", np.concatenate([force, torque]))
-        self._write(serial_topic(self.serial, WRENCH_IN_TCP), self.types["geometry_msgs/msg/WrenchStamped"](
-            header=self._header(stamp_ns, "tcp"), wrench=wrench), stamp_ns)
+        self._write(
+            serial_topic(self.serial, WRENCH_IN_TCP),
+            self.types["geometry_msgs/msg/WrenchStamped"](header=self._header(stamp_ns, "tcp"), wrench=wrench),
+            stamp_ns,
+        )
 
     def gripper(self, stamp_ns: int, width_m: float, force_n: float) -> None:
-        self._write(GRIPPER_JOINT_STATES, self.types["sensor_msgs/msg/JointState"](
-            header=self._header(stamp_ns, ""), name=["gripper"], position=np.array([width_m]),
-            velocity=np.zeros(1), effort=np.array([force_n])), stamp_ns)
+        self._write(
+            GRIPPER_JOINT_STATES,
+            self.types["sensor_msgs/msg/JointState"](
+                header=self._header(stamp_ns, ""),
+                name=["gripper"],
+                position=np.array([width_m]),
+                velocity=np.zeros(1),
+                effort=np.array([force_n]),
+            ),
+            stamp_ns,
+        )
 
     def robot_states(self, stamp_ns: int, values: Mapping[str, Any] | None = None) -> None:
         """``/<sn>/flexiv_robot_states`` in the writer's generation. ``values`` by field name:
@@ -241,10 +285,12 @@ class RobotLogWriter:
         values = dict(values or {})
         fields = self.typestore.fielddefs[ROBOT_STATES_TYPE][1]
         if unknown := values.keys() - {name for name, _ in fields}:
-            raise ValueError(f"RobotStates (this generation) has no fields {sorted(unknown)}; "
-                             f"it has {[name for name, _ in fields]}")
-        msg = self.types[ROBOT_STATES_TYPE](**{name: self._field(desc, values.get(name), stamp_ns)
-                                               for name, desc in fields})
+            raise ValueError(
+                f"RobotStates (this generation) has no fields {sorted(unknown)}; it has {[name for name, _ in fields]}"
+            )
+        msg = self.types[ROBOT_STATES_TYPE](
+            **{name: self._field(desc, values.get(name), stamp_ns) for name, desc in fields}
+        )
         self._write(serial_topic(self.serial, ROBOT_STATES), msg, stamp_ns)
 
     def _field(self, desc, value, stamp_ns: int):
@@ -276,8 +322,11 @@ class RobotLogWriter:
         self._write(EPISODE, self.types["std_msgs/msg/String"](data=json.dumps(event, sort_keys=True)), stamp_ns)
 
     def predicted_pose(self, stamp_ns: int, pose: np.ndarray, frame: str) -> None:
-        self._write(PREDICTED_POSE, self.types["geometry_msgs/msg/PoseStamped"](
-            header=self._header(stamp_ns, frame), pose=self._pose(pose)), stamp_ns)
+        self._write(
+            PREDICTED_POSE,
+            self.types["geometry_msgs/msg/PoseStamped"](header=self._header(stamp_ns, frame), pose=self._pose(pose)),
+            stamp_ns,
+        )
 
     def cloud(self, stamp_ns: int, which: str, points: np.ndarray, frame: str) -> None:
         """``/assemlm/<which>_cloud``: ``points`` (N, 3) as float32 x, y, z."""
@@ -285,12 +334,29 @@ class RobotLogWriter:
         field = self.types["sensor_msgs/msg/PointField"]
         fields = [field(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate("xyz")]  # 7: FLOAT32
         topic = {"fixed": FIXED_CLOUD, "moving": MOVING_CLOUD}.get(which, f"/assemlm/{which}_cloud")
-        self._write(topic, self.types["sensor_msgs/msg/PointCloud2"](
-            header=self._header(stamp_ns, frame), height=1, width=len(data), fields=fields, is_bigendian=False,
-            point_step=12, row_step=12 * len(data), data=data.view(np.uint8).reshape(-1), is_dense=True), stamp_ns)
+        self._write(
+            topic,
+            self.types["sensor_msgs/msg/PointCloud2"](
+                header=self._header(stamp_ns, frame),
+                height=1,
+                width=len(data),
+                fields=fields,
+                is_bigendian=False,
+                point_step=12,
+                row_step=12 * len(data),
+                data=data.view(np.uint8).reshape(-1),
+                is_dense=True,
+            ),
+            stamp_ns,
+        )
 
     def manual_image(self, stamp_ns: int, which: Literal["before", "after"], png: bytes, frame: str = "") -> None:
         """``/assemlm/manual/<which>``: one PNG picture (its file's bytes) as a CompressedImage."""
         topic = {"before": MANUAL_BEFORE, "after": MANUAL_AFTER}[which]
-        self._write(topic, self.types["sensor_msgs/msg/CompressedImage"](
-            header=self._header(stamp_ns, frame), format="png", data=np.frombuffer(png, dtype=np.uint8)), stamp_ns)
+        self._write(
+            topic,
+            self.types["sensor_msgs/msg/CompressedImage"](
+                header=self._header(stamp_ns, frame), format="png", data=np.frombuffer(png, dtype=np.uint8)
+            ),
+            stamp_ns,
+        )

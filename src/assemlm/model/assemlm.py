@@ -68,8 +68,11 @@ class AssemLMConfig(PreTrainedConfig):
         width = self.encoder().width
         if self.tokens_per_cloud < 1 or width % self.tokens_per_cloud:
             raise ValueError(f"encoder width {width} is not a multiple of tokens_per_cloud {self.tokens_per_cloud}")
-        missing = [k for k in ("pointcloud_token_id", "pose_token_ids", "im_end_token_id", "pad_token_id")
-                   if getattr(self, k) is None]
+        missing = [
+            k
+            for k in ("pointcloud_token_id", "pose_token_ids", "im_end_token_id", "pad_token_id")
+            if getattr(self, k) is None
+        ]
         if missing:
             raise ValueError(f"AssemLMConfig lacks {missing} (build it with assemlm.model.factory)")
 
@@ -157,10 +160,16 @@ class AssemLMForPosePrediction(AssemLMPreTrainedModel):
         C = correlation(G_f, F_m)
         return torch.cat([self.moving_projector(C), self.fixed_projector(F_f)], dim=1)
 
-    def embed(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, fixed_cloud: torch.Tensor | None,
-              moving_cloud: torch.Tensor | None, pixel_values: torch.Tensor | None = None,
-              image_grid_thw: torch.Tensor | None = None, mm_token_type_ids: torch.Tensor | None = None,
-              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, list[torch.Tensor] | None]:
+    def embed(
+        self,
+        input_ids: torch.Tensor,
+        attention_mask: torch.Tensor,
+        fixed_cloud: torch.Tensor | None,
+        moving_cloud: torch.Tensor | None,
+        pixel_values: torch.Tensor | None = None,
+        image_grid_thw: torch.Tensor | None = None,
+        mm_token_type_ids: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, list[torch.Tensor] | None]:
         """``inputs_embeds (B, L, hidden)``, M-RoPE ``position_ids (3, B, L)``, and the visual
         mask and DeepStack features for the text model (``None`` without manuals/DeepStack).
         Without clouds (``None``) the input must have no point placeholders: the plain
@@ -188,7 +197,9 @@ class AssemLMForPosePrediction(AssemLMPreTrainedModel):
         if mm_token_type_ids is None:
             mm_token_type_ids = (input_ids == self.config.vlm_config.image_token_id).long()
         position_ids, _ = self.vlm.model.get_rope_index(
-            input_ids, mm_token_type_ids=mm_token_type_ids, image_grid_thw=image_grid_thw,
+            input_ids,
+            mm_token_type_ids=mm_token_type_ids,
+            image_grid_thw=image_grid_thw,
             attention_mask=attention_mask,
         )
         return embeds, position_ids, visual_mask, deepstack
@@ -198,11 +209,20 @@ class AssemLMForPosePrediction(AssemLMPreTrainedModel):
         return self.vlm.lm_head(hidden)
 
     # ------------------------------------------------------------------ forward
-    def forward(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, fixed_cloud: torch.Tensor,
-                moving_cloud: torch.Tensor, pixel_values: torch.Tensor | None = None,
-                image_grid_thw: torch.Tensor | None = None, mm_token_type_ids: torch.Tensor | None = None,
-                labels: torch.Tensor | None = None, use_cache: bool = False, logits_to_keep: int = 1,
-                **_: Any) -> AssemLMOutput:
+    def forward(
+        self,
+        input_ids: torch.Tensor,
+        attention_mask: torch.Tensor,
+        fixed_cloud: torch.Tensor,
+        moving_cloud: torch.Tensor,
+        pixel_values: torch.Tensor | None = None,
+        image_grid_thw: torch.Tensor | None = None,
+        mm_token_type_ids: torch.Tensor | None = None,
+        labels: torch.Tensor | None = None,
+        use_cache: bool = False,
+        logits_to_keep: int = 1,
+        **_: Any,
+    ) -> AssemLMOutput:
         """With ``labels``: the loss and the logits at the positions that predict a label
         (cross-entropy there only; every other label is -100). Without: the logits of the
         last ``logits_to_keep`` positions (and the KV cache with ``use_cache``)."""
@@ -210,25 +230,38 @@ class AssemLMForPosePrediction(AssemLMPreTrainedModel):
             input_ids, attention_mask, fixed_cloud, moving_cloud, pixel_values, image_grid_thw, mm_token_type_ids
         )
         out = self.language_model(
-            inputs_embeds=embeds, attention_mask=attention_mask, position_ids=position_ids,
-            use_cache=use_cache, visual_pos_masks=visual_mask, deepstack_visual_embeds=deepstack,
+            inputs_embeds=embeds,
+            attention_mask=attention_mask,
+            position_ids=position_ids,
+            use_cache=use_cache,
+            visual_pos_masks=visual_mask,
+            deepstack_visual_embeds=deepstack,
         )
         hidden = out.last_hidden_state
         if labels is None:
-            return AssemLMOutput(logits=self.pose_logits(hidden[:, -logits_to_keep:]),
-                                 past_key_values=out.past_key_values, position_ids=position_ids)
+            return AssemLMOutput(
+                logits=self.pose_logits(hidden[:, -logits_to_keep:]),
+                past_key_values=out.past_key_values,
+                position_ids=position_ids,
+            )
         targets = labels[:, 1:]
         where = targets != IGNORE_INDEX
         logits = self.pose_logits(hidden[:, :-1][where])
         loss = F.cross_entropy(logits.float(), targets[where])
         return AssemLMOutput(loss=loss, logits=logits, position_ids=position_ids)
 
-    def step(self, token_ids: torch.Tensor, positions: torch.Tensor, attention_mask: torch.Tensor,
-             past_key_values: Cache) -> tuple[torch.Tensor, Cache]:
+    def step(
+        self, token_ids: torch.Tensor, positions: torch.Tensor, attention_mask: torch.Tensor, past_key_values: Cache
+    ) -> tuple[torch.Tensor, Cache]:
         """One decoding step with the KV cache: ``token_ids (B,)`` at text positions
         ``positions (B,)`` -> next-token logits ``(B, vocab)``."""
         embeds = self.get_input_embeddings()(token_ids[:, None])
         position_ids = positions.view(1, -1, 1).expand(3, -1, 1)
-        out = self.language_model(inputs_embeds=embeds, attention_mask=attention_mask, position_ids=position_ids,
-                                  past_key_values=past_key_values, use_cache=True)
+        out = self.language_model(
+            inputs_embeds=embeds,
+            attention_mask=attention_mask,
+            position_ids=position_ids,
+            past_key_values=past_key_values,
+            use_cache=True,
+        )
         return self.pose_logits(out.last_hidden_state[:, -1]), out.past_key_values

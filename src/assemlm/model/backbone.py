@@ -34,16 +34,33 @@ def paper_backbone_config() -> Qwen3VLConfig:
     and parameter counts where its config.json is not at hand."""
     return Qwen3VLConfig(
         text_config=dict(
-            vocab_size=QWEN_VOCAB_SIZE, hidden_size=2048, intermediate_size=6144, num_hidden_layers=28,
-            num_attention_heads=16, num_key_value_heads=8, head_dim=128, max_position_embeddings=262_144,
-            rope_parameters={"rope_type": "default", "rope_theta": 5_000_000.0,
-                             "mrope_section": [24, 20, 20], "mrope_interleaved": True},
+            vocab_size=QWEN_VOCAB_SIZE,
+            hidden_size=2048,
+            intermediate_size=6144,
+            num_hidden_layers=28,
+            num_attention_heads=16,
+            num_key_value_heads=8,
+            head_dim=128,
+            max_position_embeddings=262_144,
+            rope_parameters={
+                "rope_type": "default",
+                "rope_theta": 5_000_000.0,
+                "mrope_section": [24, 20, 20],
+                "mrope_interleaved": True,
+            },
             tie_word_embeddings=True,
         ),
         vision_config=dict(
-            depth=24, hidden_size=1024, intermediate_size=4096, num_heads=16, patch_size=16,
-            spatial_merge_size=2, temporal_patch_size=2, out_hidden_size=2048,
-            num_position_embeddings=2304, deepstack_visual_indexes=[5, 11, 17],
+            depth=24,
+            hidden_size=1024,
+            intermediate_size=4096,
+            num_heads=16,
+            patch_size=16,
+            spatial_merge_size=2,
+            temporal_patch_size=2,
+            out_hidden_size=2048,
+            num_position_embeddings=2304,
+            deepstack_visual_indexes=[5, 11, 17],
         ),
         tie_word_embeddings=True,
     )
@@ -56,16 +73,33 @@ def tiny_backbone_config() -> Qwen3VLConfig:
     head_dim = 16
     return Qwen3VLConfig(
         text_config=dict(
-            vocab_size=QWEN_VOCAB_SIZE, hidden_size=64, intermediate_size=128, num_hidden_layers=3,
-            num_attention_heads=4, num_key_value_heads=2, head_dim=head_dim, max_position_embeddings=8192,
+            vocab_size=QWEN_VOCAB_SIZE,
+            hidden_size=64,
+            intermediate_size=128,
+            num_hidden_layers=3,
+            num_attention_heads=4,
+            num_key_value_heads=2,
+            head_dim=head_dim,
+            max_position_embeddings=8192,
             # mrope_section sums to head_dim / 2 (DESIGN 11).
-            rope_parameters={"rope_type": "default", "rope_theta": 5_000_000.0,
-                             "mrope_section": [2, 3, 3], "mrope_interleaved": True},
+            rope_parameters={
+                "rope_type": "default",
+                "rope_theta": 5_000_000.0,
+                "mrope_section": [2, 3, 3],
+                "mrope_interleaved": True,
+            },
             tie_word_embeddings=True,
         ),
         vision_config=dict(
-            depth=3, hidden_size=32, intermediate_size=64, num_heads=2, patch_size=16, spatial_merge_size=2,
-            temporal_patch_size=2, out_hidden_size=64, num_position_embeddings=256,
+            depth=3,
+            hidden_size=32,
+            intermediate_size=64,
+            num_heads=2,
+            patch_size=16,
+            spatial_merge_size=2,
+            temporal_patch_size=2,
+            out_hidden_size=64,
+            num_position_embeddings=256,
             deepstack_visual_indexes=[0, 1, 2],
         ),
         tie_word_embeddings=True,
@@ -121,7 +155,8 @@ def image_processor(manual_size: int, config: Qwen3VLConfig) -> Qwen2VLImageProc
         raise ValueError(f"manual size {manual_size} px is not a multiple of patch x merge = {unit} px")
     pixels = manual_size * manual_size
     return Qwen2VLImageProcessorPil(
-        patch_size=vision.patch_size, merge_size=vision.spatial_merge_size,
+        patch_size=vision.patch_size,
+        merge_size=vision.spatial_merge_size,
         temporal_patch_size=vision.temporal_patch_size,
         size={"shortest_edge": pixels, "longest_edge": pixels},
     )
@@ -138,12 +173,18 @@ def describe(config: Qwen3VLConfig) -> dict[str, Any]:
     """The architecture facts DESIGN 5 lists, for reports and checks."""
     text, vision = config.text_config, config.vision_config
     return {
-        "text_hidden": text.hidden_size, "text_layers": text.num_hidden_layers,
-        "heads": text.num_attention_heads, "kv_heads": text.num_key_value_heads,
-        "head_dim": text.head_dim, "vocab": text.vocab_size,
+        "text_hidden": text.hidden_size,
+        "text_layers": text.num_hidden_layers,
+        "heads": text.num_attention_heads,
+        "kv_heads": text.num_key_value_heads,
+        "head_dim": text.head_dim,
+        "vocab": text.vocab_size,
         "tied_embeddings": bool(config.tie_word_embeddings),
-        "vision_depth": vision.depth, "vision_hidden": vision.hidden_size,
-        "vision_mlp": vision.intermediate_size, "vision_heads": vision.num_heads,
-        "patch": vision.patch_size, "spatial_merge": vision.spatial_merge_size,
+        "vision_depth": vision.depth,
+        "vision_hidden": vision.hidden_size,
+        "vision_mlp": vision.intermediate_size,
+        "vision_heads": vision.num_heads,
+        "patch": vision.patch_size,
+        "spatial_merge": vision.spatial_merge_size,
         "deepstack": list(vision.deepstack_visual_indexes),
     }

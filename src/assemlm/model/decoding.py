@@ -105,20 +105,28 @@ class SamplePredictions(NamedTuple):
     bins: np.ndarray
 
 
-def predict_samples(model: Any, processor: Any, samples: list[Any], mode: str = "constrained",
-                    expected_value: bool = False, translation_range: float = 1.0, batch_size: int = 16,
-                    ) -> SamplePredictions:
+def predict_samples(
+    model: Any,
+    processor: Any,
+    samples: list[Any],
+    mode: str = "constrained",
+    expected_value: bool = False,
+    translation_range: float = 1.0,
+    batch_size: int = 16,
+) -> SamplePredictions:
     """Decode :class:`~assemlm.model.processor.PoseSample` s in batches of ``batch_size`` (the
     samples of one batch must have equal cloud sizes)."""
     tokenizer = PoseTokenizer(translation_range)
     device = next(model.parameters()).device
     poses, parsed, bins = [], [], []
     for start in range(0, len(samples), batch_size):
-        batch = processor(samples[start: start + batch_size], train=False)
+        batch = processor(samples[start : start + batch_size], train=False)
         decoded = decode_poses(model, {k: v.to(device) for k, v in batch.items()}, mode)
         poses.append(decoded.pose9(tokenizer, expected_value))
         parsed.append(decoded.parsed)
         bins.append(decoded.bins)
     if not poses:
-        return SamplePredictions(np.zeros((0, POSE_LENGTH)), np.zeros(0, dtype=bool), np.zeros((0, POSE_LENGTH), dtype=np.int64))
+        return SamplePredictions(
+            np.zeros((0, POSE_LENGTH)), np.zeros(0, dtype=bool), np.zeros((0, POSE_LENGTH), dtype=np.int64)
+        )
     return SamplePredictions(np.concatenate(poses), np.concatenate(parsed), np.concatenate(bins))

@@ -95,7 +95,9 @@ class EncoderConfig(BaseModel):
 
     kind: Literal["vn_dgcnn", "dgcnn"] = Field(default="vn_dgcnn", description="A key of ENCODERS.")
     width: int = Field(default=64, ge=8, le=4096, description="f: F is (f, 3), G (f, f) (paper: 1024).")
-    knn: int = Field(default=10, ge=1, le=128, description="k neighbours per point, itself not counted unless self_loop (paper: 20).")
+    knn: int = Field(
+        default=10, ge=1, le=128, description="k neighbours per point, itself not counted unless self_loop (paper: 20)."
+    )
     channels: int = Field(
         default=21, ge=1, le=1024,
         description="Hidden width of the graph layers: VN channels (3-vectors) for vn_dgcnn "
@@ -135,8 +137,9 @@ class EncoderConfig(BaseModel):
         ``encoder``, ``encoder_width``, ``encoder_channels`` and ``knn``); ``overrides`` set
         further fields."""
         model = params.model
-        return cls(kind=model.encoder, width=model.encoder_width, channels=model.encoder_channels,
-                   knn=model.knn, **overrides)
+        return cls(
+            kind=model.encoder, width=model.encoder_width, channels=model.encoder_channels, knn=model.knn, **overrides
+        )
 
 
 class EncoderOutput(NamedTuple):
@@ -177,7 +180,9 @@ def _flat(output: EncoderOutput, V: torch.Tensor) -> tuple[torch.Tensor, ...]:
     return (*output, V)
 
 
-def _encode_pair(encode: Callable[[torch.Tensor], tuple[torch.Tensor, ...]], fixed: torch.Tensor, moving: torch.Tensor) -> tuple[torch.Tensor, ...]:
+def _encode_pair(
+    encode: Callable[[torch.Tensor], tuple[torch.Tensor, ...]], fixed: torch.Tensor, moving: torch.Tensor
+) -> tuple[torch.Tensor, ...]:
     if fixed.shape[1:] == moving.shape[1:]:
         b = len(fixed)
         outputs = encode(torch.cat([fixed, moving]))
@@ -209,7 +214,9 @@ class _Head(nn.Module):
 
 
 # ----------------------------------------------------------------------------- VN-DGCNN
-def _graph_blocks(config: EncoderConfig, first_channels: int, layer: Callable[[int, int, float], nn.Module]) -> nn.ModuleList:
+def _graph_blocks(
+    config: EncoderConfig, first_channels: int, layer: Callable[[int, int, float], nn.Module]
+) -> nn.ModuleList:
     """The edge-convolution blocks: per block, a layer on the ``2 c_in`` edge features
     ``[x_j - x_i, x_i]`` (``c_in = first_channels`` in the first block) and
     ``block_layers[b] - 1`` more of width ``config.channels``."""
@@ -236,9 +243,7 @@ class VNDGCNNEncoder(nn.Module):
         c, slope = config.channels, config.negative_slope
         self.blocks = _graph_blocks(config, 1, VNLinearLeakyReLU)
         point_out = config.width // 2 if config.concat_global_mean else config.width
-        self.point_layer = VNLinearLeakyReLU(
-            c * len(config.block_layers), point_out, slope, share_nonlinearity=True
-        )
+        self.point_layer = VNLinearLeakyReLU(c * len(config.block_layers), point_out, slope, share_nonlinearity=True)
         self.head = _Head(config)
 
     def _pool_points(self, x: torch.Tensor, plain: bool = False) -> torch.Tensor:

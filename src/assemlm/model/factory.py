@@ -21,6 +21,7 @@ from typing import Any
 import torch
 from transformers import PreTrainedTokenizerBase, Qwen3VLForConditionalGeneration
 
+from assemlm.geometry.tokenizer import POINTCLOUD_TOKEN, POSE_TOKENS
 from assemlm.model import backbone as bb
 from assemlm.model.assemlm import AssemLMConfig, AssemLMForPosePrediction
 from assemlm.model.encoders import EncoderConfig, encoder_from_pretrained
@@ -30,7 +31,6 @@ from assemlm.model.processor import (
     AssemLMProcessor,
     add_special_tokens,
 )
-from assemlm.geometry.tokenizer import POINTCLOUD_TOKEN, POSE_TOKENS
 
 #: What the model directory must hold besides transformers' files.
 PROCESSOR_FILES = ("preprocessor_config.json", *bb.TOKENIZER_FILES)
@@ -56,8 +56,9 @@ def load_vlm(spec: str, seed: int = 0) -> Qwen3VLForConditionalGeneration:
     return vlm
 
 
-def init_new_embeddings(vlm: Qwen3VLForConditionalGeneration, tokenizer: PreTrainedTokenizerBase,
-                        original_size: int) -> None:
+def init_new_embeddings(
+    vlm: Qwen3VLForConditionalGeneration, tokenizer: PreTrainedTokenizerBase, original_size: int
+) -> None:
     """Grow the embedding to the tokenizer if needed and set rows ``original_size..`` (the new
     tokens) to the mean of rows ``0..original_size`` (input embedding; the output rows too
     where the head is not tied to it)."""
@@ -72,14 +73,20 @@ def init_new_embeddings(vlm: Qwen3VLForConditionalGeneration, tokenizer: PreTrai
 def build_processor(tokenizer: PreTrainedTokenizerBase, config: AssemLMConfig) -> AssemLMProcessor:
     encoder = config.encoder()
     return AssemLMProcessor(
-        tokenizer, bb.image_processor(config.manual_size, config.vlm_config), config.tokens_per_cloud,
-        use_manual=config.use_manual, use_instruction=config.use_instruction,
+        tokenizer,
+        bb.image_processor(config.manual_size, config.vlm_config),
+        config.tokens_per_cloud,
+        use_manual=config.use_manual,
+        use_instruction=config.use_instruction,
         min_points=encoder.knn + (0 if encoder.self_loop else 1),
     )
 
 
-def build_assemlm(params: Any, encoder_dir: str | Path | None = None, seed: int | None = None,
-                  ) -> tuple[AssemLMForPosePrediction, AssemLMProcessor]:
+def build_assemlm(
+    params: Any,
+    encoder_dir: str | Path | None = None,
+    seed: int | None = None,
+) -> tuple[AssemLMForPosePrediction, AssemLMProcessor]:
     """A fresh AssemLM for ``params`` (``model.*``, ``bench.manual_size``,
     ``pose.translation_range``). ``encoder_dir``: a saved encoder whose weights (and
     config) the point encoder takes; ``None``: a random encoder from ``params.model``."""
@@ -95,12 +102,18 @@ def build_assemlm(params: Any, encoder_dir: str | Path | None = None, seed: int 
     encoder_config = encoder.config if encoder is not None else EncoderConfig.from_params(params)
     ids = tokenizer.convert_tokens_to_ids
     config = AssemLMConfig(
-        vlm_config=vlm.config, encoder_config=encoder_config.model_dump(mode="json"),
-        tokens_per_cloud=model_params.tokens_per_cloud, manual_size=params.bench.manual_size,
-        use_manual=model_params.use_manual, use_instruction=model_params.use_instruction,
-        use_deepstack=model_params.use_deepstack, translation_range=params.pose.translation_range,
-        pointcloud_token_id=ids(POINTCLOUD_TOKEN), pose_token_ids=ids(list(POSE_TOKENS)),
-        im_end_token_id=ids(IM_END_TOKEN), pad_token_id=ids(PAD_TOKEN),
+        vlm_config=vlm.config,
+        encoder_config=encoder_config.model_dump(mode="json"),
+        tokens_per_cloud=model_params.tokens_per_cloud,
+        manual_size=params.bench.manual_size,
+        use_manual=model_params.use_manual,
+        use_instruction=model_params.use_instruction,
+        use_deepstack=model_params.use_deepstack,
+        translation_range=params.pose.translation_range,
+        pointcloud_token_id=ids(POINTCLOUD_TOKEN),
+        pose_token_ids=ids(list(POSE_TOKENS)),
+        im_end_token_id=ids(IM_END_TOKEN),
+        pad_token_id=ids(PAD_TOKEN),
     )
     with torch.random.fork_rng():
         torch.manual_seed(seed)
@@ -119,8 +132,10 @@ def save_assemlm(model: AssemLMForPosePrediction, processor: AssemLMProcessor, d
     return directory
 
 
-def load_assemlm(directory: str | Path, device: str | torch.device = "cpu",
-                 ) -> tuple[AssemLMForPosePrediction, AssemLMProcessor]:
+def load_assemlm(
+    directory: str | Path,
+    device: str | torch.device = "cpu",
+) -> tuple[AssemLMForPosePrediction, AssemLMProcessor]:
     """What :func:`save_assemlm` wrote, in eval mode on ``device``; a missing or broken
     directory is a ``ValueError`` naming the path and the problem."""
     directory = Path(directory)
@@ -135,8 +150,12 @@ def load_assemlm(directory: str | Path, device: str | torch.device = "cpu",
     return model.to(device).eval(), build_processor(tokenizer, model.config)
 
 
-def save_backbone(vlm: Qwen3VLForConditionalGeneration, tokenizer: PreTrainedTokenizerBase,
-                  directory: str | Path, manual_size: int = 64) -> Path:
+def save_backbone(
+    vlm: Qwen3VLForConditionalGeneration,
+    tokenizer: PreTrainedTokenizerBase,
+    directory: str | Path,
+    manual_size: int = 64,
+) -> Path:
     """A Qwen3-VL checkpoint directory laid out as on the hub (``config.json``,
     ``model.safetensors``, tokenizer files, ``preprocessor_config.json``)."""
     directory = Path(directory)

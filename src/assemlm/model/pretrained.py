@@ -20,8 +20,9 @@ WEIGHTS_FILE = "model.safetensors"
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
 
 
-def save_pretrained(module: nn.Module, config: BaseModel, directory: str | Path,
-                    weights_dtype: torch.dtype | None = None) -> Path:
+def save_pretrained(
+    module: nn.Module, config: BaseModel, directory: str | Path, weights_dtype: torch.dtype | None = None
+) -> Path:
     """Write ``config.json`` and ``model.safetensors`` into ``directory`` (created). The
     weights are written to a temporary name first, so a kill never leaves a torn file.
     ``weights_dtype`` (e.g. ``torch.float16``: half the file of float32) stores the floating

@@ -110,8 +110,15 @@ class AssemLMProcessor:
     tower); ``min_points`` is the fewest points a cloud may have (``knn + 1``).
     """
 
-    def __init__(self, tokenizer: PreTrainedTokenizerBase, image_processor: Any, tokens_per_cloud: int,
-                 use_manual: bool = True, use_instruction: bool = True, min_points: int = 2) -> None:
+    def __init__(
+        self,
+        tokenizer: PreTrainedTokenizerBase,
+        image_processor: Any,
+        tokens_per_cloud: int,
+        use_manual: bool = True,
+        use_instruction: bool = True,
+        min_points: int = 2,
+    ) -> None:
         vocab = tokenizer.get_vocab()
         missing = [t for t in SPECIAL_TOKENS if t not in vocab]
         if missing:
@@ -172,13 +179,16 @@ class AssemLMProcessor:
         image_tokens: list[list[int]] = [[] for _ in samples]
         batch: dict[str, torch.Tensor] = {}
         if self.use_manual:
-            images = [as_pil(img, f"sample {i}: manual {state}") for i, s in enumerate(samples)
-                      for state, img in (("before", s.manual_before), ("after", s.manual_after))]
+            images = [
+                as_pil(img, f"sample {i}: manual {state}")
+                for i, s in enumerate(samples)
+                for state, img in (("before", s.manual_before), ("after", s.manual_after))
+            ]
             vision = self.image_processor(images=images, return_tensors="pt")
             batch["pixel_values"], batch["image_grid_thw"] = vision["pixel_values"], vision["image_grid_thw"]
-            merge = self.image_processor.merge_size ** 2
+            merge = self.image_processor.merge_size**2
             counts = (vision["image_grid_thw"].prod(-1) // merge).tolist()
-            image_tokens = [counts[2 * i: 2 * i + 2] for i in range(len(samples))]
+            image_tokens = [counts[2 * i : 2 * i + 2] for i in range(len(samples))]
         rows, label_rows = [], []
         for sample, n_images in zip(samples, image_tokens):
             prompt = self.prompt_ids(sample.instruction, n_images)
@@ -190,9 +200,9 @@ class AssemLMProcessor:
         attention = torch.zeros((len(rows), width), dtype=torch.long)
         labels = torch.full((len(rows), width), IGNORE_INDEX, dtype=torch.long)
         for i, (row, label_row) in enumerate(zip(rows, label_rows)):
-            input_ids[i, width - len(row):] = torch.tensor(row)
-            attention[i, width - len(row):] = 1
-            labels[i, width - len(row):] = torch.tensor(label_row)
+            input_ids[i, width - len(row) :] = torch.tensor(row)
+            attention[i, width - len(row) :] = 1
+            labels[i, width - len(row) :] = torch.tensor(label_row)
         batch |= {
             "input_ids": input_ids,
             "attention_mask": attention,

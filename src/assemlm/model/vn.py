@@ -343,7 +343,9 @@ class VNBatchNorm(nn.Module):
         dims = [0, *range(2, norm.dim())]
         count = norm.numel() // norm.shape[1]
         if count <= 1:
-            raise ValueError(f"Expected more than 1 value per channel when training, got input size {tuple(norm.shape)}")
+            raise ValueError(
+                f"Expected more than 1 value per channel when training, got input size {tuple(norm.shape)}"
+            )
         var, mean = torch.var_mean(norm, dim=dims, correction=0)
         self.num_batches_tracked.add_(1)
         factor = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum

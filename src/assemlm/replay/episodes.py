@@ -51,12 +51,18 @@ class Episode:
 
     def row(self) -> dict[str, Any]:
         """The trial in the twin's row layout (:func:`assemlm.twin.tables.success_tables`)."""
-        outcomes = [{"part": s.part, "success": s.success, "reason": s.reason, "errors": s.errors}
-                    for s in self.steps]
+        outcomes = [{"part": s.part, "success": s.success, "reason": s.reason, "errors": s.errors} for s in self.steps]
         if not self.finished and all(o["success"] for o in outcomes):
             outcomes.append({"part": "", "success": False, "reason": UNFINISHED, "errors": {}})
-        return {"task": self.task, "method": self.method, "seed": self.seed, "success": self.success,
-                "steps_done": self.steps_done, "steps": self.steps_planned, "outcomes": outcomes}
+        return {
+            "task": self.task,
+            "method": self.method,
+            "seed": self.seed,
+            "success": self.success,
+            "steps_done": self.steps_done,
+            "steps": self.steps_planned,
+            "outcomes": outcomes,
+        }
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self) | {"steps_done": self.steps_done}
@@ -77,8 +83,16 @@ class EpisodeBuilder:
         if isinstance(event, TrialStart):
             if current is not None:
                 raise ValueError(f"{at}: trial_start inside the trial started at {current.start_ns} ns")
-            self.open = Episode(self.where, event.task, event.seed, event.method, event.simulated,
-                                event.model_run_id, event.steps, stamp)
+            self.open = Episode(
+                self.where,
+                event.task,
+                event.seed,
+                event.method,
+                event.simulated,
+                event.model_run_id,
+                event.steps,
+                stamp,
+            )
             return None
         if current is None:
             raise ValueError(f"{at}: {event.event} outside a trial")

@@ -44,9 +44,15 @@ class KinematicsCheck:
         return sum(r <= self.tolerance_m for r in self.residual_m.values()) > 1
 
     def to_json(self) -> dict:
-        return {"source": self.source, "samples": self.samples, "residual_m": self.residual_m,
-                "generation": self.generation, "mismatch": self.mismatch, "ambiguous": self.ambiguous,
-                "tolerance_m": self.tolerance_m}
+        return {
+            "source": self.source,
+            "samples": self.samples,
+            "residual_m": self.residual_m,
+            "generation": self.generation,
+            "mismatch": self.mismatch,
+            "ambiguous": self.ambiguous,
+            "tolerance_m": self.tolerance_m,
+        }
 
 
 def _evenly(n: int) -> np.ndarray:
@@ -74,8 +80,11 @@ def pair_by_time(stamps_a: np.ndarray, stamps_b: np.ndarray, within_ns: int = PA
     when within ``within_ns``."""
     if not len(stamps_a) or not len(stamps_b):
         return np.zeros(0, int), np.zeros(0, int)
-    right = np.clip(np.searchsorted(stamps_b, stamps_a), 1, len(stamps_b) - 1) if len(stamps_b) > 1 \
+    right = (
+        np.clip(np.searchsorted(stamps_b, stamps_a), 1, len(stamps_b) - 1)
+        if len(stamps_b) > 1
         else np.zeros(len(stamps_a), int)
+    )
     left = np.maximum(right - 1, 0)
     nearest = np.where(np.abs(stamps_b[left] - stamps_a) <= np.abs(stamps_b[right] - stamps_a), left, right)
     keep = np.abs(stamps_b[nearest] - stamps_a) <= within_ns

@@ -51,8 +51,11 @@ def episode_figure(episode: Episode, series: Series, out: Path) -> Path:
     _mark_steps(gripper, episode)
     gripper.set(title="gripper width (mm)", xlabel="s")
     outcome = "success" if episode.success else "failure"
-    figure.suptitle(f"{episode.task} / {episode.method} / seed {episode.seed}: {outcome} "
-                    f"({episode.steps_done}/{episode.steps_planned} steps)", fontsize=10)
+    figure.suptitle(
+        f"{episode.task} / {episode.method} / seed {episode.seed}: {outcome} "
+        f"({episode.steps_done}/{episode.steps_planned} steps)",
+        fontsize=10,
+    )
     figure.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out)

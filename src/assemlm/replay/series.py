@@ -26,9 +26,19 @@ from assemlm.logs.events import Event, episode_events, parse_event
 from assemlm.logs.reader import open_recording
 from assemlm.replay.episodes import Episode, EpisodeBuilder
 
-TOPICS = (schema.JOINT_STATES, schema.ROBOT_STATES, schema.TCP_POSE, schema.WRENCH_IN_TCP,
-          schema.GRIPPER_JOINT_STATES, schema.PREDICTED_POSE, schema.FIXED_CLOUD, schema.MOVING_CLOUD,
-          schema.MANUAL_BEFORE, schema.MANUAL_AFTER, schema.EPISODE)
+TOPICS = (
+    schema.JOINT_STATES,
+    schema.ROBOT_STATES,
+    schema.TCP_POSE,
+    schema.WRENCH_IN_TCP,
+    schema.GRIPPER_JOINT_STATES,
+    schema.PREDICTED_POSE,
+    schema.FIXED_CLOUD,
+    schema.MOVING_CLOUD,
+    schema.MANUAL_BEFORE,
+    schema.MANUAL_AFTER,
+    schema.EPISODE,
+)
 
 
 def _pose7(pose) -> tuple[float, ...]:
@@ -79,8 +89,11 @@ class Series:
         def cut(pairs):
             return [p for p in pairs if start_ns <= p[0] <= end]
 
-        return Series(predicted=cut(self.predicted), clouds={k: cut(v) for k, v in self.clouds.items()},
-                      manuals={k: cut(v) for k, v in self.manuals.items()})
+        return Series(
+            predicted=cut(self.predicted),
+            clouds={k: cut(v) for k, v in self.clouds.items()},
+            manuals={k: cut(v) for k, v in self.manuals.items()},
+        )
 
     def add(self, kind: str, stamp: int, msg) -> None:
         """One message of topic ``kind`` (a :data:`TOPICS` suffix, not the episode's)."""

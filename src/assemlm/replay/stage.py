@@ -53,8 +53,11 @@ def find_recordings(root: Path) -> list[Path]:
         return [root]
     bags = sorted(p.parent for p in root.rglob("metadata.yaml"))
     inside = tuple(bags)
-    files = sorted(p for p in root.rglob("*") if p.suffix in (".mcap", ".bag") and p.is_file()
-                   and not any(b in p.parents for b in inside))
+    files = sorted(
+        p
+        for p in root.rglob("*")
+        if p.suffix in (".mcap", ".bag") and p.is_file() and not any(b in p.parents for b in inside)
+    )
     return sorted([*bags, *files])
 
 
@@ -75,8 +78,11 @@ def recording_kinematics(checks: list[dict | None]) -> dict[str, Any] | None:
     checks = [c for c in checks if c]
     if not checks:
         return None
-    return {"generations": sorted({c["generation"] for c in checks if c["generation"]}),
-            "mismatch": any(c["mismatch"] for c in checks), "ambiguous": any(c["ambiguous"] for c in checks)}
+    return {
+        "generations": sorted({c["generation"] for c in checks if c["generation"]}),
+        "mismatch": any(c["mismatch"] for c in checks),
+        "ambiguous": any(c["ambiguous"] for c in checks),
+    }
 
 
 def _first(pairs: list) -> Any:
@@ -97,13 +103,19 @@ def reinference(episode: Episode, series: Series, predict: Predictor) -> list[di
         prompt = StepPrompt(before, after, step.instruction or "") if before and after else None
         where = f"{episode.recording}: step {step.step}"
         new = predict(fixed, moving, prompt, where)
-        rows.append({"step": step.step, "rotation_deg": float(geodesic_error_deg(logged[1][:3, :3], new[:3, :3])),
-                     "rmse_t": float(rmse_translation(logged[1][:3, 3], new[:3, 3]))})
+        rows.append(
+            {
+                "step": step.step,
+                "rotation_deg": float(geodesic_error_deg(logged[1][:3, :3], new[:3, :3])),
+                "rmse_t": float(rmse_translation(logged[1][:3, 3], new[:3, 3])),
+            }
+        )
     return rows
 
 
-def replay_recording(path: Path, name: str, cfg: LogsConfig, predict: Predictor | None,
-                     out_dir: Path) -> tuple[list[Episode], list[dict[str, Any]], dict[str, Any]]:
+def replay_recording(
+    path: Path, name: str, cfg: LogsConfig, predict: Predictor | None, out_dir: Path
+) -> tuple[list[Episode], list[dict[str, Any]], dict[str, Any]]:
     """The episodes of one recording, their records (each written as ``episodes/<id>.json``,
     with its figure beside it, as it ends) and what was read of it."""
     stream = EpisodeStream(path, name)
@@ -120,10 +132,19 @@ def replay_recording(path: Path, name: str, cfg: LogsConfig, predict: Predictor 
         found.append(episode)
         records.append(record)
     report = stream.report
-    return found, records, {"recording": name, "episodes": len(found), "counts": dict(report.counts),
-                            "skipped_unknown": dict(report.skipped_unknown), "notes": list(report.notes),
-                            "error": report.error,
-                            "kinematics": recording_kinematics([r["kinematics"] for r in records])}
+    return (
+        found,
+        records,
+        {
+            "recording": name,
+            "episodes": len(found),
+            "counts": dict(report.counts),
+            "skipped_unknown": dict(report.skipped_unknown),
+            "notes": list(report.notes),
+            "error": report.error,
+            "kinematics": recording_kinematics([r["kinematics"] for r in records]),
+        },
+    )
 
 
 # ----------------------------------------------------------------------------- tables
@@ -135,12 +156,15 @@ def task_order(rows: list[dict[str, Any]]) -> list[str]:
 
 def replay_tables(found: list[Episode]) -> dict[str, Any]:
     """``{"simulated": tables, "real": tables}`` (:func:`assemlm.twin.tables.success_tables`)."""
-    return {kind: success_tables([e.row() for e in found if e.simulated == simulated])
-            for kind, simulated in (("simulated", True), ("real", False))}
+    return {
+        kind: success_tables([e.row() for e in found if e.simulated == simulated])
+        for kind, simulated in (("simulated", True), ("real", False))
+    }
 
 
-def replay_markdown(table: dict[str, Any], found: list[Episode], read: list[dict[str, Any]],
-                    summary: dict[str, dict[str, float]]) -> str:
+def replay_markdown(
+    table: dict[str, Any], found: list[Episode], read: list[dict[str, Any]], summary: dict[str, dict[str, float]]
+) -> str:
     parts = []
     for kind, simulated in (("simulated", True), ("real", False)):
         rows = [e.row() for e in found if e.simulated == simulated]
@@ -148,17 +172,29 @@ def replay_markdown(table: dict[str, Any], found: list[Episode], read: list[dict
             parts.append(markdown(table[kind], task_order(rows), f"{TITLE}: {kind} episodes"))
     damaged = [r for r in read if r["error"]]
     if damaged:
-        parts.append("## Recordings read up to damage\n\n" + "".join(f"- {r['recording']}: {r['error']}\n"
-                                                                      for r in damaged))
+        parts.append(
+            "## Recordings read up to damage\n\n" + "".join(f"- {r['recording']}: {r['error']}\n" for r in damaged)
+        )
     mismatched = [r for r in read if r["kinematics"] and r["kinematics"]["mismatch"]]
-    parts.append("## Kinematics\n\n" + (f"{len(mismatched)} of {len(read)} recordings fit neither joint-7 "
-                                        "generation:\n" + "".join(f"- {r['recording']}\n" for r in mismatched)
-                                        if mismatched else f"All {len(read)} recordings fit a joint-7 generation.\n"))
+    parts.append(
+        "## Kinematics\n\n"
+        + (
+            f"{len(mismatched)} of {len(read)} recordings fit neither joint-7 "
+            "generation:\n" + "".join(f"- {r['recording']}\n" for r in mismatched)
+            if mismatched
+            else f"All {len(read)} recordings fit a joint-7 generation.\n"
+        )
+    )
     if summary:
-        parts.append("## Re-inference on the logged inputs against the logged pose\n\n"
-                     "| Method (logged) | steps | max rotation difference (deg) | mean RMSE(T) difference |\n"
-                     "|---|---|---|---|\n" + "".join(f"| {m} | {s['steps']} | {s['max_rotation_deg']:.3g} | "
-                                                     f"{s['mean_rmse_t']:.3g} |\n" for m, s in summary.items()))
+        parts.append(
+            "## Re-inference on the logged inputs against the logged pose\n\n"
+            "| Method (logged) | steps | max rotation difference (deg) | mean RMSE(T) difference |\n"
+            "|---|---|---|---|\n"
+            + "".join(
+                f"| {m} | {s['steps']} | {s['max_rotation_deg']:.3g} | {s['mean_rmse_t']:.3g} |\n"
+                for m, s in summary.items()
+            )
+        )
     return "\n".join(parts)
 
 
@@ -168,9 +204,15 @@ def reinference_summary(records: list[dict[str, Any]]) -> dict[str, dict[str, fl
     per_method: dict[str, list[dict]] = {}
     for record in records:
         per_method.setdefault(record["method"], []).extend(record.get("reinference") or [])
-    return {m: {"steps": len(r), "max_rotation_deg": max(x["rotation_deg"] for x in r),
-                "mean_rmse_t": float(np.mean([x["rmse_t"] for x in r]))}
-            for m, r in per_method.items() if r}
+    return {
+        m: {
+            "steps": len(r),
+            "max_rotation_deg": max(x["rotation_deg"] for x in r),
+            "mean_rmse_t": float(np.mean([x["rmse_t"] for x in r])),
+        }
+        for m, r in per_method.items()
+        if r
+    }
 
 
 # ----------------------------------------------------------------------------- entry points
@@ -183,8 +225,11 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
     shutil.rmtree(out_dir / "episodes", ignore_errors=True)
     found, records, read, failed = [], [], [], []
     for path in tqdm(recordings, desc="replay", unit="recording", file=sys.stderr, disable=None):
-        name = str(path.resolve().relative_to(root.resolve())) if path.resolve().is_relative_to(root.resolve()) \
+        name = (
+            str(path.resolve().relative_to(root.resolve()))
+            if path.resolve().is_relative_to(root.resolve())
             else str(path)
+        )
         try:
             episodes_of, records_of, report = replay_recording(path, name, cfg, predict, out_dir)
         except (RecordingError, ValueError) as exc:
@@ -195,8 +240,11 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
         read.append(report)
     write_json_atomic(out_dir / "recordings.json", {"read": read, "failed": failed})
     if not found:
-        raise ValueError("no episode in any recording: " + "; ".join(f["error"] for f in failed)
-                         if failed else f"no episode in the {len(recordings)} recordings")
+        raise ValueError(
+            "no episode in any recording: " + "; ".join(f["error"] for f in failed)
+            if failed
+            else f"no episode in the {len(recordings)} recordings"
+        )
     table = replay_tables(found)
     write_json_atomic(out_dir / "tables.json", table)
     summary = reinference_summary(records)
@@ -205,14 +253,22 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
         text += "\n## Recordings not replayed\n\n" + "".join(f"- {f['recording']}: {f['error']}\n" for f in failed)
     write_text_atomic(out_dir / "tables.md", text)
     print(text)
-    return {"recordings": len(recordings), "episodes": len(found), "not_replayed": len(failed),
-            "damaged": sum(bool(r["error"]) for r in read),
-            "skipped_unknown": sum(sum(r["skipped_unknown"].values()) for r in read),
-            "kinematics_mismatch": sum(bool(r["kinematics"] and r["kinematics"]["mismatch"]) for r in read),
-            "success": {kind: {m: {t: {"successes": k, "trials": n} for t, (k, n) in per_task.items()}
-                               for m, per_task in tables_of["success"].items()}
-                        for kind, tables_of in table.items()},
-            "reinference": summary}
+    return {
+        "recordings": len(recordings),
+        "episodes": len(found),
+        "not_replayed": len(failed),
+        "damaged": sum(bool(r["error"]) for r in read),
+        "skipped_unknown": sum(sum(r["skipped_unknown"].values()) for r in read),
+        "kinematics_mismatch": sum(bool(r["kinematics"] and r["kinematics"]["mismatch"]) for r in read),
+        "success": {
+            kind: {
+                m: {t: {"successes": k, "trials": n} for t, (k, n) in per_task.items()}
+                for m, per_task in tables_of["success"].items()
+            }
+            for kind, tables_of in table.items()
+        },
+        "reinference": summary,
+    }
 
 
 def _predictor(model_dir: Path | None, what: str) -> Predictor | None:

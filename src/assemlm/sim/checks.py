@@ -62,8 +62,10 @@ def _direction_name(v: tuple[int, int, int]) -> str:
 #: centre to the placed part's) is inserted second.
 APPROACHES: tuple[tuple[str, np.ndarray], ...] = tuple(
     (_direction_name(v), _unit(v))
-    for v in sorted(((x, y, z) for z in (1, 0, -1) for x in (0, 1, -1) for y in (0, 1, -1) if (x, y, z) != (0, 0, 0)),
-                    key=lambda v: (-v[2], abs(v[0]) + abs(v[1])))
+    for v in sorted(
+        ((x, y, z) for z in (1, 0, -1) for x in (0, 1, -1) for y in (0, 1, -1) if (x, y, z) != (0, 0, 0)),
+        key=lambda v: (-v[2], abs(v[0]) + abs(v[1])),
+    )
 )
 
 
@@ -155,8 +157,9 @@ def _steady(drift: float, tilt: float, tol: Tolerances) -> bool:
     return bool(drift <= tol.drift_m and tilt <= tol.tilt_deg)  # False for NaN
 
 
-def steadiest(scene: StepScene, position, quaternion, downs: list[np.ndarray], tol: Tolerances,
-              cfg: SimConfig) -> tuple[float, float, np.ndarray]:
+def steadiest(
+    scene: StepScene, position, quaternion, downs: list[np.ndarray], tol: Tolerances, cfg: SimConfig
+) -> tuple[float, float, np.ndarray]:
     """Settle under each gravity direction of ``downs`` (in order, distinct ones only) until
     the part stays: ``(drift, tilt, down)`` of the first that passes, else of the least drift."""
     best = None
@@ -191,8 +194,9 @@ def _sweep_overlap(scene: StepScene, position, quaternion, u: np.ndarray, tol: T
     return worst
 
 
-def approach(scene: StepScene, position, quaternion, tol: Tolerances, penetration: float,
-             normal: np.ndarray | None) -> tuple[str, np.ndarray, float, bool]:
+def approach(
+    scene: StepScene, position, quaternion, tol: Tolerances, penetration: float, normal: np.ndarray | None
+) -> tuple[str, np.ndarray, float, bool]:
     """The approach direction: ``(name, unit vector, worst overlap along it, free)``; when
     none is free, the least bad one with ``free`` False. ``penetration`` and ``normal`` are
     the pose's own overlap and mean contact normal. A path is free when it overlaps nothing
@@ -216,8 +220,9 @@ def approach(scene: StepScene, position, quaternion, tol: Tolerances, penetratio
     return best[0], best[1], best[2], False
 
 
-def insert(scene: StepScene, position, quaternion, u: np.ndarray, tol: Tolerances,
-           cfg: SimConfig) -> tuple[float, float, tuple[int, ...]]:
+def insert(
+    scene: StepScene, position, quaternion, u: np.ndarray, tol: Tolerances, cfg: SimConfig
+) -> tuple[float, float, tuple[int, ...]]:
     """Drag the part from ``position + offset * u`` to the pose by a force-limited fixed
     constraint, frictionless, gravity along ``-u``: ``(position error m, angle error deg,
     parts touched)`` at the end."""
@@ -228,15 +233,30 @@ def insert(scene: StepScene, position, quaternion, u: np.ndarray, tol: Tolerance
     scene.set_friction(0.0)
     scene.put(start, quaternion)
     max_force = max(cfg.insertion_force_n, cfg.insertion_force_weights * scene.mass * GRAVITY)
-    constraint = scene.call(pb.createConstraint, scene.moving, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
-                            start.tolist(), childFrameOrientation=quaternion)
+    constraint = scene.call(
+        pb.createConstraint,
+        scene.moving,
+        -1,
+        -1,
+        -1,
+        pb.JOINT_FIXED,
+        [0, 0, 0],
+        [0, 0, 0],
+        start.tolist(),
+        childFrameOrientation=quaternion,
+    )
     drive = max(1, round(cfg.insertion_time_s / cfg.time_step_s))
     hold = round(cfg.hold_time_s / cfg.time_step_s)
     try:
         for k in range(1, drive + hold + 1):
             pivot = start + (target - start) * min(1.0, k / drive)
-            scene.call(pb.changeConstraint, constraint, jointChildPivot=pivot.tolist(),
-                       jointChildFrameOrientation=quaternion, maxForce=max_force)
+            scene.call(
+                pb.changeConstraint,
+                constraint,
+                jointChildPivot=pivot.tolist(),
+                jointChildFrameOrientation=quaternion,
+                maxForce=max_force,
+            )
             scene.step(1)
         end_position, end_quaternion = scene.pose()
         touched = tuple(scene.touching())
@@ -254,14 +274,26 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
     scene.reset()
     scene.put(position, quaternion)
     penetration, gap = overlap(scene, max(tol.contact_m, tol.penetration_m) * 4)
-    static_failures = tuple(reason for reason, failed in (
-        ("penetration", penetration > tol.penetration_m), ("no_contact", gap > tol.contact_m)) if failed)
+    static_failures = tuple(
+        reason
+        for reason, failed in (("penetration", penetration > tol.penetration_m), ("no_contact", gap > tol.contact_m))
+        if failed
+    )
     if static_failures:
         nan = float("nan")
         return CheckResult(
-            penetration_m=float(penetration), gap_m=float(gap), drift_m=nan, tilt_deg=nan, settle_gravity=(nan,) * 3,
-            approach="", approach_overlap_m=nan, insertion="not_run", insertion_error_m=nan,
-            insertion_error_deg=nan, jammed_against=(), reasons=static_failures,
+            penetration_m=float(penetration),
+            gap_m=float(gap),
+            drift_m=nan,
+            tilt_deg=nan,
+            settle_gravity=(nan,) * 3,
+            approach="",
+            approach_overlap_m=nan,
+            insertion="not_run",
+            insertion_error_m=nan,
+            insertion_error_deg=nan,
+            jammed_against=(),
+            reasons=static_failures,
         )
     normal = scene.contact_normal(tol.contact_m)
     name, u, worst, free = approach(scene, position, quaternion, tol, penetration, normal)
@@ -274,16 +306,25 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
     else:
         error_m, error_deg, touched, insertion = float("nan"), float("nan"), (), "blocked"
     reasons = [
-        reason for reason, failed in (
+        reason
+        for reason, failed in (
             ("unstable", not _steady(drift, tilt, tol)),
             ("approach_blocked", insertion == "blocked"),
             ("insertion_jammed", insertion == "jammed"),
-        ) if failed
+        )
+        if failed
     ]
     return CheckResult(
-        penetration_m=float(penetration), gap_m=float(gap), drift_m=drift, tilt_deg=tilt,
-        settle_gravity=tuple(float(x) for x in down), approach=name,
-        approach_overlap_m=float(worst), insertion=insertion, insertion_error_m=error_m,
-        insertion_error_deg=error_deg, jammed_against=touched if insertion == "jammed" else (),
+        penetration_m=float(penetration),
+        gap_m=float(gap),
+        drift_m=drift,
+        tilt_deg=tilt,
+        settle_gravity=tuple(float(x) for x in down),
+        approach=name,
+        approach_overlap_m=float(worst),
+        insertion=insertion,
+        insertion_error_m=error_m,
+        insertion_error_deg=error_deg,
+        jammed_against=touched if insertion == "jammed" else (),
         reasons=tuple(reasons),
     )

@@ -100,13 +100,21 @@ def _component_hulls(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> li
         import coacd
 
         coacd.set_log_level("error")
-        parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-                                threshold=settings.threshold, max_convex_hull=settings.max_hulls, seed=0)
+        parts = coacd.run_coacd(
+            coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+            threshold=settings.threshold,
+            max_convex_hull=settings.max_hulls,
+            seed=0,
+        )
     else:
         import vhacdx
 
-        parts = vhacdx.compute_vhacd(np.asarray(mesh.vertices, dtype=np.float64), vtk_faces(mesh.faces),
-                                     maxConvexHulls=settings.max_hulls, asyncACD=False)
+        parts = vhacdx.compute_vhacd(
+            np.asarray(mesh.vertices, dtype=np.float64),
+            vtk_faces(mesh.faces),
+            maxConvexHulls=settings.max_hulls,
+            asyncACD=False,
+        )
     return solid_hulls([np.asarray(v, dtype=np.float64) for v, _ in parts]) or [np.asarray(hull.vertices)]
 
 

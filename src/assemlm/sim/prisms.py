@@ -106,7 +106,7 @@ def layered_prisms(mesh: trimesh.Trimesh) -> list[np.ndarray] | None:
                 ring = np.asarray(piece.exterior.coords)[:-1]
                 points = np.zeros((2 * len(ring), 3))
                 points[:, plane] = np.concatenate([ring, ring])
-                points[: len(ring), axis], points[len(ring):, axis] = lo, hi
+                points[: len(ring), axis], points[len(ring) :, axis] = lo, hi
                 prisms.append(points)
                 volume += piece.area * (hi - lo)
     if not prisms or abs(volume - mesh.volume) > 1e-6 * abs(mesh.volume):

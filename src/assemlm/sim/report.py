@@ -47,29 +47,37 @@ def tables(rows: list[dict[str, Any]], weighting: dict[str, str]) -> dict[str, d
         out[split] = {}
         for method, r in _by(split_rows, "method").items():
             reasons = [set(x["reasons"].split()) for x in r]
-            values = {"sr": np.array([x["geometric_success"] for x in r], dtype=float),
-                      "physics_sr": np.array([x["physically_valid"] for x in r], dtype=float),
-                      "checks_pass": np.array([x["passed"] for x in r], dtype=float)}
+            values = {
+                "sr": np.array([x["geometric_success"] for x in r], dtype=float),
+                "physics_sr": np.array([x["physically_valid"] for x in r], dtype=float),
+                "checks_pass": np.array([x["passed"] for x in r], dtype=float),
+            }
             values |= {f"fail/{reason}": np.array([reason in s for s in reasons], dtype=float) for reason in REASONS}
-            m = SampleMetrics(np.array([x["category"] for x in r]), np.array([x["macro_category"] for x in r]),
-                              values, np.array([x["source"] for x in r]))
+            m = SampleMetrics(
+                np.array([x["category"] for x in r]),
+                np.array([x["macro_category"] for x in r]),
+                values,
+                np.array([x["source"] for x in r]),
+            )
             out[split][method] = table_rows(m, weighting[split])
     return out
 
 
 def settings_text(cfg: SimConfig) -> str:
     d = cfg.decomposition
-    return (f"pybullet DIRECT, time step {cfg.time_step_s:.5f} s, {cfg.solver_iterations} solver iterations, "
-            f"friction {cfg.friction}, density {cfg.density_kg_m3} kg/m³, collision margin {cfg.collision_margin_m} m, "
-            f"contact slop {cfg.contact_slop_m} m; assembled parts {cfg.static_shapes} (exact up to "
-            f"{cfg.exact_static_faces} triangles); "
-            f"settle {cfg.settle_time_s} s, insertion {cfg.insertion_time_s} s + hold {cfg.hold_time_s} s; "
-            f"tolerances (share of the object's size, floor): penetration {cfg.penetration_share} "
-            f"({cfg.penetration_floor_m} m), contact {cfg.contact_share} ({cfg.contact_floor_m} m), drift "
-            f"{cfg.drift_share} ({cfg.drift_floor_m} m), tilt {cfg.max_tilt_deg}°, reach {cfg.reach_share} "
-            f"({cfg.reach_floor_m} m) and {cfg.reach_deg}°, approach offset {cfg.approach_share}; "
-            f"moving parts: {d.method} (threshold {d.threshold}, at most {d.max_hulls} hulls; convex above "
-            f"{d.convex_ratio} of the hull's volume).")
+    return (
+        f"pybullet DIRECT, time step {cfg.time_step_s:.5f} s, {cfg.solver_iterations} solver iterations, "
+        f"friction {cfg.friction}, density {cfg.density_kg_m3} kg/m³, collision margin {cfg.collision_margin_m} m, "
+        f"contact slop {cfg.contact_slop_m} m; assembled parts {cfg.static_shapes} (exact up to "
+        f"{cfg.exact_static_faces} triangles); "
+        f"settle {cfg.settle_time_s} s, insertion {cfg.insertion_time_s} s + hold {cfg.hold_time_s} s; "
+        f"tolerances (share of the object's size, floor): penetration {cfg.penetration_share} "
+        f"({cfg.penetration_floor_m} m), contact {cfg.contact_share} ({cfg.contact_floor_m} m), drift "
+        f"{cfg.drift_share} ({cfg.drift_floor_m} m), tilt {cfg.max_tilt_deg}°, reach {cfg.reach_share} "
+        f"({cfg.reach_floor_m} m) and {cfg.reach_deg}°, approach offset {cfg.approach_share}; "
+        f"moving parts: {d.method} (threshold {d.threshold}, at most {d.max_hulls} hulls; convex above "
+        f"{d.convex_ratio} of the hull's volume)."
+    )
 
 
 def failure_counts(rows: dict[str, dict[str, float]]) -> dict[str, int]:
@@ -94,20 +102,27 @@ def label_failures(rows: list[dict[str, Any]], split: str) -> str:
     failed = [r for r in rows if r["split"] == split and r["method"] == "label" and not r["passed"]]
     if not failed:
         return "The label passes every check on every step.\n"
-    lines = ["| Category | Source | Step | Reasons | Penetration (mm) | Gap (mm) | Drift (mm) | Tilt (°) | Insertion |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| Category | Source | Step | Reasons | Penetration (mm) | Gap (mm) | Drift (mm) | Tilt (°) | Insertion |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in sorted(failed, key=lambda r: (r["category"], r["sample_id"])):
-        lines.append(f"| {r['category']} | {r['source']} | {r['sample_id']} | {r['reasons']} | "
-                     f"{1000 * r['penetration_m']:.2f} | {1000 * r['gap_m']:.2f} | {1000 * r['drift_m']:.1f} | "
-                     f"{r['tilt_deg']:.1f} | {r['insertion']} ({r['approach']}) |")
+        lines.append(
+            f"| {r['category']} | {r['source']} | {r['sample_id']} | {r['reasons']} | "
+            f"{1000 * r['penetration_m']:.2f} | {1000 * r['gap_m']:.2f} | {1000 * r['drift_m']:.1f} | "
+            f"{r['tilt_deg']:.1f} | {r['insertion']} ({r['approach']}) |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def write_tables(tables_: dict[str, Any], rows: list[dict[str, Any]], cfg: SimConfig, report_dir: Path) -> None:
     write_json_atomic(report_dir / "tables.json", tables_)
-    parts = ["# Physical verification\n", settings_text(cfg) + "\n",
-             "Phys. SR: geometric success (SCD below the threshold) and every check passing; Checks pass: the "
-             "checks alone. `label` (the assembled pose) and `identity` are the controls.\n"]
+    parts = [
+        "# Physical verification\n",
+        settings_text(cfg) + "\n",
+        "Phys. SR: geometric success (SCD below the threshold) and every check passing; Checks pass: the "
+        "checks alone. `label` (the assembled pose) and `identity` are the controls.\n",
+    ]
     for split, by_method in tables_.items():
         parts.append(f"## {split} split\n\n" + summary_table(by_method))
         parts.append(f"### {split}: per category\n\n" + markdown_table(by_method, COLUMNS))
@@ -142,8 +157,9 @@ def sr_figure(by_method: dict[str, Any], split: str) -> Figure:
         ax = fig.add_subplot(nrows, cols, k + 1)
         for i, (metric, name) in enumerate((("sr", "geometric SR"), ("physics_sr", "physics SR"))):
             values = dict(category_values(by_method[method], metric))
-            ax.barh(y + 0.4 * i, [100 * values.get(label, np.nan) for label in labels], 0.4, color=colours[i],
-                    label=name)
+            ax.barh(
+                y + 0.4 * i, [100 * values.get(label, np.nan) for label in labels], 0.4, color=colours[i], label=name
+            )
         ax.set_yticks(y + 0.2, labels if k % cols == 0 else [""] * len(labels), fontsize=6)
         ax.invert_yaxis()
         ax.set_xlim(0, 100)
@@ -162,8 +178,7 @@ def render(scene: StepScene, size_m: float) -> np.ndarray:
     target = (0.5 * (boxes.min(0) + boxes.max(0))).tolist()
     view = pb.computeViewMatrixFromYawPitchRoll(target, 1.9 * size_m, 40.0, -28.0, 0.0, 2)
     projection = pb.computeProjectionMatrixFOV(45.0, 1.0, 0.01 * size_m, 20.0 * size_m)
-    _, _, rgba, _, _ = scene.call(pb.getCameraImage, IMAGE_PX, IMAGE_PX, view, projection,
-                                  renderer=pb.ER_TINY_RENDERER)
+    _, _, rgba, _, _ = scene.call(pb.getCameraImage, IMAGE_PX, IMAGE_PX, view, projection, renderer=pb.ER_TINY_RENDERER)
     return np.asarray(rgba, dtype=np.uint8).reshape(IMAGE_PX, IMAGE_PX, 4)[..., :3]
 
 
@@ -198,8 +213,9 @@ def write_scene_pictures(jobs, rows, cfg: SimConfig, asset_dir: Path, cache_dir:
         for i, job in enumerate(picked):
             record, meshes = read_object(object_dir(asset_dir, job.source, job.object_id))
             scale = object_scale(record.scale_m, cfg)
-            with StepScene([meshes[k] for k in job.fixed_parts], meshes[job.moving_part], cache, scale, cfg,
-                           visuals=True) as scene:
+            with StepScene(
+                [meshes[k] for k in job.fixed_parts], meshes[job.moving_part], cache, scale, cfg, visuals=True
+            ) as scene:
                 for j, placement in enumerate(job.placements):
                     row = result[(split, job.sample_id, placement.method)]
                     ax = fig.add_subplot(len(picked), len(methods), i * len(methods) + j + 1)
@@ -211,8 +227,7 @@ def write_scene_pictures(jobs, rows, cfg: SimConfig, asset_dir: Path, cache_dir:
                         ax.set_title(placement.method, fontsize=8)
                     if j == 0:
                         ax.set_ylabel(f"{job.category}\n{job.sample_id.split('/')[-1]}", fontsize=7)
-        fig.suptitle(f"Settled scenes, {split} split: moving part green = every check passes, red = fails",
-                     fontsize=10)
+        fig.suptitle(f"Settled scenes, {split} split: moving part green = every check passes, red = fails", fontsize=10)
         save_figure(fig, report_dir / f"scenes-{split}.png")
 
 
@@ -222,8 +237,9 @@ def stage_metrics(tables_: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for split, by_method in tables_.items():
         for method, rows in by_method.items():
-            kept = {k: {c: r[c] for c in (*COLUMNS, "n")} for k, r in rows.items()
-                    if k == "All" or k.startswith("macro/")}
+            kept = {
+                k: {c: r[c] for c in (*COLUMNS, "n")} for k, r in rows.items() if k == "All" or k.startswith("macro/")
+            }
             out.setdefault(method, {})[split] = kept | {"failures": failure_counts(rows)}
     return out
 
@@ -238,4 +254,3 @@ def log_artifacts(*dirs: Path) -> None:
         for path in sorted(Path(d).rglob("*")):
             if path.suffix in (".md", ".png", ".json"):
                 mlflow.log_artifact(str(path), artifact_path=str(path.parent.relative_to(Path(d).parent)))
-

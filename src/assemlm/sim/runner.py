@@ -63,7 +63,7 @@ def verify_object(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_di
             for placement in job.placements:
                 rows.append(result_row(job, placement, check_placement(scene, placement.Q, placement.c, tol), scale))
         checking = time.perf_counter() - built
-        for row in rows[-len(job.placements):]:
+        for row in rows[-len(job.placements) :]:
             row["seconds"] = checking / len(job.placements)
             row["build_s"] = built - start - (cache.seconds - decomposing)
             row["decomposition_s"] = cache.seconds - decomposing
@@ -73,9 +73,15 @@ def verify_object(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_di
 def result_row(job: StepJob, placement: Placement, result, scale_m: float) -> dict[str, Any]:
     names = job.fixed_part_names
     return {
-        "split": job.split, "sample_id": job.sample_id, "method": placement.method, "source": job.source,
-        "object_id": job.object_id, "category": job.category, "macro_category": job.macro_category,
-        "scale_m": scale_m, "geometric_success": placement.geometric_success,
+        "split": job.split,
+        "sample_id": job.sample_id,
+        "method": placement.method,
+        "source": job.source,
+        "object_id": job.object_id,
+        "category": job.category,
+        "macro_category": job.macro_category,
+        "scale_m": scale_m,
+        "geometric_success": placement.geometric_success,
         **{k: v for k, v in result.to_dict().items() if k not in ("jammed_against", "reasons")},
         "jammed_against": ", ".join(names[i] if i < len(names) else str(i) for i in result.jammed_against),
         "reasons": " ".join(result.reasons),

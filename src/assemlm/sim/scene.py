@@ -88,8 +88,15 @@ class StepScene(PybulletWorld):
     decompositions come from ``cache``. With ``visuals`` the meshes are drawn for pictures
     (grey; the moving part blue until recoloured)."""
 
-    def __init__(self, fixed: Sequence[trimesh.Trimesh], moving: trimesh.Trimesh, cache: ConvexCache, scale_m: float,
-                 cfg: SimConfig, visuals: bool = False):
+    def __init__(
+        self,
+        fixed: Sequence[trimesh.Trimesh],
+        moving: trimesh.Trimesh,
+        cache: ConvexCache,
+        scale_m: float,
+        cfg: SimConfig,
+        visuals: bool = False,
+    ):
         self.cfg = cfg
         self.scale = float(scale_m)
         self.client = pb.connect(pb.DIRECT)
@@ -102,28 +109,41 @@ class StepScene(PybulletWorld):
     def _build(self, fixed, moving, cache, visuals) -> None:
         cfg, s = self.cfg, self.scale
         self.call(pb.setGravity, 0.0, 0.0, -9.81)
-        self.call(pb.setPhysicsEngineParameter, fixedTimeStep=cfg.time_step_s,
-                  numSolverIterations=cfg.solver_iterations, deterministicOverlappingPairs=1,
-                   contactSlop=cfg.contact_slop_m)
+        self.call(
+            pb.setPhysicsEngineParameter,
+            fixedTimeStep=cfg.time_step_s,
+            numSolverIterations=cfg.solver_iterations,
+            deterministicOverlappingPairs=1,
+            contactSlop=cfg.contact_slop_m,
+        )
         plane = self.call(pb.createCollisionShape, pb.GEOM_PLANE)
         self.ground = self.call(pb.createMultiBody, 0, plane)
         self.static: list[int] = []
         for mesh in fixed:
             if cfg.static_shapes == "convex" and len(mesh.faces) > cfg.exact_static_faces:
-                shape = self.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=str(cache.get(mesh).path),
-                                  meshScale=[s] * 3)
+                shape = self.call(
+                    pb.createCollisionShape, pb.GEOM_MESH, fileName=str(cache.get(mesh).path), meshScale=[s] * 3
+                )
             else:
-                shape = self.call(pb.createCollisionShape, pb.GEOM_MESH,
-                                  vertices=(np.asarray(mesh.vertices) * s).tolist(),
-                                  indices=np.asarray(mesh.faces).reshape(-1).tolist(),
-                                  flags=pb.GEOM_FORCE_CONCAVE_TRIMESH)
+                shape = self.call(
+                    pb.createCollisionShape,
+                    pb.GEOM_MESH,
+                    vertices=(np.asarray(mesh.vertices) * s).tolist(),
+                    indices=np.asarray(mesh.faces).reshape(-1).tolist(),
+                    flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+                )
             self.static.append(self.call(pb.createMultiBody, 0, shape, self._visual(mesh, GREY) if visuals else -1))
         decomposition = cache.get(moving)
         self.com = decomposition.centroid  # canonical units
         self.mass = max(decomposition.volume * s**3 * cfg.density_kg_m3, 1e-6)
         offset = (-self.com * s).tolist()
-        shape = self.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=str(decomposition.path), meshScale=[s] * 3,
-                          collisionFramePosition=offset)
+        shape = self.call(
+            pb.createCollisionShape,
+            pb.GEOM_MESH,
+            fileName=str(decomposition.path),
+            meshScale=[s] * 3,
+            collisionFramePosition=offset,
+        )
         visual = self._visual(moving, BLUE, offset) if visuals else -1
         self.moving = self.call(pb.createMultiBody, self.mass, shape, visual)
         for body in (self.ground, *self.static, self.moving):
@@ -136,9 +156,14 @@ class StepScene(PybulletWorld):
         self.call(pb.restoreState, self._state)
 
     def _visual(self, mesh: trimesh.Trimesh, rgba, offset=(0.0, 0.0, 0.0)) -> int:
-        return self.call(pb.createVisualShape, pb.GEOM_MESH, vertices=(np.asarray(mesh.vertices) * self.scale).tolist(),
-                         indices=np.asarray(mesh.faces).reshape(-1).tolist(), rgbaColor=list(rgba),
-                          visualFramePosition=list(offset))
+        return self.call(
+            pb.createVisualShape,
+            pb.GEOM_MESH,
+            vertices=(np.asarray(mesh.vertices) * self.scale).tolist(),
+            indices=np.asarray(mesh.faces).reshape(-1).tolist(),
+            rgbaColor=list(rgba),
+            visualFramePosition=list(offset),
+        )
 
     # ------------------------------------------------------------------ poses (metres)
     def placement(self, Q: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, list[float]]:
@@ -164,6 +189,7 @@ class StepScene(PybulletWorld):
         """``(ground, fixed)``: the smallest signed distance (m; negative: overlap) from the
         moving part to the ground and to any assembled part, each ``inf`` when nothing is
         within ``search_m``."""
+
         def nearest(body: int) -> float:
             return min((p[8] for p in self.call(pb.getClosestPoints, self.moving, body, search_m)), default=np.inf)
 
@@ -197,5 +223,6 @@ class StepScene(PybulletWorld):
     def touching(self) -> list[int]:
         """Indices (in ``fixed``) of the assembled parts the moving part touches after the last
         simulation step."""
-        return sorted({self.static.index(p[2]) for p in self.call(pb.getContactPoints, self.moving)
-                       if p[2] in self.static})
+        return sorted(
+            {self.static.index(p[2]) for p in self.call(pb.getContactPoints, self.moving) if p[2] in self.static}
+        )

@@ -46,8 +46,17 @@ PLOTS_DIR = "reports/verify_plots"
 RESULTS_FILE = "results.parquet"
 LABEL = "label"
 IDENTITY = "identity"
-_STEP_COLUMNS = ["sample_id", "object_id", "source", "category", "macro_category", "moving_part", "fixed_parts",
-                 "moving_part_name", "fixed_part_names"]
+_STEP_COLUMNS = [
+    "sample_id",
+    "object_id",
+    "source",
+    "category",
+    "macro_category",
+    "moving_part",
+    "fixed_parts",
+    "moving_part_name",
+    "fixed_part_names",
+]
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -72,11 +81,18 @@ def read_predictions(eval_dir: Path) -> pa.Table:
 
 def _placement(R, t, frames: dict) -> tuple[np.ndarray, np.ndarray]:
     """:func:`canonical_placement` of a pose given row-major, in a predictions row's frames."""
+
     def m(values, shape):
         return np.asarray(values, dtype=np.float64).reshape(shape)
 
-    return canonical_placement(m(R, (3, 3)), m(t, 3), m(frames["A_f"], (3, 3)), m(frames["b_f"], 3),
-                               m(frames["A_m"], (3, 3)), m(frames["b_m"], 3))
+    return canonical_placement(
+        m(R, (3, 3)),
+        m(t, 3),
+        m(frames["A_f"], (3, 3)),
+        m(frames["b_f"], 3),
+        m(frames["A_m"], (3, 3)),
+        m(frames["b_m"], 3),
+    )
 
 
 def step_jobs(cfg: SimConfig, bench_dir: Path, eval_dir: Path) -> list[StepJob]:
@@ -96,14 +112,23 @@ def step_jobs(cfg: SimConfig, bench_dir: Path, eval_dir: Path) -> list[StepJob]:
         steps = read_split(bench_dir, shard_split, columns=_STEP_COLUMNS).to_pylist()
         for step in steps:
             rows = by_step.get((split, step["sample_id"]), [])
-            job = StepJob(split, step["sample_id"], step["source"], step["object_id"], step["category"],
-                          step["macro_category"], step["moving_part"], list(step["fixed_parts"]),
-                          list(step["fixed_part_names"]))
+            job = StepJob(
+                split,
+                step["sample_id"],
+                step["source"],
+                step["object_id"],
+                step["category"],
+                step["macro_category"],
+                step["moving_part"],
+                list(step["fixed_parts"]),
+                list(step["fixed_part_names"]),
+            )
             job.placements.append(Placement(LABEL, np.eye(3), np.zeros(3), True))
             for row in rows:
                 Q, c = _placement(row["R"], row["t"], row)
-                job.placements.append(Placement(row["method"], Q, c,
-                                                success.get((split, row["method"], step["sample_id"]), False)))
+                job.placements.append(
+                    Placement(row["method"], Q, c, success.get((split, row["method"], step["sample_id"]), False))
+                )
             if IDENTITY not in {p.method for p in job.placements} and rows:
                 job.placements.append(Placement(IDENTITY, *_placement(np.eye(3), np.zeros(3), rows[0]), False))
             jobs.append(job)
@@ -132,8 +157,10 @@ def verify(params: Params, workdir: Path) -> dict[str, Any]:
     report.write_scene_pictures(jobs, rows, cfg, workdir / ASSET_DIR, workdir / CACHE_DIR, report_dir)
     checked = len(rows)
     decomposed = sum(r["decomposition_s"] for r in {(r["split"], r["sample_id"]): r for r in rows}.values())
-    print(f"verify: {checked} placements of {len(jobs)} steps in {elapsed:.1f} s "
-          f"({checked / elapsed:.1f}/s with {cfg.workers} workers; decomposition {decomposed:.1f} s)")
+    print(
+        f"verify: {checked} placements of {len(jobs)} steps in {elapsed:.1f} s "
+        f"({checked / elapsed:.1f}/s with {cfg.workers} workers; decomposition {decomposed:.1f} s)"
+    )
     return tables
 
 

@@ -52,7 +52,9 @@ def read_trainer_state(checkpoint: Path) -> TrainerState:
     try:
         return TrainerState.model_validate(json.loads(path.read_text()))
     except (OSError, json.JSONDecodeError, ValidationError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a trainer state ({exc}); delete {checkpoint} to resume from an earlier checkpoint") from None
+        raise ValueError(
+            f"{path}: not a trainer state ({exc}); delete {checkpoint} to resume from an earlier checkpoint"
+        ) from None
 
 
 def save_checkpoint(accelerator: Any, model: Any, state: TrainerState, root: Path, keep: int) -> Path:

@@ -81,7 +81,7 @@ def run_summary(state: TrainerState, model: Any, n_train: int, n_val: int, proce
     """The stage metrics of a finished run: training time (the one recorded with the last
     checkpoint, so a restarted finished run reports the same), steps, sizes, final losses
     and the last validation."""
-    tail = state.history[-max(1, len(state.history) // 10):]
+    tail = state.history[-max(1, len(state.history) // 10) :]
     return {
         "train_time_s": round(state.elapsed_s, 2),
         "steps": state.step,

@@ -30,6 +30,7 @@ from assemlm.geometry.symmetry import rotate_classes
 from assemlm.model.decoding import predict_samples
 from assemlm.model.processor import PoseSample
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
+from assemlm.steps import StepBatch, mean_metrics, sample_metrics
 from assemlm.training.loop import EpochShuffle, lr_factor
 from assemlm.training.warmup import PoseDataset, PosePairs, moving_classes, training_loss
 
@@ -45,24 +46,33 @@ class RungResult:
     final_loss: float
 
 
-def warmup_metrics(model: WarmupPoseModel, pairs: PosePairs, classes: np.ndarray, seed: int,
-                   threshold: float = gm.SUCCESS_THRESHOLD) -> dict[str, float]:
+def warmup_metrics(
+    model: WarmupPoseModel, pairs: PosePairs, classes: np.ndarray, seed: int, threshold: float = gm.SUCCESS_THRESHOLD
+) -> dict[str, float]:
     """Mean metrics (with the symmetric rotation error, and the medians of both rotation
     errors) of ``model`` on ``pairs`` with each step's clouds in their own uniform
     orientations drawn from ``seed`` (labels and rotation ``classes`` carried exactly)."""
     batch = pairs.step_batch()
     rotations = random_rotations(np.random.default_rng(seed), 2 * len(batch.label_t)).reshape(-1, 2, 3, 3)
-    X_f, X_m, R, t = rotate_inputs(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t,
-                                   rotations[:, 0], rotations[:, 1])
+    X_f, X_m, R, t = rotate_inputs(
+        batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, rotations[:, 0], rotations[:, 1]
+    )
     R_hat, t_hat = model.predict(X_f, X_m)
-    values = gm.pose_metrics(X_f, X_m, R, t, R_hat, t_hat, threshold,
-                             rotate_classes(classes.astype(np.float64), rotations[:, 1]))
+    rotated = rotate_classes(classes.astype(np.float64), rotations[:, 1])
+    values = sample_metrics(StepBatch(X_f, X_m, R, t), R_hat, t_hat, threshold, rotated)
     medians = {f"{k}_median": float(np.median(values[k])) for k in ("geodesic_deg", "symmetric_deg")}
-    return {k: float(np.mean(v)) for k, v in values.items()} | medians
+    return mean_metrics(values) | medians
 
 
-def overfit_warmup(pairs: PosePairs, config: WarmupPoseConfig, cfg: WarmupConfig, steps: int, seed: int = 0,
-                   eval_seed: int = 1, log_every: int = 0) -> tuple[WarmupPoseModel, RungResult]:
+def overfit_warmup(
+    pairs: PosePairs,
+    config: WarmupPoseConfig,
+    cfg: WarmupConfig,
+    steps: int,
+    seed: int = 0,
+    eval_seed: int = 1,
+    log_every: int = 0,
+) -> tuple[WarmupPoseModel, RungResult]:
     """Train a fresh warm-up model of ``config`` for ``steps`` optimizer steps on ``pairs``
     with the stage's loss, augmentation, optimizer and schedule (``cfg``: lr, batch size,
     losses, ``augment``); the metrics are :func:`warmup_metrics` on ``pairs`` in orientations
@@ -72,7 +82,7 @@ def overfit_warmup(pairs: PosePairs, config: WarmupPoseConfig, cfg: WarmupConfig
     classes = moving_classes(pairs, progress=False)
     dataset = PoseDataset(pairs, cfg.augment, seed, classes if cfg.rotation_loss == "symmetric" else None)
     sampler = EpochShuffle(len(dataset), seed)
-    # Fewer steps than a batch: the same steps repeated (each copy its own augmentation).
+    # Fewer steps than a batch: one batch of all of them (augmented anew every epoch).
     loader = DataLoader(dataset, batch_size=min(cfg.batch_size, len(dataset)), sampler=sampler, drop_last=True)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, steps, cfg.warmup_steps))
@@ -92,8 +102,11 @@ def overfit_warmup(pairs: PosePairs, config: WarmupPoseConfig, cfg: WarmupConfig
             scheduler.step()
             step += 1
             if log_every and step % log_every == 0:
-                print(f"  step {step}: loss {float(loss.total):.4f} (translation {float(loss.translation):.4f}, "
-                      f"rotation {np.degrees(float(loss.rotation)):.1f} deg)", flush=True)
+                print(
+                    f"  step {step}: loss {float(loss.total):.4f} (translation {float(loss.translation):.4f}, "
+                    f"rotation {np.degrees(float(loss.rotation)):.1f} deg)",
+                    flush=True,
+                )
             if step >= steps:
                 break
         epoch += 1
@@ -106,15 +119,27 @@ def exact_answers(model: Any, processor: Any, samples: list[PoseSample], mode: s
     """``(B,)`` bool: whether greedy decoding reproduces each sample's 9 pose bins exactly."""
     was_training = model.training
     model.eval()
-    predicted = predict_samples(model, processor, [PoseSample(s.fixed_cloud, s.moving_cloud, s.manual_before,
-                                                              s.manual_after, s.instruction) for s in samples], mode)
+    predicted = predict_samples(
+        model,
+        processor,
+        [PoseSample(s.fixed_cloud, s.moving_cloud, s.manual_before, s.manual_after, s.instruction) for s in samples],
+        mode,
+    )
     model.train(was_training)
     labels = np.stack([np.asarray(s.pose_bins) for s in samples])
     return (predicted.bins == labels).all(axis=1)
 
 
-def overfit_sft(model: Any, processor: Any, samples: list[PoseSample], steps: int, lr: float = 1e-3,
-                batch_size: int = 4, seed: int = 0, log_every: int = 0) -> RungResult:
+def overfit_sft(
+    model: Any,
+    processor: Any,
+    samples: list[PoseSample],
+    steps: int,
+    lr: float = 1e-3,
+    batch_size: int = 4,
+    seed: int = 0,
+    log_every: int = 0,
+) -> RungResult:
     """Train ``model`` (AssemLM, in place) for ``steps`` AdamW steps of its token loss on
     ``samples`` (shuffled batches of ``batch_size``, constant ``lr``); ``metrics``: the share of
     exactly reproduced answers (``exact``)."""

@@ -34,13 +34,25 @@ class AssemLMPyfunc(mlflow.pyfunc.PythonModel):
 
         self.model, self.processor = load_assemlm(context.artifacts["model"])
 
-    def predict(self, context: Any, model_input: list[dict[str, Any]], params: dict[str, Any] | None = None,
-                ) -> list[dict[str, Any]]:
+    def predict(
+        self,
+        context: Any,
+        model_input: list[dict[str, Any]],
+        params: dict[str, Any] | None = None,
+    ) -> list[dict[str, Any]]:
         from assemlm.predict import PredictInput, predict_poses
 
-        inputs = [PredictInput(np.asarray(x["fixed_cloud"]), np.asarray(x["moving_cloud"]),
-                               _image(x.get("manual_before")), _image(x.get("manual_after")),
-                               x.get("instruction", ""), x.get("id")) for x in model_input]
+        inputs = [
+            PredictInput(
+                np.asarray(x["fixed_cloud"]),
+                np.asarray(x["moving_cloud"]),
+                _image(x.get("manual_before")),
+                _image(x.get("manual_after")),
+                x.get("instruction", ""),
+                x.get("id"),
+            )
+            for x in model_input
+        ]
         return [p.to_json() for p in predict_poses((self.model, self.processor), inputs, progress=False)]
 
 
@@ -66,8 +78,12 @@ def register_candidate(model_dir: Path, name: str) -> int | None:
             return int(current.version)
     except MlflowException:
         pass
-    info = mlflow.pyfunc.log_model(name="assemlm", python_model=AssemLMPyfunc(),
-                                   artifacts={"model": str(model_dir)}, pip_requirements=_PIP_REQUIREMENTS)
+    info = mlflow.pyfunc.log_model(
+        name="assemlm",
+        python_model=AssemLMPyfunc(),
+        artifacts={"model": str(model_dir)},
+        pip_requirements=_PIP_REQUIREMENTS,
+    )
     version = mlflow.register_model(info.model_uri, name, tags={WEIGHTS_TAG: weights})
     client.set_registered_model_alias(name, CANDIDATE, version.version)
     return int(version.version)

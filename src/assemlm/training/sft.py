@@ -24,21 +24,18 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import Subset
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import BenchDataset, BenchSample, required_split_shards, variant_from_params
 from assemlm.bench.shards import read_split
-from assemlm.config import Params, params_hash
-from assemlm.eval.methods import StepBatch
+from assemlm.config import SFT_SETTINGS, Params, params_hash
 from assemlm.fileio import file_sha256
-from assemlm.geometry import metrics as gm
 from assemlm.geometry.pose import rotations_from_pose9
 from assemlm.geometry.symmetry import rotation_classes
 from assemlm.model.decoding import predict_samples
@@ -46,23 +43,10 @@ from assemlm.model.factory import build_assemlm, load_assemlm, save_assemlm
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.processor import AssemLMProcessor, PoseSample
 from assemlm.seeding import stable_seed
-from assemlm.stages import STAGE_BY_NAME
-from assemlm.training.checkpoints import (
-    CHECKPOINTS,
-    TrainerState,
-    list_checkpoints,
-    read_trainer_state,
-    save_checkpoint,
-)
-from assemlm.training.loop import (
-    EpochShuffle,
-    log_metrics,
-    lr_factor,
-    replace_dir,
-    resume_or_start,
-    run_summary,
-    split_train_val,
-)
+from assemlm.steps import StepBatch, mean_metrics, sample_metrics
+from assemlm.training.checkpoints import TrainerState
+from assemlm.training.loop import replace_dir, run_summary, split_train_val
+from assemlm.training.trainer import TrainingRun, fit, make_accelerator
 
 OUT_DIR = "models/sft"
 MODEL_DIR, HISTORY_FILE = "model", "history.json"
@@ -76,8 +60,6 @@ ABLATION_SWITCHES: dict[str, dict[str, Any]] = {
     "dgcnn": {"encoder": "dgcnn"},
     "no_warmup": {"use_warmup": False},
 }
-#: The params every SFT run reads (its fingerprint; the stage's DVC params).
-SFT_PARAM_KEYS = STAGE_BY_NAME["sft"].params
 
 
 def ablation_params(params: Params, ablation: str | None) -> Params:
@@ -100,8 +82,14 @@ def out_dir_name(ablation: str | None) -> str:
 
 # ----------------------------------------------------------------------------- data
 def to_pose_sample(item: BenchSample, with_label: bool = True) -> PoseSample:
-    return PoseSample(item["fixed_cloud"], item["moving_cloud"], item.get("manual_before"), item.get("manual_after"),
-                      item.get("instruction", ""), item["pose_bins"] if with_label else None)
+    return PoseSample(
+        item["fixed_cloud"],
+        item["moving_cloud"],
+        item.get("manual_before"),
+        item.get("manual_after"),
+        item.get("instruction", ""),
+        item["pose_bins"] if with_label else None,
+    )
 
 
 class SFTCollator:
@@ -126,33 +114,54 @@ def validation_set(items: list[BenchSample]) -> tuple[list[PoseSample], StepBatc
     metrics, built once per run (``[], None`` without validation steps)."""
     if not items:
         return [], None
-    stacked = [np.stack([np.asarray(item[key], dtype=np.float64) for item in items])
-               for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t")]
+    stacked = [
+        np.stack([np.asarray(item[key], dtype=np.float64) for item in items])
+        for key in ("fixed_cloud", "moving_cloud", "label_R", "label_t")
+    ]
     return [to_pose_sample(item, with_label=False) for item in items], StepBatch(*stacked)
 
 
-def validate(model: Any, processor: AssemLMProcessor, samples: list[PoseSample], batch: StepBatch,
-             params: Params, classes: np.ndarray | None = None) -> dict[str, float]:
+def validate(
+    model: Any,
+    processor: AssemLMProcessor,
+    samples: list[PoseSample],
+    batch: StepBatch,
+    params: Params,
+    classes: np.ndarray | None = None,
+) -> dict[str, float]:
     """Mean DESIGN 6 metrics of decoding ``samples`` (``model.decoding``) against ``batch``'s
     labels, with the parse-failure share (and with the labels' rotation ``classes`` the
     symmetric rotation error)."""
-    pose9, parsed, _ = predict_samples(model, processor, samples, params.model.decoding,
-                                       params.model.expected_value_decoding, params.pose.translation_range)
+    pose9, parsed, _ = predict_samples(
+        model,
+        processor,
+        samples,
+        params.model.decoding,
+        params.model.expected_value_decoding,
+        params.pose.translation_range,
+    )
     R_hat, t_hat = rotations_from_pose9(pose9)
-    values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat,
-                             params.eval.success_threshold, classes)
-    return {k: float(np.mean(v)) for k, v in values.items()} | {"parse_failure": float(1 - parsed.mean())}
+    values = sample_metrics(batch, R_hat, t_hat, params.eval.success_threshold, classes)
+    return mean_metrics(values) | {"parse_failure": float(1 - parsed.mean())}
 
 
-def run_fingerprint(params: Params, bench_dir: Path, encoder_dir: Path | None, num_processes: int,
-                    init_from: Path | None = None) -> str:
+def run_fingerprint(
+    params: Params, bench_dir: Path, encoder_dir: Path | None, num_processes: int, init_from: Path | None = None
+) -> str:
     """What makes two runs the same run: the settings, the data, the starting encoder or model,
     the layout."""
     manifest = json.loads((bench_dir / "manifest.json").read_text())
     encoder = None if encoder_dir is None else [file_sha256(p) for p in sorted(encoder_dir.rglob("*")) if p.is_file()]
     start = None if init_from is None else file_sha256(init_from / WEIGHTS_FILE)
-    return str(stable_seed(params_hash(params, SFT_PARAM_KEYS), manifest.get("content_hash"), encoder, num_processes,
-                           *([start] if start else [])))
+    return str(
+        stable_seed(
+            params_hash(params, SFT_SETTINGS),
+            manifest.get("content_hash"),
+            encoder,
+            num_processes,
+            *([start] if start else []),
+        )
+    )
 
 
 def warmup_encoder_dir(params: Params, workdir: Path) -> Path | None:
@@ -163,28 +172,32 @@ def warmup_encoder_dir(params: Params, workdir: Path) -> Path | None:
     directory = workdir / WARMUP_ENCODERS[params.model.encoder]
     if not directory.is_dir():
         stage = Path(WARMUP_ENCODERS[params.model.encoder]).parent.name
-        raise FileNotFoundError(f"{directory}: no warm-up encoder (run `assemlm {stage}`, or set model.use_warmup false)")
+        raise FileNotFoundError(
+            f"{directory}: no warm-up encoder (run `assemlm {stage}`, or set model.use_warmup false)"
+        )
     return directory
 
 
 # ----------------------------------------------------------------------------- training
-def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = True,
-              init_from: Path | None = None, bench_dir: Path | None = None) -> dict[str, Any]:
+def train_sft(
+    params: Params,
+    workdir: Path,
+    out_dir: Path,
+    progress: bool = True,
+    init_from: Path | None = None,
+    bench_dir: Path | None = None,
+) -> dict[str, Any]:
     """Train (or resume) one SFT model on ``bench_dir`` (default ``<workdir>/data/bench``), from
     the warm-up encoder or from the whole model saved in ``init_from`` (fine-tuning; same model
     settings); writes ``out_dir`` and returns the stage metrics."""
-    from accelerate import Accelerator
     from accelerate.utils import set_seed
-    from tqdm.auto import tqdm
 
     cfg = params.sft
     bench_dir = bench_dir or workdir / BENCH_DIR
     if not (bench_dir / "manifest.json").is_file():
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
     required_split_shards(bench_dir, "train")
-    cuda = torch.cuda.is_available()
-    accelerator = Accelerator(cpu=not cuda, gradient_accumulation_steps=cfg.grad_accum,
-                              mixed_precision="bf16" if cfg.bf16 else "no")
+    accelerator = make_accelerator(cfg.grad_accum, "bf16" if cfg.bf16 else "no")
     set_seed(params.seed)
     encoder_dir = warmup_encoder_dir(params, workdir) if init_from is None else None
     model, processor = build_assemlm(params, encoder_dir)
@@ -197,106 +210,47 @@ def train_sft(params: Params, workdir: Path, out_dir: Path, progress: bool = Tru
     train_set = Subset(data, train_index.tolist())
     val_samples, val_batch = validation_set([data[int(i)] for i in val_index[: cfg.val_samples]])
     val_classes = rotation_classes(val_batch.moving_cloud) if val_samples else None
-    per_step = cfg.batch_size * accelerator.num_processes
-    if len(train_set) < per_step:
-        raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
-                         f"(sft.batch_size {cfg.batch_size} x {accelerator.num_processes} processes)")
 
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=EpochShuffle(len(train_set), params.seed),
-                        drop_last=True, num_workers=cfg.num_workers, collate_fn=SFTCollator(processor))
-    model, optimizer, loader = accelerator.prepare(model, optimizer, loader)
-    total_steps = cfg.epochs * (len(loader) // cfg.grad_accum)
-    if total_steps < 1:
-        raise ValueError(f"{bench_dir}: {len(loader)} batches per epoch, fewer than sft.grad_accum = {cfg.grad_accum}")
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup_steps))
-    accelerator.register_for_checkpointing(scheduler)
-
-    fingerprint = run_fingerprint(params, bench_dir, encoder_dir, accelerator.num_processes, init_from)
-    state = resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
-    unwrapped = accelerator.unwrap_model(model)
-    bar = tqdm(total=total_steps, initial=state.step, desc="sft", unit="step", mininterval=2.0,
-               disable=not (progress and accelerator.is_main_process))
-    started = time.perf_counter() - state.elapsed_s
-    samples_seen, rate_start = 0, time.perf_counter()
-
-    def checkpoint() -> None:
-        state.elapsed_s = time.perf_counter() - started
-        save_checkpoint(accelerator, unwrapped, state, out_dir / CHECKPOINTS, cfg.keep_checkpoints)
-
-    validated_at = [state.step if state.step else -1]
-
-    def maybe_validate(force: bool = False) -> None:
-        if not (force or state.step % cfg.val_every == 0) or not val_samples or validated_at[0] == state.step:
-            return
-        validated_at[0] = state.step
-        if accelerator.is_main_process:
-            unwrapped.eval()
-            row = {"step": state.step} | validate(unwrapped, processor, val_samples, val_batch, params, val_classes)
-            unwrapped.train()
-            state.validation.append(row)
-            log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
-            bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
-                      f"SR {100 * row['sr']:.1f}%, symmetric rotation error {row['symmetric_deg']:.1f} deg, "
-                      f"parse failures {100 * row['parse_failure']:.1f}%")
-        accelerator.wait_for_everyone()
-
-    model.train()
-    batches_to_skip = state.batch_in_epoch * cfg.grad_accum
-    for epoch in range(state.epoch, cfg.epochs):
-        loader.set_epoch(epoch)
-        batches = accelerator.skip_first_batches(loader, batches_to_skip) if batches_to_skip else loader
-        batches_to_skip = 0
-        for batch in batches:
-            with accelerator.accumulate(model):
-                loss = model(**batch).loss
-                accelerator.backward(loss)
-                if accelerator.sync_gradients and cfg.grad_clip is not None:
-                    accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-                optimizer.step()
-                scheduler.step()
-                optimizer.zero_grad(set_to_none=True)
-            samples_seen += len(batch["input_ids"]) * accelerator.num_processes
-            if not accelerator.sync_gradients:
-                continue
-            state.step += 1
-            state.batch_in_epoch += 1
-            mean_loss = float(accelerator.reduce(loss.detach(), "mean"))
-            row = {"step": state.step, "loss": mean_loss, "lr": float(scheduler.get_last_lr()[0])}
-            state.history.append(row)
-            if accelerator.is_main_process and state.step % cfg.log_every == 0:
-                rate = samples_seen / max(1e-9, time.perf_counter() - rate_start)
-                log_metrics({"train/loss": mean_loss, "train/lr": row["lr"], "train/samples_per_s": rate}, state.step)
-            bar.update(1)
-            bar.set_postfix(loss=f"{mean_loss:.4f}", refresh=False)
-            maybe_validate()
-            if state.step % cfg.checkpoint_every == 0:
-                checkpoint()
-            if state.step >= total_steps:
-                break
-        state.epoch, state.batch_in_epoch = epoch + 1, 0
-    bar.close()
-    maybe_validate(force=True)
-    found = list_checkpoints(out_dir / CHECKPOINTS)
-    if not found or read_trainer_state(found[-1]).step != state.step:
-        checkpoint()
-    metrics = run_summary(state, unwrapped, len(train_set), len(val_samples), accelerator.num_processes)
+    run = TrainingRun(
+        name="sft",
+        section="sft",
+        settings=cfg,
+        model=model,
+        train_set=train_set,
+        loss=lambda m, batch: {"loss": m(**batch).loss},
+        fingerprint=run_fingerprint(params, bench_dir, encoder_dir, accelerator.num_processes, init_from),
+        out_dir=out_dir,
+        data_label=str(bench_dir),
+        validate=(lambda m: validate(m, processor, val_samples, val_batch, params, val_classes))
+        if val_samples
+        else None,
+        describe=lambda row: (
+            f"validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, SR {100 * row['sr']:.1f}%, "
+            f"symmetric rotation error {row['symmetric_deg']:.1f} deg, parse failures {100 * row['parse_failure']:.1f}%"
+        ),
+        collate_fn=SFTCollator(processor),
+        progress=progress,
+    )
+    state, model = fit(accelerator, run, params.seed)
+    metrics = run_summary(state, model, len(train_set), len(val_samples), accelerator.num_processes)
     if accelerator.is_main_process:
-        _write_outputs(unwrapped, processor, state, metrics, out_dir)
+        _write_outputs(model, processor, state, metrics, out_dir)
     accelerator.wait_for_everyone()
     return metrics
 
 
-def _write_outputs(model: Any, processor: AssemLMProcessor, state: TrainerState, metrics: dict[str, Any],
-                   out_dir: Path) -> None:
+def _write_outputs(
+    model: Any, processor: AssemLMProcessor, state: TrainerState, metrics: dict[str, Any], out_dir: Path
+) -> None:
     from assemlm.fileio import write_json_atomic
 
     tmp = out_dir / f".{MODEL_DIR}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     save_assemlm(model, processor, tmp)
     replace_dir(tmp, out_dir / MODEL_DIR)
-    write_json_atomic(out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation,
-                                               "metrics": metrics})
+    write_json_atomic(
+        out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation, "metrics": metrics}
+    )
 
 
 # ----------------------------------------------------------------------------- stage entries
@@ -315,5 +269,7 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
 def run_ablations_stage(params: Params, workdir: Path) -> dict[str, Any]:
     """DVC stage ``sft_ablations``: one model per ``sft.ablations`` entry (none: nothing)."""
     (workdir / ABLATIONS_DIR).mkdir(parents=True, exist_ok=True)
-    return {name: train_sft(ablation_params(params, name), workdir, workdir / out_dir_name(name))
-            for name in params.sft.ablations}
+    return {
+        name: train_sft(ablation_params(params, name), workdir, workdir / out_dir_name(name))
+        for name in params.sft.ablations
+    }

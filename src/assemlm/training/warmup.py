@@ -22,22 +22,19 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import required_split_shards
 from assemlm.bench.shards import read_pose_arrays
-from assemlm.config import Params, WarmupConfig, params_hash
-from assemlm.eval.methods import StepBatch
+from assemlm.config import WARMUP_SETTINGS, Params, WarmupConfig, params_hash
 from assemlm.fileio import file_sha256, write_json_atomic
-from assemlm.geometry import metrics as gm
 from assemlm.geometry.losses import assembled_moving, contact_loss, contact_targets, pose_loss
 from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.pose import pose9_from_rt
@@ -47,23 +44,10 @@ from assemlm.model.encoders import save_encoder
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 from assemlm.seeding import stable_seed
-from assemlm.stages import STAGE_BY_NAME
-from assemlm.training.checkpoints import (
-    CHECKPOINTS,
-    TrainerState,
-    list_checkpoints,
-    read_trainer_state,
-    save_checkpoint,
-)
-from assemlm.training.loop import (
-    EpochShuffle,
-    log_metrics,
-    lr_factor,
-    replace_dir,
-    resume_or_start,
-    run_summary,
-    split_train_val,
-)
+from assemlm.steps import StepBatch, mean_metrics, sample_metrics
+from assemlm.training.checkpoints import TrainerState
+from assemlm.training.loop import replace_dir, run_summary, split_train_val
+from assemlm.training.trainer import TrainingRun, fit, make_accelerator
 
 OUT_DIR = "models/warmup"
 DGCNN_OUT_DIR = "models/warmup_dgcnn"
@@ -112,8 +96,13 @@ def moving_classes(pairs: PosePairs, progress: bool = True) -> np.ndarray:
     metric; about 30 ms per step of 256 points."""
     from tqdm.auto import tqdm
 
-    clouds = tqdm(np.asarray(pairs.moving, dtype=np.float64), desc="moving-part symmetries", unit="step",
-                  disable=not progress, mininterval=2.0)
+    clouds = tqdm(
+        np.asarray(pairs.moving, dtype=np.float64),
+        desc="moving-part symmetries",
+        unit="step",
+        disable=not progress,
+        mininterval=2.0,
+    )
     return pad_classes([self_symmetries(x) for x in clouds]).astype(np.float32)
 
 
@@ -172,8 +161,15 @@ def training_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], cfg: W
     classes = batch.get("classes") if cfg.rotation_loss == "symmetric" else None
     if cfg.rotation_loss == "symmetric" and classes is None:
         raise ValueError("warmup.rotation_loss: symmetric needs batches with rotation classes (PoseDataset classes=)")
-    pose = pose_loss(pred9, label9, cfg.translation_loss_weight, cfg.rotation_loss_weight,
-                     translation=cfg.translation_loss, classes=classes, moving_centroid=moving.mean(dim=1))
+    pose = pose_loss(
+        pred9,
+        label9,
+        cfg.translation_loss_weight,
+        cfg.rotation_loss_weight,
+        translation=cfg.translation_loss,
+        classes=classes,
+        moving_centroid=moving.mean(dim=1),
+    )
     if not with_contact:
         return WarmupLoss(pose.total, pose.translation, pose.rotation, torch.zeros_like(pose.total))
     _, logits_f, logits_m = out
@@ -189,18 +185,16 @@ def validate(model: WarmupPoseModel, batch: StepBatch, threshold: float, classes
     """Mean DESIGN 6 metrics of ``model`` on the validation steps (SR as a share) and the
     symmetric rotation error against their rotation ``classes (B, S, 3, 3)``."""
     R_hat, t_hat = model.predict(batch.fixed_cloud, batch.moving_cloud)
-    values = gm.pose_metrics(batch.fixed_cloud, batch.moving_cloud, batch.label_R, batch.label_t, R_hat, t_hat,
-                             threshold, classes.astype(np.float64))
-    return {k: float(np.mean(v)) for k, v in values.items()}
+    return mean_metrics(sample_metrics(batch, R_hat, t_hat, threshold, classes.astype(np.float64)))
 
 
-def run_fingerprint(params: Params, bench_dir: Path, encoder_kind: str, num_processes: int,
-                    init_from: Path | None = None) -> str:
+def run_fingerprint(
+    params: Params, bench_dir: Path, encoder_kind: str, num_processes: int, init_from: Path | None = None
+) -> str:
     """What makes two runs the same run: the stage's settings, the data, the starting weights
     and the layout."""
     manifest = json.loads((bench_dir / "manifest.json").read_text())
-    # The DGCNN stage's params are the warm-up's but model.encoder, which encoder_kind gives.
-    settings = params_hash(params, STAGE_BY_NAME["warmup_dgcnn"].params)
+    settings = params_hash(params, WARMUP_SETTINGS)  # model.encoder: encoder_kind
     start = None if init_from is None else file_sha256(init_from / WEIGHTS_FILE)
     return str(stable_seed(settings, manifest.get("content_hash"), encoder_kind, num_processes, start))
 
@@ -216,26 +210,31 @@ def initial_model(config: WarmupPoseConfig, init_from: Path | None) -> WarmupPos
     if start.config != config:
         ours, theirs = config.model_dump(), start.config.model_dump()
         differ = sorted(k for k in ours if ours[k] != theirs.get(k))
-        raise ValueError(f"{init_from}: warmup.init_from has other model settings than this run ({', '.join(differ)}: "
-                         f"{[theirs.get(k) for k in differ]} there, {[ours[k] for k in differ]} here)")
+        raise ValueError(
+            f"{init_from}: warmup.init_from has other model settings than this run ({', '.join(differ)}: "
+            f"{[theirs.get(k) for k in differ]} there, {[ours[k] for k in differ]} here)"
+        )
     return start
 
 
-def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: str | None = None,
-                 progress: bool = True, init_from: Path | None = None) -> dict[str, Any]:
+def train_warmup(
+    params: Params,
+    bench_dir: Path,
+    out_dir: Path,
+    encoder_kind: str | None = None,
+    progress: bool = True,
+    init_from: Path | None = None,
+) -> dict[str, Any]:
     """Train (or resume) one warm-up model, from random weights or those saved in
     ``init_from`` (the ``warmup`` stage passes ``params.warmup.init_from`` resolved against
     its workspace; this function does not read that setting itself); writes ``out_dir`` (see the module docstring) and returns the stage metrics
     (training time, steps, final losses, last validation)."""
-    from accelerate import Accelerator
     from accelerate.utils import set_seed
-    from tqdm.auto import tqdm
 
     cfg = params.warmup
     if not (bench_dir / "manifest.json").is_file():
         raise FileNotFoundError(f"{bench_dir}: no AssemBench manifest (run `assemlm generate`)")
-    # Without cpu=True accelerate runs K launched CPU processes as K separate runs.
-    accelerator = Accelerator(cpu=not torch.cuda.is_available())
+    accelerator = make_accelerator()
     set_seed(params.seed)
     model_config = WarmupPoseConfig.from_params(params, encoder_kind)
     pairs = PosePairs.read(bench_dir, "train")
@@ -246,82 +245,35 @@ def train_warmup(params: Params, bench_dir: Path, out_dir: Path, encoder_kind: s
     train_classes = moving_classes(train_pairs, show) if symmetric else None
     train_set = PoseDataset(train_pairs, cfg.augment, params.seed, train_classes)
     val, val_classes = val_pairs.step_batch(), moving_classes(val_pairs, show)
-    per_step = cfg.batch_size * accelerator.num_processes
-    if len(train_set) < per_step:
-        raise ValueError(f"{bench_dir}: {len(train_set)} training steps, fewer than one batch "
-                         f"(warmup.batch_size {cfg.batch_size} x {accelerator.num_processes} processes)")
 
-    model = initial_model(model_config, init_from)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sampler = EpochShuffle(len(train_set), params.seed)
-    loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True, num_workers=cfg.num_workers)
-    model, optimizer, loader = accelerator.prepare(model, optimizer, loader)
-    total_steps = cfg.epochs * len(loader)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup_steps))
-    accelerator.register_for_checkpointing(scheduler)
+    def loss(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        parts = training_loss(model, batch, cfg)
+        return {"loss": parts.total, "loss_t": parts.translation, "loss_r": parts.rotation, "loss_c": parts.contact}
 
-    fingerprint = run_fingerprint(params, bench_dir, model_config.encoder.kind, accelerator.num_processes, init_from)
-    state = resume_or_start(accelerator, out_dir / CHECKPOINTS, fingerprint)
-    unwrapped = accelerator.unwrap_model(model)
-    bar = tqdm(total=total_steps, initial=state.step, desc=f"warmup {model_config.encoder.kind}",
-               disable=not (progress and accelerator.is_main_process), unit="step", mininterval=2.0)
-    started = time.perf_counter() - state.elapsed_s
-
-    def checkpoint() -> None:
-        state.elapsed_s = time.perf_counter() - started
-        save_checkpoint(accelerator, unwrapped, state, out_dir / CHECKPOINTS, cfg.keep_checkpoints)
-
-    validated_at = [state.step if state.step else -1]  # the same on every process
-
-    def maybe_validate(force: bool = False) -> None:
-        if not (force or state.step % cfg.val_every == 0) or len(val.label_t) == 0 or validated_at[0] == state.step:
-            return
-        validated_at[0] = state.step
-        if accelerator.is_main_process:
-            row = {"step": state.step} | validate(unwrapped, val, params.eval.success_threshold, val_classes)
-            state.validation.append(row)
-            log_metrics({f"val/{k}": v for k, v in row.items() if k != "step"}, state.step)
-            bar.write(f"step {state.step}: validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, "
-                      f"SR {100 * row['sr']:.1f}%, rotation error {row['geodesic_deg']:.1f} deg "
-                      f"(symmetric {row['symmetric_deg']:.1f})")
-        accelerator.wait_for_everyone()
-
-    model.train()
-    for epoch in range(state.epoch, cfg.epochs):
-        loader.set_epoch(epoch)
-        train_set.set_epoch(epoch)
-        batches = accelerator.skip_first_batches(loader, state.batch_in_epoch) if state.batch_in_epoch else loader
-        for batch in batches:
-            loss = training_loss(model, batch, cfg)
-            accelerator.backward(loss.total)
-            if cfg.grad_clip is not None:
-                accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            optimizer.step()
-            scheduler.step()
-            optimizer.zero_grad(set_to_none=True)
-            state.step += 1
-            state.batch_in_epoch += 1
-            parts = accelerator.reduce(torch.stack([loss.total, loss.translation, loss.rotation, loss.contact]).detach(), "mean")
-            row = {"step": state.step, "loss": float(parts[0]), "loss_t": float(parts[1]),
-                   "loss_r": float(parts[2]), "loss_c": float(parts[3]), "lr": float(scheduler.get_last_lr()[0])}
-            state.history.append(row)
-            if accelerator.is_main_process and state.step % cfg.log_every == 0:
-                log_metrics({f"train/{k}": v for k, v in row.items() if k != "step"}, state.step)
-            bar.update(1)
-            bar.set_postfix(loss=f"{row['loss']:.4f}", refresh=False)
-            maybe_validate()
-            if state.step % cfg.checkpoint_every == 0:
-                checkpoint()
-        state.epoch, state.batch_in_epoch = epoch + 1, 0
-    bar.close()
-    maybe_validate(force=True)
-    if not list_checkpoints(out_dir / CHECKPOINTS) or read_trainer_state(list_checkpoints(out_dir / CHECKPOINTS)[-1]).step != state.step:
-        checkpoint()
+    run = TrainingRun(
+        name=f"warmup {model_config.encoder.kind}",
+        section="warmup",
+        settings=cfg,
+        model=initial_model(model_config, init_from),
+        train_set=train_set,
+        loss=loss,
+        fingerprint=run_fingerprint(params, bench_dir, model_config.encoder.kind, accelerator.num_processes, init_from),
+        out_dir=out_dir,
+        data_label=str(bench_dir),
+        validate=(lambda m: validate(m, val, params.eval.success_threshold, val_classes)) if len(val.label_t) else None,
+        describe=lambda row: (
+            f"validation RMSE(T) {row['rmse_t']:.4f}, SCD {row['scd']:.4f}, SR {100 * row['sr']:.1f}%, "
+            f"rotation error {row['geodesic_deg']:.1f} deg (symmetric {row['symmetric_deg']:.1f})"
+        ),
+        on_epoch=train_set.set_epoch,
+        progress=progress,
+    )
+    state, model = fit(accelerator, run, params.seed)
     # train_time_s is the time recorded with the last checkpoint: a finished run that is
     # started again reports the same figure.
-    metrics = run_summary(state, unwrapped, len(train_set), len(val.label_t), accelerator.num_processes)
+    metrics = run_summary(state, model, len(train_set), len(val.label_t), accelerator.num_processes)
     if accelerator.is_main_process:
-        _write_outputs(unwrapped, state, metrics, out_dir)
+        _write_outputs(model, state, metrics, out_dir)
     accelerator.wait_for_everyone()
     return metrics
 
@@ -335,8 +287,9 @@ def _write_outputs(model: WarmupPoseModel, state: TrainerState, metrics: dict[st
         shutil.rmtree(tmp, ignore_errors=True)
         save(tmp)
         replace_dir(tmp, out_dir / name)
-    write_json_atomic(out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation,
-                                               "metrics": metrics})
+    write_json_atomic(
+        out_dir / HISTORY_FILE, {"history": state.history, "validation": state.validation, "metrics": metrics}
+    )
     if mlflow.active_run() is not None:
         mlflow.log_artifacts(str(out_dir / MODEL_DIR), artifact_path="warmup_model")
         mlflow.log_artifact(str(out_dir / HISTORY_FILE))

@@ -36,10 +36,17 @@ class Arm:
         self.client = client
         self.base = np.eye(4)
         self.base[:3, 3] = base_position
-        self.body = self.call(pb.loadURDF, str(urdf), basePosition=list(base_position), useFixedBase=True,
-                              flags=pb.URDF_USE_INERTIA_FROM_FILE)
-        links = {self.call(pb.getJointInfo, self.body, i)[12].decode(): i
-                 for i in range(self.call(pb.getNumJoints, self.body))}
+        self.body = self.call(
+            pb.loadURDF,
+            str(urdf),
+            basePosition=list(base_position),
+            useFixedBase=True,
+            flags=pb.URDF_USE_INERTIA_FROM_FILE,
+        )
+        links = {
+            self.call(pb.getJointInfo, self.body, i)[12].decode(): i
+            for i in range(self.call(pb.getNumJoints, self.body))
+        }
         self.joints = [links[f"link{k}"] for k in range(1, 8)]
         self.fingers = [links["finger_left"], links["finger_right"]]
         self.gripper_links = [links["gripper_body"], *self.fingers]
@@ -103,13 +110,25 @@ class Arm:
         return T
 
     def command(self, q) -> None:
-        self.call(pb.setJointMotorControlArray, self.body, self.joints, pb.POSITION_CONTROL,
-                  targetPositions=[float(a) for a in q], forces=self.efforts,
-                  positionGains=[POSITION_GAIN] * len(self.joints))
+        self.call(
+            pb.setJointMotorControlArray,
+            self.body,
+            self.joints,
+            pb.POSITION_CONTROL,
+            targetPositions=[float(a) for a in q],
+            forces=self.efforts,
+            positionGains=[POSITION_GAIN] * len(self.joints),
+        )
 
     def command_gripper(self, width: float) -> None:
-        self.call(pb.setJointMotorControlArray, self.body, self.fingers, pb.POSITION_CONTROL,
-                  targetPositions=[float(width)] * 2, forces=[FINGER_FORCE] * 2)
+        self.call(
+            pb.setJointMotorControlArray,
+            self.body,
+            self.fingers,
+            pb.POSITION_CONTROL,
+            targetPositions=[float(width)] * 2,
+            forces=[FINGER_FORCE] * 2,
+        )
 
     def follow(self, path: np.ndarray, on_step: Callable[[], None] | None = None, settle_steps: int = 0) -> None:
         """Command each row of ``path`` (N, 7) for one simulation step, then hold the last for
@@ -127,8 +146,18 @@ class Arm:
         position, quaternion = self.call(pb.getBasePositionAndOrientation, part)
         inverse = self.call(pb.invertTransform, tcp[:3, 3].tolist(), quaternion_xyzw(tcp[:3, :3]))
         local_position, local_quaternion = self.call(pb.multiplyTransforms, *inverse, position, quaternion)
-        self.grasp_constraint = self.call(pb.createConstraint, self.body, self.tcp_link, part, -1, pb.JOINT_FIXED,
-                                          [0, 0, 0], local_position, [0, 0, 0], local_quaternion)
+        self.grasp_constraint = self.call(
+            pb.createConstraint,
+            self.body,
+            self.tcp_link,
+            part,
+            -1,
+            pb.JOINT_FIXED,
+            [0, 0, 0],
+            local_position,
+            [0, 0, 0],
+            local_quaternion,
+        )
         self.call(pb.changeConstraint, self.grasp_constraint, maxForce=500.0)
 
     def limit_grasp(self, force_n: float) -> None:
@@ -140,4 +169,3 @@ class Arm:
         if self.grasp_constraint is not None:
             self.call(pb.removeConstraint, self.grasp_constraint)
             self.grasp_constraint = None
-

@@ -41,8 +41,10 @@ class DepthCamera:
 
     def matrices(self) -> tuple[list[float], list[float]]:
         """pybullet's (view, projection) matrices (16 floats each, column-major)."""
-        return (pb.computeViewMatrix(self.eye, self.target, [0.0, 0.0, 1.0]),
-                pb.computeProjectionMatrixFOV(FOV_DEG, 1.0, self.near, self.far))
+        return (
+            pb.computeViewMatrix(self.eye, self.target, [0.0, 0.0, 1.0]),
+            pb.computeProjectionMatrixFOV(FOV_DEG, 1.0, self.near, self.far),
+        )
 
 
 def ring_cameras(centre: np.ndarray, radius: float, count: int, px: int) -> list[DepthCamera]:
@@ -82,12 +84,14 @@ def unproject(depth_buffer: np.ndarray, view: list[float], projection: list[floa
     return world[..., :3] / world[..., 3:]
 
 
-def depth_points(world: TwinWorld, camera: DepthCamera, noise_m: float,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def depth_points(
+    world: TwinWorld, camera: DepthCamera, noise_m: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """``(points (N, 3) m, body (N,) int)``: every pixel that sees a body, its range noised."""
     view, projection = camera.matrices()
-    _, _, _, depth, segmentation = world.call(pb.getCameraImage, camera.px, camera.px, view, projection,
-                                              renderer=pb.ER_TINY_RENDERER)
+    _, _, _, depth, segmentation = world.call(
+        pb.getCameraImage, camera.px, camera.px, view, projection, renderer=pb.ER_TINY_RENDERER
+    )
     depth = np.asarray(depth, dtype=np.float64).reshape(camera.px, camera.px)
     body = np.asarray(segmentation, dtype=np.int64).reshape(camera.px, camera.px)
     seen = body >= 0
@@ -107,8 +111,9 @@ def resample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray
     return np.concatenate([points, points[rng.integers(0, len(points), n - len(points))]])
 
 
-def depth_clouds(world: TwinWorld, held: int, cameras: list[DepthCamera], noise_m: float, points: int,
-                 seed: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+def depth_clouds(
+    world: TwinWorld, held: int, cameras: list[DepthCamera], noise_m: float, points: int, seed: int, where: str
+) -> tuple[np.ndarray, np.ndarray]:
     """``(fixed (points, 3), moving (points, 3))`` in the task frame (m): what ``cameras`` see of
     the standing parts and of part ``held``; ``where`` names the step in the error raised when
     either is not seen at all."""

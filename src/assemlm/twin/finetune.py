@@ -21,8 +21,9 @@ from assemlm.config import Params
 
 DATA_DIR = "data/finetune"
 MODELS_DIR = "models/finetune"
-#: The folder of each fine-tunable twin method's copies (they start from its trained model,
-#: :data:`assemlm.twin.methods.MODEL_DIRS`).
+#: The trained model each model-driven twin method runs (and its fine-tuned copies start from).
+MODEL_DIRS = {"geometry-only": "models/warmup/model", "assemlm": "models/sft/model"}
+#: The folder of each fine-tunable twin method's copies.
 BASE = {"geometry-only": "warmup", "assemlm": "sft"}
 
 
@@ -48,7 +49,6 @@ def finetune_task(params: Params, workdir: Path, task: str) -> dict[str, Any]:
     """Data and fine-tuned models of one task; their metrics."""
     from assemlm.assets.ingest import ingest
     from assemlm.bench.generate import generate
-    from assemlm.twin.methods import MODEL_DIRS  # it imports this module
     from assemlm.training.sft import train_sft
     from assemlm.training.warmup import train_warmup
 
@@ -61,11 +61,22 @@ def finetune_task(params: Params, workdir: Path, task: str) -> dict[str, Any]:
     ft = task_params(params, task, steps)
     methods = params.sim.finetune.methods
     if "geometry-only" in methods:
-        metrics["geometry-only"] = train_warmup(ft, data / "bench", finetuned_dir(workdir, task, "geometry-only"),
-                                                progress=False, init_from=workdir / MODEL_DIRS["geometry-only"])
+        metrics["geometry-only"] = train_warmup(
+            ft,
+            data / "bench",
+            finetuned_dir(workdir, task, "geometry-only"),
+            progress=False,
+            init_from=workdir / MODEL_DIRS["geometry-only"],
+        )
     if "assemlm" in methods:
-        metrics["assemlm"] = train_sft(ft, workdir, finetuned_dir(workdir, task, "assemlm"), progress=False,
-                                       init_from=workdir / MODEL_DIRS["assemlm"], bench_dir=data / "bench")
+        metrics["assemlm"] = train_sft(
+            ft,
+            workdir,
+            finetuned_dir(workdir, task, "assemlm"),
+            progress=False,
+            init_from=workdir / MODEL_DIRS["assemlm"],
+            bench_dir=data / "bench",
+        )
     return metrics
 
 

@@ -21,12 +21,11 @@ import numpy as np
 from PIL import Image
 
 from assemlm.geometry.pose import to_homogeneous
-from assemlm.twin.finetune import finetuned_dir
+from assemlm.twin.finetune import MODEL_DIRS, finetuned_dir
 from assemlm.twin.prompts import StepPrompt
 from assemlm.twin.tasks import Task
 from assemlm.twin.trial import METHODS, Method, StepView
 
-MODEL_DIRS = {"geometry-only": "models/warmup/model", "assemlm": "models/sft/model"}
 #: The fine-tuned copies (:mod:`.finetune`): one model per task.
 FINETUNED = {f"{name}-ft": name for name in MODEL_DIRS}
 NAMES = (*METHODS, *MODEL_DIRS, *FINETUNED)
@@ -108,10 +107,15 @@ def predictor(model_dir: Path) -> Predictor:
 def model_method(predict: Predictor) -> Method:
     """A twin method of a trained model: the step's clouds taken to canonical units, the pose
     taken back to a correction in metres."""
+
     def method(view: StepView) -> np.ndarray:
         origin, size = canonical_frame(view.task)
-        P = predict((view.fixed_cloud - origin) / size, (view.moving_cloud - origin) / size, view.prompt,
-                    f"{view.task.name}: step {view.step}")
+        P = predict(
+            (view.fixed_cloud - origin) / size,
+            (view.moving_cloud - origin) / size,
+            view.prompt,
+            f"{view.task.name}: step {view.step}",
+        )
         return correction_in_metres(P[:3, :3], P[:3, 3], origin, size)
 
     return method
@@ -131,8 +135,10 @@ def finetuned_method(name: str, workdir: Path, tasks: list[str]) -> Method:
     """The per-task fine-tuned copies of ``FINETUNED[name]``, each loaded where it is first used."""
     dirs = model_dirs(name, workdir, tasks)
     if missing := [str(d) for d in dirs.values() if not (d / "config.json").is_file()]:
-        raise FileNotFoundError(f"{', '.join(missing)}: no fine-tuned model (add {FINETUNED[name]!r} to "
-                                f"sim.finetune.methods and run `assemlm finetune`)")
+        raise FileNotFoundError(
+            f"{', '.join(missing)}: no fine-tuned model (add {FINETUNED[name]!r} to "
+            f"sim.finetune.methods and run `assemlm finetune`)"
+        )
     loaded: dict[str, Method] = {}
 
     def method(view: StepView) -> np.ndarray:

@@ -52,8 +52,18 @@ class Camera(Observer):
         self.phases.append((phase, step, render(self.world, self.task)))
 
 
-def filmed_trial(task: Task, seed: int, name: str, method: Method, prompts: list[StepPrompt], cfg: SimConfig,
-                 points: int, cache: ConvexCache, urdf_dir: Path, gif_every: int = 0) -> tuple[TrialResult, Camera]:
+def filmed_trial(
+    task: Task,
+    seed: int,
+    name: str,
+    method: Method,
+    prompts: list[StepPrompt],
+    cfg: SimConfig,
+    points: int,
+    cache: ConvexCache,
+    urdf_dir: Path,
+    gif_every: int = 0,
+) -> tuple[TrialResult, Camera]:
     with TwinWorld([m for _, m in task.parts], cache, cfg, urdf_dir) as world:
         camera = Camera(world, task, gif_every)
         return run_trial(task, seed, name, method, world, cfg, points, camera, prompts), camera
@@ -67,8 +77,11 @@ def _captioned(image: np.ndarray, text: str) -> Image.Image:
 
 def strip(rows: list[tuple[str, Camera]]) -> Image.Image:
     """A row per step of each trial (its label), a column per phase."""
-    lines = [(label, step, [(phase, image) for phase, k, image in camera.phases if k == step])
-             for label, camera in rows for step in dict.fromkeys(k for _, k, _ in camera.phases)]
+    lines = [
+        (label, step, [(phase, image) for phase, k, image in camera.phases if k == step])
+        for label, camera in rows
+        for step in dict.fromkeys(k for _, k, _ in camera.phases)
+    ]
     sheet = Image.new("RGB", (len(PHASES) * FRAME_PX, len(lines) * FRAME_PX), "white")
     for r, (label, step, frames) in enumerate(lines):
         for phase, image in frames:
@@ -82,15 +95,34 @@ def write_gif(frames: list[np.ndarray], path: Path, frame_s: float) -> None:
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 * frame_s), loop=0)
 
 
-def task_pictures(task: Task, rows: list[dict], methods: dict[str, Method], prompts: list[StepPrompt],
-                  cfg: SimConfig, points: int, cache: ConvexCache, urdf_dir: Path, out_dir: Path) -> list[Path]:
+def task_pictures(
+    task: Task,
+    rows: list[dict],
+    methods: dict[str, Method],
+    prompts: list[StepPrompt],
+    cfg: SimConfig,
+    points: int,
+    cache: ConvexCache,
+    urdf_dir: Path,
+    out_dir: Path,
+) -> list[Path]:
     """``<task>-strip.png`` (the first success and the first failure among ``rows``, the
     task's finished trials) and ``<task>.gif`` (the success, else the failure)."""
     picked = [next((r for r in rows if r["success"] == wanted), None) for wanted in (True, False)]
     filmed = []
     for k, row in enumerate(r for r in picked if r is not None):
-        result, camera = filmed_trial(task, row["seed"], row["method"], methods[row["method"]], prompts, cfg,
-                                      points, cache, urdf_dir, GIF_EVERY if k == 0 else 0)
+        result, camera = filmed_trial(
+            task,
+            row["seed"],
+            row["method"],
+            methods[row["method"]],
+            prompts,
+            cfg,
+            points,
+            cache,
+            urdf_dir,
+            GIF_EVERY if k == 0 else 0,
+        )
         outcome = "success" if result.success else f"failure ({result.steps[-1].reason})"
         filmed.append((f"{row['method']} seed {row['seed']} {outcome}", camera))
     if not filmed:

@@ -38,13 +38,22 @@ def task_prompts(task: Task, params: Params) -> list[StepPrompt]:
     macro = GENERATORS[task.name].macro_category
     prompts = []
     for k in range(1, len(order)):
-        geometry = StepGeometry(names[order[k]], clouds[order[k]], [(names[i], clouds[i]) for i in order[:k]],
-                                task.name, macro, tau=params.assets.contact_tau)
+        geometry = StepGeometry(
+            names[order[k]],
+            clouds[order[k]],
+            [(names[i], clouds[i]) for i in order[:k]],
+            task.name,
+            macro,
+            tau=params.assets.contact_tau,
+        )
         columns = step_instructions(geometry, params, ("twin", task.name, k))
         if columns is None:
             raise ValueError(f"{task.name}: step {k}: every instruction candidate was rejected")
         images = manuals[k].images
         style = params.sft.manual_style
-        prompts.append(StepPrompt(images["before"][style], images["after"][style],
-                                  columns[instruction_column(params.sft.instruction)]))
+        prompts.append(
+            StepPrompt(
+                images["before"][style], images["after"][style], columns[instruction_column(params.sft.instruction)]
+            )
+        )
     return prompts

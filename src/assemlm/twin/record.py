@@ -81,8 +81,9 @@ class Recorder(Observer):
         force, torque = arm.flange_wrench()
         self.writer.wrench_in_tcp(t, force, torque + np.cross([0.0, 0.0, -TCP_OFFSET], force))
         self.writer.gripper(t, 2 * arm.width(), arm.gripper_force())
-        self.writer.robot_states(t, {"q": q, "dq": dq, "tau": tau, "tcp_pose": tcp,
-                                     "flange_pose": arm.local(arm.flange())})
+        self.writer.robot_states(
+            t, {"q": q, "dq": dq, "tau": tau, "tcp_pose": tcp, "flange_pose": arm.local(arm.flange())}
+        )
 
     def on_event(self, event: dict) -> None:
         started = time.perf_counter()

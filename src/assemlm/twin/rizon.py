@@ -126,8 +126,15 @@ def pose_error(T: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.concatenate([target[:3, 3] - T[:3, 3], rotation])
 
 
-def solve_ik(target: np.ndarray, q0=None, tol_m: float = 1e-4, tol_rad: float = 1e-3, restarts: int = 16,
-             iterations: int = 200, seed: int = 0) -> np.ndarray | None:
+def solve_ik(
+    target: np.ndarray,
+    q0=None,
+    tol_m: float = 1e-4,
+    tol_rad: float = 1e-3,
+    restarts: int = 16,
+    iterations: int = 200,
+    seed: int = 0,
+) -> np.ndarray | None:
     """Joint angles (7,) within the limits whose TCP pose is ``target`` (4, 4) to ``tol_m`` and
     ``tol_rad`` (checked by forward kinematics), or None. Damped least squares from ``q0``
     (default: home), then from ``restarts`` seeded random configurations."""
@@ -162,10 +169,12 @@ def _cylinder_link(name: str, mass: float, to_next, radius: float, rgba: str) ->
     ixx = mass * (3 * radius**2 + length**2) / 12
     izz = mass * radius**2 / 2
     shape = f'<geometry><cylinder radius="{radius}" length="{length!r}"/></geometry>'
-    return (f'<link name="{name}"><inertial>{origin}<mass value="{mass}"/>'
-            f'<inertia ixx="{ixx!r}" iyy="{ixx!r}" izz="{izz!r}" ixy="0" ixz="0" iyz="0"/></inertial>'
-            f'<visual>{origin}{shape}<material name="{name}_colour"><color rgba="{rgba}"/></material></visual>'
-            f'<collision>{origin}{shape}</collision></link>')
+    return (
+        f'<link name="{name}"><inertial>{origin}<mass value="{mass}"/>'
+        f'<inertia ixx="{ixx!r}" iyy="{ixx!r}" izz="{izz!r}" ixy="0" ixz="0" iyz="0"/></inertial>'
+        f'<visual>{origin}{shape}<material name="{name}_colour"><color rgba="{rgba}"/></material></visual>'
+        f"<collision>{origin}{shape}</collision></link>"
+    )
 
 
 def _box_link(name: str, mass: float, size, centre, rgba: str) -> str:
@@ -173,22 +182,28 @@ def _box_link(name: str, mass: float, size, centre, rgba: str) -> str:
     inertia = [mass * (b * b + c * c) / 12 for b, c in ((sy, sz), (sx, sz), (sx, sy))]
     origin = _origin(centre)
     shape = f'<geometry><box size="{sx!r} {sy!r} {sz!r}"/></geometry>'
-    return (f'<link name="{name}"><inertial>{origin}<mass value="{mass}"/>'
-            f'<inertia ixx="{inertia[0]!r}" iyy="{inertia[1]!r}" izz="{inertia[2]!r}" ixy="0" ixz="0" iyz="0"/>'
-            f'</inertial><visual>{origin}{shape}<material name="{name}_colour"><color rgba="{rgba}"/></material>'
-            f'</visual><collision>{origin}{shape}</collision></link>')
+    return (
+        f'<link name="{name}"><inertial>{origin}<mass value="{mass}"/>'
+        f'<inertia ixx="{inertia[0]!r}" iyy="{inertia[1]!r}" izz="{inertia[2]!r}" ixy="0" ixz="0" iyz="0"/>'
+        f'</inertial><visual>{origin}{shape}<material name="{name}_colour"><color rgba="{rgba}"/></material>'
+        f"</visual><collision>{origin}{shape}</collision></link>"
+    )
 
 
 def _frame_link(name: str) -> str:
     """A link that only names a frame (a token mass: pybullet gives links without one 1 kg)."""
-    return (f'<link name="{name}"><inertial><mass value="0.001"/>'
-            '<inertia ixx="1e-9" iyy="1e-9" izz="1e-9" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+    return (
+        f'<link name="{name}"><inertial><mass value="0.001"/>'
+        '<inertia ixx="1e-9" iyy="1e-9" izz="1e-9" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    )
 
 
 def _joint(name: str, kind: str, parent: str, child: str, xyz, rpy, axis=None, limits: str = "") -> str:
     axis_tag = "" if axis is None else f'<axis xyz="{" ".join(str(float(a)) for a in axis)}"/>'
-    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-            f'{_origin(xyz, rpy)}{axis_tag}{limits}</joint>')
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+        f"{_origin(xyz, rpy)}{axis_tag}{limits}</joint>"
+    )
 
 
 def urdf_text(gripper: bool = True) -> str:
@@ -201,11 +216,13 @@ def urdf_text(gripper: bool = True) -> str:
     parts = [_cylinder_link("base_link", LINK_MASSES[0], JOINTS[0].xyz, ARM_RADIUS + 0.01, grey)]
     for k, (joint, to_next) in enumerate(zip(JOINTS, nexts), start=1):
         parts.append(_cylinder_link(f"link{k}", LINK_MASSES[k], to_next, ARM_RADIUS * (1 - 0.04 * k), white))
-        limits = (f'<limit lower="{joint.lower}" upper="{joint.upper}" velocity="{joint.velocity}" '
-                  f'effort="{joint.effort}"/>')
+        limits = (
+            f'<limit lower="{joint.lower}" upper="{joint.upper}" velocity="{joint.velocity}" effort="{joint.effort}"/>'
+        )
         parent = "base_link" if k == 1 else f"link{k - 1}"
-        parts.append(_joint(f"joint{k}", "revolute", parent, f"link{k}", joint.xyz, joint.rpy,
-                            np.eye(3)[joint.axis], limits))
+        parts.append(
+            _joint(f"joint{k}", "revolute", parent, f"link{k}", joint.xyz, joint.rpy, np.eye(3)[joint.axis], limits)
+        )
     parts.append(_frame_link("flange"))
     parts.append(_joint("flange_joint", "fixed", "link7", "flange", FLANGE_XYZ, FLANGE_RPY))
     if gripper:
@@ -216,8 +233,18 @@ def urdf_text(gripper: bool = True) -> str:
         limits = f'<limit lower="0" upper="{FINGER_STROKE}" velocity="0.1" effort="{FINGER_FORCE}"/>'
         for side, sign in (("left", 1.0), ("right", -1.0)):
             parts.append(_box_link(f"finger_{side}", FINGER_MASS, FINGER_SIZE, (0, sign * fy / 2, fz / 2), grey))
-            parts.append(_joint(f"finger_{side}_joint", "prismatic", "gripper_body", f"finger_{side}",
-                                (0, 0, bz), (0, 0, 0), (0, sign, 0), limits))
+            parts.append(
+                _joint(
+                    f"finger_{side}_joint",
+                    "prismatic",
+                    "gripper_body",
+                    f"finger_{side}",
+                    (0, 0, bz),
+                    (0, 0, 0),
+                    (0, sign, 0),
+                    limits,
+                )
+            )
         parts.append(_frame_link("tcp"))
         parts.append(_joint("tcp_joint", "fixed", "flange", "tcp", (0, 0, TCP_OFFSET), (0, 0, 0)))
     return '<?xml version="1.0"?>\n<robot name="rizon4s">\n' + "\n".join(parts) + "\n</robot>\n"

@@ -42,8 +42,12 @@ URDF_DIR = "data/twin"
 TRIALS_FILE = "trials.jsonl"
 #: What a trial's outcome depends on (the fingerprint of the finished trials): not how many
 #: seeds, tasks or methods are run.
-OUTCOME_SETTINGS = (*(k for k in TWIN_SETTINGS if k not in ("sim.trials", "sim.tasks", "sim.twin")),
-                    *(f"sim.twin.{name}" for name in TwinConfig.model_fields if name != "methods"))
+OUTCOME_SETTINGS = (
+    *(k for k in TWIN_SETTINGS if k not in ("sim.trials", "sim.tasks", "sim.twin")),
+    *(f"sim.twin.{name}" for name in TwinConfig.model_fields if name != "methods"),
+)
+
+
 # ----------------------------------------------------------------------------- trials
 def model_id(method: str, workdir: Path, tasks: list[str]) -> str:
     """sha256 (16 hex digits) of the weights a model method reads ("" for a method without a
@@ -75,12 +79,19 @@ def trial_row(result: TrialResult, seconds: float, record_s: float) -> dict[str,
     """A finished trial; ``seconds`` its wall time, split into the method's (``inference_s``),
     the recorder's (``record_s``) and the rest (``sim_s``: scenes, simulation, IK)."""
     return {
-        "task": result.task, "method": result.method, "seed": result.seed, "success": result.success,
+        "task": result.task,
+        "method": result.method,
+        "seed": result.seed,
+        "success": result.success,
         # a trial stops at its first failed step: the successes are the steps done
-        "steps_done": sum(s.success for s in result.steps), "steps": len(result.expected_steps),
-        "outcomes": [{"part": s.part, "success": s.success, "reason": s.reason, "errors": s.outcome.errors}
-                     for s in result.steps],
-        "wall_s": round(seconds, 3), "inference_s": round(result.inference_s, 3), "record_s": round(record_s, 3),
+        "steps_done": sum(s.success for s in result.steps),
+        "steps": len(result.expected_steps),
+        "outcomes": [
+            {"part": s.part, "success": s.success, "reason": s.reason, "errors": s.outcome.errors} for s in result.steps
+        ],
+        "wall_s": round(seconds, 3),
+        "inference_s": round(result.inference_s, 3),
+        "record_s": round(record_s, 3),
         "sim_s": round(seconds - result.inference_s - record_s, 3),
     }
 
@@ -113,8 +124,9 @@ def _open_log(path: Path, fingerprint: str, rows: list[dict[str, Any]]):
     return path.open("a")
 
 
-def run_trials(params: Params, workdir: Path, tasks: dict | None = None, methods: dict | None = None,
-               prompts: dict | None = None) -> list[dict[str, Any]]:
+def run_trials(
+    params: Params, workdir: Path, tasks: dict | None = None, methods: dict | None = None, prompts: dict | None = None
+) -> list[dict[str, Any]]:
     """Every (task, method, seed) trial, resuming from ``trials.jsonl``; rows in that order.
     ``tasks``, ``methods`` and the tasks' ``prompts`` by name: built from the settings when not
     given."""
@@ -126,8 +138,11 @@ def run_trials(params: Params, workdir: Path, tasks: dict | None = None, methods
     fingerprint = f"{params_hash(params, OUTCOME_SETTINGS)}-{code_hash()}"
     path = workdir / REPORT_DIR / TRIALS_FILE
     # a trial of a model method is kept only if that model's weights are the same
-    done = {(r["task"], r["method"], r["seed"]): r for r in read_finished(path, fingerprint)
-            if r["method"] in models and r.get("model") == models[r["method"]]}
+    done = {
+        (r["task"], r["method"], r["seed"]): r
+        for r in read_finished(path, fingerprint)
+        if r["method"] in models and r.get("model") == models[r["method"]]
+    }
     wanted = [(t, m, s) for t in cfg.tasks for m in cfg.twin.methods for s in range(cfg.trials)]
     kept = [done[k] for k in wanted if k in done]
     cache = ConvexCache(workdir / CACHE_DIR, cfg.decomposition)
@@ -139,10 +154,13 @@ def run_trials(params: Params, workdir: Path, tasks: dict | None = None, methods
             task = tasks[task_name]
             start = time.perf_counter()
             log_path = trial_log_path(workdir, task_name, method, seed)
-            with (TwinWorld([m for _, m in task.parts], cache, cfg, workdir / URDF_DIR) as world,
-                  Recorder(log_path, world, task, cfg.time_step_s, models[method]) as recorder):
-                result = run_trial(task, seed, method, methods[method], world, cfg, params.bench.points, recorder,
-                                   prompts[task_name])
+            with (
+                TwinWorld([m for _, m in task.parts], cache, cfg, workdir / URDF_DIR) as world,
+                Recorder(log_path, world, task, cfg.time_step_s, models[method]) as recorder,
+            ):
+                result = run_trial(
+                    task, seed, method, methods[method], world, cfg, params.bench.points, recorder, prompts[task_name]
+                )
             row = trial_row(result, time.perf_counter() - start, recorder.seconds)
             row |= {"log": str(log_path.relative_to(workdir)), "model": models[method]}
             log.write(json.dumps(row) + "\n")
@@ -172,8 +190,17 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     report_dir = workdir / REPORT_DIR
     cache = ConvexCache(workdir / CACHE_DIR, params.sim.decomposition)
     for name, task in tasks.items():
-        task_pictures(task, [r for r in rows if r["task"] == name], methods, prompts[name], params.sim,
-                      params.bench.points, cache, workdir / URDF_DIR, report_dir)
+        task_pictures(
+            task,
+            [r for r in rows if r["task"] == name],
+            methods,
+            prompts[name],
+            params.sim,
+            params.bench.points,
+            cache,
+            workdir / URDF_DIR,
+            report_dir,
+        )
     write_json_atomic(report_dir / "tables.json", table)
     text = markdown(table, list(params.sim.tasks), TITLE)
     write_text_atomic(report_dir / "tables.md", text)
@@ -181,5 +208,7 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     from assemlm.sim.report import log_artifacts
 
     log_artifacts(report_dir)
-    return {method: {task: {"successes": k, "trials": n, "rate": k / n} for task, (k, n) in per_task.items()}
-            for method, per_task in table["success"].items()}
+    return {
+        method: {task: {"successes": k, "trials": n, "rate": k / n} for task, (k, n) in per_task.items()}
+        for method, per_task in table["success"].items()
+    }

@@ -11,8 +11,10 @@ from __future__ import annotations
 from typing import Any
 
 #: The paper's real-robot results (30 trials each; DESIGN 9), for the tables' comparison.
-PAPER = {"AssemLM (paper)": {"insert_plug": 13, "store_cans": 19, "insert_flower": 20, "build_blocks": 9},
-         "TwoByTwo (paper)": {"insert_plug": 6, "store_cans": 0, "insert_flower": 19, "build_blocks": 4}}
+PAPER = {
+    "AssemLM (paper)": {"insert_plug": 13, "store_cans": 19, "insert_flower": 20, "build_blocks": 9},
+    "TwoByTwo (paper)": {"insert_plug": 6, "store_cans": 0, "insert_flower": 19, "build_blocks": 4},
+}
 PAPER_CANS_CUMULATIVE = {"AssemLM (paper)": (25, 23, 20, 19)}
 PAPER_TRIALS = 30
 
@@ -49,21 +51,31 @@ def markdown(table: dict[str, Any], task_names: list[str], title: str) -> str:
     trials = sorted({n for per_task in table["success"].values() for _, n in per_task.values()})
     counted = f"{trials[0]} seeds" if len(trials) == 1 else "trials"
     wall = "wall_s" in table
-    lines = [f"# {title}", "",
-             f"Successes out of {counted} per task; the paper's real-robot figures (out of {PAPER_TRIALS}) "
-             f"are the paper's, not measured here.", "",
-             "| Method | " + " | ".join(task_names) + (" | wall time (s) |" if wall else " |"),
-             "|---" * (len(task_names) + 1 + wall) + "|"]
+    lines = [
+        f"# {title}",
+        "",
+        f"Successes out of {counted} per task; the paper's real-robot figures (out of {PAPER_TRIALS}) "
+        f"are the paper's, not measured here.",
+        "",
+        "| Method | " + " | ".join(task_names) + (" | wall time (s) |" if wall else " |"),
+        "|---" * (len(task_names) + 1 + wall) + "|",
+    ]
     for method, per_task in table["success"].items():
         cells = [f"{per_task[t][0]}/{per_task[t][1]}" if t in per_task else "" for t in task_names]
         seconds = f" {sum(table['wall_s'][method].values()):.0f} |" if wall else ""
         lines.append(f"| {method} | " + " | ".join(cells) + " |" + seconds)
     for name, figures in PAPER.items():
-        lines.append(f"| {name} | " + " | ".join(f"{figures[t]}/{PAPER_TRIALS}" for t in task_names)
-                     + (" | |" if wall else " |"))
+        lines.append(
+            f"| {name} | " + " | ".join(f"{figures[t]}/{PAPER_TRIALS}" for t in task_names) + (" | |" if wall else " |")
+        )
     if "store_cans" in task_names:
-        lines += ["", "## Store Cans: trials with at least k cans stored", "",
-                  "| Method | 1 | 2 | 3 | 4 |", "|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Store Cans: trials with at least k cans stored",
+            "",
+            "| Method | 1 | 2 | 3 | 4 |",
+            "|---|---|---|---|---|",
+        ]
         for method, per_task in table["cumulative"].items():
             lines.append(f"| {method} | " + " | ".join(str(c) for c in per_task.get("store_cans", [])) + " |")
         for name, figures in PAPER_CANS_CUMULATIVE.items():

@@ -128,8 +128,9 @@ def seat_criterion(relative, base, mesh) -> Outcome:
 
 
 def backrest_criterion(relative, base, mesh) -> Outcome:
-    return _placed_within(relative, mesh, BACKREST_LATERAL_M, BACKREST_VERTICAL_M, BACKREST_TILT_DEG,
-                          "backrest_misplaced")
+    return _placed_within(
+        relative, mesh, BACKREST_LATERAL_M, BACKREST_VERTICAL_M, BACKREST_TILT_DEG, "backrest_misplaced"
+    )
 
 
 @dataclass(frozen=True)
@@ -184,20 +185,24 @@ def insert_flower() -> Task:
     parts = tuple(task_insert_flower.build(None))
     # on the straight stem, 4 cm above the lip
     grasp = grasp_at((0.0, 0.0, task_insert_flower.VASE_HEIGHT + 0.04))
-    return Task("insert_flower", parts, (1,), {1: grasp}, {1: dims.stem_radius + FINGER_GAP_M},
-                {1: flower_criterion})
+    return Task("insert_flower", parts, (1,), {1: grasp}, {1: dims.stem_radius + FINGER_GAP_M}, {1: flower_criterion})
 
 
 def build_blocks() -> Task:
     dims = task_build_blocks.BlocksDims()
     parts = tuple(task_build_blocks.build(None))
     seat_top = dims.base_height + dims.seat_thickness
-    grasps = {1: grasp_at((0.0, 0.0, seat_top - 0.002)),
-              2: grasp_at((0.0, dims.width / 2 - dims.backrest_depth / 2, seat_top + dims.backrest_height - 0.01))}
+    grasps = {
+        1: grasp_at((0.0, 0.0, seat_top - 0.002)),
+        2: grasp_at((0.0, dims.width / 2 - dims.backrest_depth / 2, seat_top + dims.backrest_height - 0.01)),
+    }
     widths = {1: dims.width / 2 + FINGER_GAP_M, 2: dims.backrest_depth / 2 + FINGER_GAP_M}
     return Task("build_blocks", parts, (1, 2), grasps, widths, {1: seat_criterion, 2: backrest_criterion})
 
 
 TASKS: dict[str, Callable[[], Task]] = {
-    "insert_plug": insert_plug, "store_cans": store_cans, "insert_flower": insert_flower, "build_blocks": build_blocks,
+    "insert_plug": insert_plug,
+    "store_cans": store_cans,
+    "insert_flower": insert_flower,
+    "build_blocks": build_blocks,
 }

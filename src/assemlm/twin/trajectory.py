@@ -34,8 +34,9 @@ def joint_move(q0, q1, dt: float, speed: float = 0.5) -> np.ndarray:
     return q0 + s[:, None] * (q1 - q0)
 
 
-def line_waypoints(q0, start: np.ndarray, goal: np.ndarray, step_m: float = 0.005,
-                   max_jump: float = 0.3) -> np.ndarray | None:
+def line_waypoints(
+    q0, start: np.ndarray, goal: np.ndarray, step_m: float = 0.005, max_jump: float = 0.3
+) -> np.ndarray | None:
     """(K, 7) joint angles along the straight TCP line from pose ``start`` to pose ``goal``
     (4, 4; orientation slerped), one waypoint every ``step_m`` at most, the first seeded by
     ``q0``; None where a waypoint has no IK solution near the last (within ``max_jump`` rad

@@ -114,8 +114,9 @@ class TrialResult:
 def displacement(task: Task, part: int, rng: np.random.Generator, cfg: SimConfig) -> np.ndarray:
     """(4, 4) the seeded ``local`` displacement of part ``part`` from its assembled pose."""
     mesh = task.parts[part][1]
-    p = sample_local_perturbation(np.asarray([mesh.centroid]), rng, cfg.twin.max_rot_deg,
-                                  cfg.twin.max_trans * task.size_m)
+    p = sample_local_perturbation(
+        np.asarray([mesh.centroid]), rng, cfg.twin.max_rot_deg, cfg.twin.max_trans * task.size_m
+    )
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = p.A_m, p.b_m
     return T
@@ -125,10 +126,12 @@ def cloud_seed(seed: int, step: int) -> int:
     return 1000 * seed + 2 * step
 
 
-def mesh_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, points: int,
-                seed: int) -> tuple[np.ndarray, np.ndarray]:
+def mesh_clouds(
+    world: TwinWorld, task: Task, part: int, displaced: np.ndarray, points: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``(fixed (points, 3), moving (points, 3))`` in the task frame (m) sampled from the
     meshes: the parts standing where they are and the moving part at ``displaced``."""
+
     def posed(index: int, T: np.ndarray) -> trimesh.Trimesh:
         return task.parts[index][1].copy().apply_transform(T)
 
@@ -138,8 +141,9 @@ def mesh_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, 
     return np.asarray(fixed), np.asarray(moving)
 
 
-def observed_clouds(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, cfg: SimConfig, points: int,
-                    seed: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+def observed_clouds(
+    world: TwinWorld, task: Task, part: int, displaced: np.ndarray, cfg: SimConfig, points: int, seed: int, where: str
+) -> tuple[np.ndarray, np.ndarray]:
     """The model's input clouds ``(fixed, moving)`` (points, 3) m in the task frame, with the
     held part lifted in the gripper: ``sim.twin.clouds`` ``depth`` (:mod:`.camera`; the moving
     cloud moved by the arm's own lift back to ``displaced``) or ``mesh`` (sampled at
@@ -166,15 +170,32 @@ def clearance_lift(world: TwinWorld, part: int, mesh, T: np.ndarray, margin_m: f
     return max(top - bottom, 0.0) + margin_m
 
 
-def run_trial(task: Task, seed: int, method_name: str, method: Method, world: TwinWorld, cfg: SimConfig,
-              points: int, observer: Observer | None = None, prompts: list[StepPrompt] | None = None) -> TrialResult:
+def run_trial(
+    task: Task,
+    seed: int,
+    method_name: str,
+    method: Method,
+    world: TwinWorld,
+    cfg: SimConfig,
+    points: int,
+    observer: Observer | None = None,
+    prompts: list[StepPrompt] | None = None,
+) -> TrialResult:
     """The trial of ``seed`` in ``world`` (the task's base part not yet added); ``points``: per
     input cloud; ``prompts``: per step (:func:`.prompts.task_prompts`), for the methods that read
     manuals and the recording."""
     twin, dt = cfg.twin, cfg.time_step_s
     observer = observer or Observer()
-    observer.on_event({"event": "trial_start", "task": task.name, "seed": seed, "method": method_name,
-                       "steps": len(task.steps), "simulated": True})
+    observer.on_event(
+        {
+            "event": "trial_start",
+            "task": task.name,
+            "seed": seed,
+            "method": method_name,
+            "steps": len(task.steps),
+            "simulated": True,
+        }
+    )
     rng = np.random.default_rng(seed)
     result = TrialResult(task.name, seed, method_name, task.steps)
     world.add(0)
@@ -186,11 +207,18 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
         _hand_over(world, task, part, displaced, seed, step, cfg, observer.on_step)
         observer.on_phase("start", step, part)
         prompt = prompts[step] if prompts else None
-        observer.on_event({"event": "step_start", "step": step, "part": task.parts[part][0],
-                           "perturbation": displaced.round(9).tolist()}
-                          | ({"instruction": prompt.instruction} if prompt else {}))
-        fixed, moving = observed_clouds(world, task, part, displaced, cfg, points, cloud_seed(seed, step),
-                                        f"{task.name}: seed {seed}, step {step}")
+        observer.on_event(
+            {
+                "event": "step_start",
+                "step": step,
+                "part": task.parts[part][0],
+                "perturbation": displaced.round(9).tolist(),
+            }
+            | ({"instruction": prompt.instruction} if prompt else {})
+        )
+        fixed, moving = observed_clouds(
+            world, task, part, displaced, cfg, points, cloud_seed(seed, step), f"{task.name}: seed {seed}, step {step}"
+        )
         observer.on_event({"event": "inputs", "step": step, "fixed": fixed, "moving": moving, "prompt": prompt})
         view = StepView(task, step, part, displaced, world.pose(0), fixed, moving, prompt, seed)
         started = time.perf_counter()
@@ -199,25 +227,49 @@ def run_trial(task: Task, seed: int, method_name: str, method: Method, world: Tw
         observer.on_event({"event": "prediction", "step": step, "pose": correction})
         target = correction @ displaced
         above = clearance_lift(world, part, mesh, target, twin.approach_m)
-        reached = _execute(world, part, target @ grasp, above, cfg, lambda phase: observer.on_phase(phase, step, part),
-                           observer.on_step)
+        reached = _execute(
+            world,
+            part,
+            target @ grasp,
+            above,
+            cfg,
+            lambda phase: observer.on_phase(phase, step, part),
+            observer.on_step,
+        )
         arm.follow(arm.q()[None], observer.on_step, settle_steps=round(twin.settle_s / dt))
         observer.on_phase("final", step, part)
         base = world.pose(0)
         outcome = task.criteria[part](np.linalg.inv(base) @ world.pose(part), base, task.parts[part][1])
         result.steps.append(StepResult(part, outcome, target, "" if reached else "unreachable"))
         done = result.steps[-1]
-        observer.on_event({"event": "step_end", "step": step, "part": task.parts[part][0], "success": done.success,
-                           "reason": done.reason, "errors": outcome.errors})
+        observer.on_event(
+            {
+                "event": "step_end",
+                "step": step,
+                "part": task.parts[part][0],
+                "success": done.success,
+                "reason": done.reason,
+                "errors": outcome.errors,
+            }
+        )
         if not done.success:
             break
-    observer.on_event({"event": "trial_end", "success": result.success,
-                       "steps_done": sum(s.success for s in result.steps)})
+    observer.on_event(
+        {"event": "trial_end", "success": result.success, "steps_done": sum(s.success for s in result.steps)}
+    )
     return result
 
 
-def _hand_over(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, seed: int, step: int,
-               cfg: SimConfig, on_step: Callable[[], None]) -> None:
+def _hand_over(
+    world: TwinWorld,
+    task: Task,
+    part: int,
+    displaced: np.ndarray,
+    seed: int,
+    step: int,
+    cfg: SimConfig,
+    on_step: Callable[[], None],
+) -> None:
     """The arm takes part ``part`` in its grasp at its displaced pose, lifted clear of the
     standing parts (the first step starts there; later ones move there empty-handed)."""
     twin, dt, arm = cfg.twin, cfg.time_step_s, world.arm
@@ -235,8 +287,15 @@ def _hand_over(world: TwinWorld, task: Task, part: int, displaced: np.ndarray, s
     arm.grasp(world.bodies[part])
 
 
-def _execute(world: TwinWorld, part: int, tcp_target: np.ndarray, height: float, cfg: SimConfig,
-             on_phase: Callable[[str], None], on_step: Callable[[], None]) -> bool:
+def _execute(
+    world: TwinWorld,
+    part: int,
+    tcp_target: np.ndarray,
+    height: float,
+    cfg: SimConfig,
+    on_phase: Callable[[str], None],
+    on_step: Callable[[], None],
+) -> bool:
     """Carry the held part ``height`` m above ``tcp_target``'s pose, descend to it, release,
     retreat; False (the part let go where it is) when a pose is out of reach."""
     twin, dt, arm = cfg.twin, cfg.time_step_s, world.arm

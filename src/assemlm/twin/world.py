@@ -23,8 +23,13 @@ from assemlm.twin.arm import Arm, write_urdf
 
 #: The arm's base in the task frame (m): the home TCP lands a few centimetres from the object.
 ARM_BASE = (-0.6, 0.1, 0.0)
-COLOURS = ((0.62, 0.62, 0.62, 1.0), (0.2, 0.5, 0.9, 1.0), (0.9, 0.55, 0.2, 1.0), (0.3, 0.75, 0.4, 1.0),
-           (0.8, 0.3, 0.6, 1.0))
+COLOURS = (
+    (0.62, 0.62, 0.62, 1.0),
+    (0.2, 0.5, 0.9, 1.0),
+    (0.9, 0.55, 0.2, 1.0),
+    (0.3, 0.75, 0.4, 1.0),
+    (0.8, 0.3, 0.6, 1.0),
+)
 
 
 class TwinWorld(PybulletWorld):
@@ -39,9 +44,13 @@ class TwinWorld(PybulletWorld):
         self.client = pb.connect(pb.DIRECT)
         try:
             self.call(pb.setGravity, 0.0, 0.0, -9.81)
-            self.call(pb.setPhysicsEngineParameter, fixedTimeStep=cfg.time_step_s,
-                      numSolverIterations=cfg.solver_iterations, deterministicOverlappingPairs=1,
-                      contactSlop=cfg.contact_slop_m)
+            self.call(
+                pb.setPhysicsEngineParameter,
+                fixedTimeStep=cfg.time_step_s,
+                numSolverIterations=cfg.solver_iterations,
+                deterministicOverlappingPairs=1,
+                contactSlop=cfg.contact_slop_m,
+            )
             self.table = self.call(pb.createMultiBody, 0, self.call(pb.createCollisionShape, pb.GEOM_PLANE))
             self.arm = Arm(self.client, write_urdf(urdf_dir), ARM_BASE)
         except BaseException:
@@ -53,16 +62,26 @@ class TwinWorld(PybulletWorld):
         mesh = self.meshes[part]
         decomposition = self.cache.get(mesh)
         com = decomposition.centroid
-        shape = self.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=str(decomposition.path),
-                          collisionFramePosition=(-com).tolist())
+        shape = self.call(
+            pb.createCollisionShape,
+            pb.GEOM_MESH,
+            fileName=str(decomposition.path),
+            collisionFramePosition=(-com).tolist(),
+        )
         # the exact surface, drawn: the depth cameras and the pictures see it
-        visual = self.call(pb.createVisualShape, pb.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
-                           indices=np.asarray(mesh.faces).reshape(-1).tolist(),
-                           rgbaColor=list(COLOURS[part % len(COLOURS)]), visualFramePosition=(-com).tolist())
+        visual = self.call(
+            pb.createVisualShape,
+            pb.GEOM_MESH,
+            vertices=np.asarray(mesh.vertices).tolist(),
+            indices=np.asarray(mesh.faces).reshape(-1).tolist(),
+            rgbaColor=list(COLOURS[part % len(COLOURS)]),
+            visualFramePosition=(-com).tolist(),
+        )
         mass = max(decomposition.volume * self.cfg.density_kg_m3, 1e-4)
         body = self.call(pb.createMultiBody, mass, shape, visual, com.tolist())
-        self.call(pb.changeDynamics, body, -1, lateralFriction=self.cfg.friction,
-                  collisionMargin=self.cfg.collision_margin_m)
+        self.call(
+            pb.changeDynamics, body, -1, lateralFriction=self.cfg.friction, collisionMargin=self.cfg.collision_margin_m
+        )
         self.bodies[part], self.coms[part] = body, com
         if T is not None:
             self.place(part, T)

@@ -178,7 +178,7 @@ def load_part(path: Path, shown_as: Callable[[Path], str] | None = None) -> trim
     except MeshReadError as exc:
         message = str(exc)
         if shown_as and message.startswith(str(path)):
-            message = shown_as(path) + message[len(str(path)):]
+            message = shown_as(path) + message[len(str(path)) :]
         raise AdapterError(message) from None
 
 

@@ -67,11 +67,13 @@ class Options(SourceOptions):
     up: UpAxis = "y"
     kinds: list[FractureKind] = Field(default=["fractured", "mode"], min_length=1)
     max_per_object: int | None = Field(
-        default=None, ge=1, description="Keep the lowest-k fractures per object and kind.")
+        default=None, ge=1, description="Keep the lowest-k fractures per object and kind."
+    )
     categories: list[str] = Field(default=[], description="Categories to ingest; [] for all.")
     category: str | None = Field(default=None, min_length=1, description="Category without a category level.")
     split_files: dict[str, OfficialSplit] = Field(
-        default={}, description="Split list file (relative to the root) -> split.")
+        default={}, description="Split list file (relative to the root) -> split."
+    )
 
 
 @dataclass(frozen=True)
@@ -106,9 +108,7 @@ def fracture_kind(cut: Cut) -> FractureKind:
 def cuts_of(obj: Path, group: str, category: str, cut_name: CutName) -> list[Cut]:
     """The cut folders of one object folder, in natural order."""
     return [
-        Cut(c, group, category, obj.name, suffix)
-        for c in subfolders(obj)
-        if (suffix := cut_name(c.name)) is not None
+        Cut(c, group, category, obj.name, suffix) for c in subfolders(obj) if (suffix := cut_name(c.name)) is not None
     ]
 
 
@@ -222,8 +222,10 @@ class BreakingBadAdapter(Adapter):
         splits = read_split_lists(root, options.split_files)
         cuts = fracture_order(find_cuts(root, fracture_suffix, options.category))
         cuts = [c for c in cuts if fracture_kind(c) in options.kinds]
-        refs = [ObjectRef(c.object_id, c.category, c.path, key=official_split(c, splits))
-                for c in keep_lowest(cuts, options.max_per_object)]
+        refs = [
+            ObjectRef(c.object_id, c.category, c.path, key=official_split(c, splits))
+            for c in keep_lowest(cuts, options.max_per_object)
+        ]
         refs = select_categories(refs, options.categories)
         if not refs:
             raise no_objects(root, self.name, LAYOUT)

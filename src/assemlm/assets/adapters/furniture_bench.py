@@ -96,15 +96,29 @@ class Erratum:
 
 
 ERRATA = (
-    Erratum("cabinet", (0, 1), 0, (-0.02275, -0.0375, 0.025), (-0.0275, -0.0375, 0.025),
-            "the published x puts the left door 4.75 mm into the body (2.98% of the door's "
-            "volume overlaps it); -0.0275 mirrors the right door's slot (the doors are mirror "
-            "images)"),
-    *(Erratum("chair", (0, 4), slot, (x, 0.0, 0.0795), (x, 0.0, 0.0815),
-              "the published z overlaps the nut with the seat by 1.004% of its volume; 0.0815 is "
-              "the nuts' default_assembled_pose in the wheel's config.py (FurnitureSim's "
-              "assembled state)")
-      for slot, x in ((0, 0.035), (1, -0.035))),
+    Erratum(
+        "cabinet",
+        (0, 1),
+        0,
+        (-0.02275, -0.0375, 0.025),
+        (-0.0275, -0.0375, 0.025),
+        "the published x puts the left door 4.75 mm into the body (2.98% of the door's "
+        "volume overlaps it); -0.0275 mirrors the right door's slot (the doors are mirror "
+        "images)",
+    ),
+    *(
+        Erratum(
+            "chair",
+            (0, 4),
+            slot,
+            (x, 0.0, 0.0795),
+            (x, 0.0, 0.0815),
+            "the published z overlaps the nut with the seat by 1.004% of its volume; 0.0815 is "
+            "the nuts' default_assembled_pose in the wheel's config.py (FurnitureSim's "
+            "assembled state)",
+        )
+        for slot, x in ((0, 0.035), (1, -0.035))
+    ),
 )
 
 
@@ -150,10 +164,12 @@ def fb_rot_mat(angles: Any, hom: bool = False) -> np.ndarray:
 class PoseEvaluator:
     """Evaluates the pose expressions of a FurnitureBench module without importing it."""
 
-    CALLS = {"get_mat": fb_get_mat, "rot_mat": fb_rot_mat,
-             "np.array": lambda value, dtype=None: np.asarray(value, dtype=np.float64)}
-    BINARY = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply,
-              ast.Div: np.divide, ast.MatMult: np.matmul}
+    CALLS = {
+        "get_mat": fb_get_mat,
+        "rot_mat": fb_rot_mat,
+        "np.array": lambda value, dtype=None: np.asarray(value, dtype=np.float64),
+    }
+    BINARY = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide, ast.MatMult: np.matmul}
 
     def __init__(self, member: str):
         self.member = member
@@ -299,8 +315,10 @@ def _part_keys(node: ast.AST, member: str) -> list[str]:
         ok = isinstance(call, ast.Call) and len(call.args) == 2
         key = _subscript_keys(call.args[0]) if ok else []
         if not ok or len(key) != 1 or _constant(call.args[1]) != position:
-            raise AdapterError(f"{member}:{getattr(node, 'lineno', '?')}: part {position} is not "
-                               f"PartClass(furniture_conf['key'], {position})")
+            raise AdapterError(
+                f"{member}:{getattr(node, 'lineno', '?')}: part {position} is not "
+                f"PartClass(furniture_conf['key'], {position})"
+            )
         keys.append(key[0])
     return keys
 
@@ -325,8 +343,11 @@ def _dict_entry(node: ast.AST, key: str, where: str) -> ast.AST:
 def parse_config(source: str) -> ast.AST:
     """The AST of the module-level ``config = {...}`` literal of the wheel's config.py."""
     for stmt in ast.parse(source, filename=CONFIG_MEMBER).body:
-        target = stmt.target if isinstance(stmt, ast.AnnAssign) else (
-            stmt.targets[0] if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 else None)
+        target = (
+            stmt.target
+            if isinstance(stmt, ast.AnnAssign)
+            else (stmt.targets[0] if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 else None)
+        )
         if _name(target) == "config":
             return stmt.value
     raise AdapterError(f"{CONFIG_MEMBER}: no module-level `config = {{...}}`")
@@ -424,8 +445,12 @@ def assign_slots(spec: FurnitureSpec, defaults: dict[int, np.ndarray]) -> dict[i
     return chosen
 
 
-def place_parts(spec: FurnitureSpec, defaults: dict[int, np.ndarray], names: list[str] | None = None,
-                errata: tuple[Erratum, ...] | None = None) -> tuple[int, dict[int, np.ndarray], list[str]]:
+def place_parts(
+    spec: FurnitureSpec,
+    defaults: dict[int, np.ndarray],
+    names: list[str] | None = None,
+    errata: tuple[Erratum, ...] | None = None,
+) -> tuple[int, dict[int, np.ndarray], list[str]]:
     """(base part, (4, 4) pose of every part in the base's frame, changes naming the parts by
     ``names``, default their config keys). Each pair ``(i, j)`` of the sequence puts part ``j``
     at ``pose_i @ slot`` (slots from :func:`assign_slots`, corrected by ``errata``, default
@@ -436,8 +461,10 @@ def place_parts(spec: FurnitureSpec, defaults: dict[int, np.ndarray], names: lis
     attached = [j for _, j in spec.sequence]
     bases = sorted(set(range(n)) - set(attached))
     if len(bases) != 1 or len(set(attached)) != len(attached) or not set(attached) <= set(range(n)):
-        raise AdapterError(f"{spec.member}: should_be_assembled {spec.sequence} does not attach "
-                           f"every part but one exactly once to {n} parts")
+        raise AdapterError(
+            f"{spec.member}: should_be_assembled {spec.sequence} does not attach "
+            f"every part but one exactly once to {n} parts"
+        )
     slots = assign_slots(spec, defaults)
     poses = {bases[0]: np.eye(4)}
     changes = []
@@ -448,20 +475,26 @@ def place_parts(spec: FurnitureSpec, defaults: dict[int, np.ndarray], names: lis
         slot, why = slots[j]
         poses[j] = poses[i] @ _corrected(spec, group, slot, errata, changes)
         if len(spec.slots[group]) > 1:
-            changes.append(f"part {names[j]!r}: slot {slot} of the {len(spec.slots[group])} "
-                           f"of pair {(i, j)}, {why}")
+            changes.append(f"part {names[j]!r}: slot {slot} of the {len(spec.slots[group])} of pair {(i, j)}, {why}")
     return bases[0], poses, changes
 
 
-def _corrected(spec: FurnitureSpec, group: int, slot: int, errata: tuple[Erratum, ...],
-               changes: list[str]) -> np.ndarray:
+def _corrected(
+    spec: FurnitureSpec, group: int, slot: int, errata: tuple[Erratum, ...], changes: list[str]
+) -> np.ndarray:
     pose = spec.slots[group][slot].copy()
     for e in errata:
-        if (e.furniture == spec.name and e.slot == slot and spec.pair_slots.get(e.pair) == group
-                and np.allclose(pose[:3, 3], e.published, rtol=0, atol=1e-9)):
+        if (
+            e.furniture == spec.name
+            and e.slot == slot
+            and spec.pair_slots.get(e.pair) == group
+            and np.allclose(pose[:3, 3], e.published, rtol=0, atol=1e-9)
+        ):
             pose[:3, 3] = e.corrected
-            changes.append(f"slot {slot} of pair {e.pair}: translation {list(e.published)} m corrected "
-                           f"to {list(e.corrected)} m: {e.reason}")
+            changes.append(
+                f"slot {slot} of pair {e.pair}: translation {list(e.published)} m corrected "
+                f"to {list(e.corrected)} m: {e.reason}"
+            )
     return pose
 
 
@@ -506,8 +539,18 @@ class FurnitureBenchAdapter(Adapter):
         (a wheel failing it is deleted)."""
         root = Path(root)
         root.mkdir(parents=True, exist_ok=True)
-        cmd = [sys.executable, "-m", "pip", "download", PACKAGE, "--no-deps", "--only-binary=:all:",
-               "--disable-pip-version-check", "-d", str(root)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "pip",
+            "download",
+            PACKAGE,
+            "--no-deps",
+            "--only-binary=:all:",
+            "--disable-pip-version-check",
+            "-d",
+            str(root),
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         wheel = root / WHEEL_NAME
         if proc.returncode != 0 or not wheel.is_file():
@@ -532,7 +575,8 @@ class FurnitureBenchAdapter(Adapter):
             if not options.download:
                 raise AdapterError(
                     f"{wheel}: missing; fetch it with `{sys.executable} -m pip download {PACKAGE} "
-                    f"--no-deps -d {root}` or set the source option download: true")
+                    f"--no-deps -d {root}` or set the source option download: true"
+                )
             self.fetch(Path(root), options)
         self.check_wheel(wheel, options)
         return wheel
@@ -570,12 +614,21 @@ class FurnitureBenchAdapter(Adapter):
                     files += used
                     changes += [f"part {entry.name!r}: {note}" for note in notes]
             license_ = wheel_license(zf)
-        changes.append(f"turned upright: axis {list(up_axis)} of the base part {entries[base].name!r} "
-                       f"points up (rotation {np.round(upright[:3, :3], 6).tolist()})")
+        changes.append(
+            f"turned upright: axis {list(up_axis)} of the base part {entries[base].name!r} "
+            f"points up (rotation {np.round(upright[:3, :3], 6).tolist()})"
+        )
         return RawObject(
-            object_id=ref.object_id, category=spec.name, macro_category="furniture", parts=parts,
-            up="z", metres_per_unit=1.0, license=license_, attribution=ATTRIBUTION,
-            files=[f"{wheel}!{f}" for f in files], order=[base, *(j for _, j in spec.sequence)],
+            object_id=ref.object_id,
+            category=spec.name,
+            macro_category="furniture",
+            parts=parts,
+            up="z",
+            metres_per_unit=1.0,
+            license=license_,
+            attribution=ATTRIBUTION,
+            files=[f"{wheel}!{f}" for f in files],
+            order=[base, *(j for _, j in spec.sequence)],
             changes=changes,
         )
 
@@ -609,8 +662,9 @@ def iter_furniture(zf: zipfile.ZipFile) -> list[FurnitureSpec]:
     return specs
 
 
-def read_part_mesh(zf: zipfile.ZipFile, entry: PartEntry, scratch: Path
-                   ) -> tuple[trimesh.Trimesh, list[str], list[str]]:
+def read_part_mesh(
+    zf: zipfile.ZipFile, entry: PartEntry, scratch: Path
+) -> tuple[trimesh.Trimesh, list[str], list[str]]:
     """(mesh in metres in the part's own frame, wheel members read, notes) of one part; the
     mesh file is extracted to ``scratch`` + its suffix for :func:`load_mesh`."""
     urdf_member = posixpath.join(ASSETS_DIR, entry.asset_file)

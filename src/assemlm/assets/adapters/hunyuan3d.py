@@ -96,7 +96,8 @@ class PartSpec(_Strict):
     file: str = Field(min_length=1)
     name: str = Field(min_length=1)
     size_cm: float | tuple[float, float, float] = Field(
-        description="Measured box extents [x, y, z] in the part's z-up frame, or its longest side.")
+        description="Measured box extents [x, y, z] in the part's z-up frame, or its longest side."
+    )
     pose: PartPose
 
     @field_validator("size_cm", mode="before")
@@ -104,8 +105,11 @@ class PartSpec(_Strict):
     def _positive_size(cls, value: Any) -> Any:
         values = list(value) if isinstance(value, (list, tuple)) else [value]
         numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
-        if len(values) != (3 if isinstance(value, (list, tuple)) else 1) or not numbers or not all(
-                math.isfinite(v) and v > 0 for v in values):
+        if (
+            len(values) != (3 if isinstance(value, (list, tuple)) else 1)
+            or not numbers
+            or not all(math.isfinite(v) and v > 0 for v in values)
+        ):
             raise ValueError("must be a positive number (the longest side) or three positive numbers [x, y, z]")
         return value
 
@@ -155,7 +159,9 @@ def read_manifest(path: Path) -> Manifest:
     except ParamsError as exc:
         raise AdapterError(str(exc)) from None
     except ValidationError as err:
-        raise AdapterError(format_validation_error(err, str(path)).replace("invalid settings", "invalid manifest")) from None
+        raise AdapterError(
+            format_validation_error(err, str(path)).replace("invalid settings", "invalid manifest")
+        ) from None
 
 
 def scale_factors(extents: np.ndarray, size_cm: float | tuple[float, float, float]) -> np.ndarray:
@@ -173,8 +179,7 @@ def aspect_change(factors: np.ndarray) -> float:
 def glb_mesh(path: Path) -> trimesh.Trimesh:
     """The GLB's triangles as a plain mesh (vertices and faces only)."""
     mesh = load_mesh(path)
-    return trimesh.Trimesh(vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces),
-                           process=False)
+    return trimesh.Trimesh(vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces), process=False)
 
 
 class Hunyuan3DAdapter(Adapter):
@@ -199,16 +204,23 @@ class Hunyuan3DAdapter(Adapter):
             parts.append((spec.name, mesh))
             changes += [f"part {spec.name!r}: {note}" for note in notes]
         return RawObject(
-            object_id=ref.object_id, category=manifest.category, macro_category=manifest.macro_category,
-            parts=parts, up="z", metres_per_unit=1.0, license=manifest.license,
+            object_id=ref.object_id,
+            category=manifest.category,
+            macro_category=manifest.macro_category,
+            parts=parts,
+            up="z",
+            metres_per_unit=1.0,
+            license=manifest.license,
             attribution=manifest.attribution,
             files=[str(ref.path), *(str(ref.path.parent / p.file) for p in manifest.parts)],
-            order=manifest.order, changes=changes,
+            order=manifest.order,
+            changes=changes,
         )
 
     @staticmethod
-    def load_part(manifest: Path, index: int, spec: PartSpec, options: Hunyuan3DOptions
-                  ) -> tuple[trimesh.Trimesh, list[str]]:
+    def load_part(
+        manifest: Path, index: int, spec: PartSpec, options: Hunyuan3DOptions
+    ) -> tuple[trimesh.Trimesh, list[str]]:
         """One part in metres, placed in the z-up object frame, and what was changed."""
         path = manifest.parent / spec.file
         if not path.is_file():
@@ -224,8 +236,10 @@ class Hunyuan3DAdapter(Adapter):
         notes.append("turned from glTF y-up to z-up")
         mesh.apply_translation(-mesh.bounds.mean(axis=0))
         if isinstance(spec.size_cm, tuple) and (mesh.extents <= 0).any():
-            raise AdapterError(f"{manifest}: parts.{index}.size_cm: three extents for a flat mesh "
-                               f"(extents {mesh.extents.tolist()}); give the longest side only")
+            raise AdapterError(
+                f"{manifest}: parts.{index}.size_cm: three extents for a flat mesh "
+                f"(extents {mesh.extents.tolist()}); give the longest side only"
+            )
         factors = scale_factors(mesh.extents, spec.size_cm)
         distortion = aspect_change(factors)
         if distortion > options.max_aspect_change:
@@ -233,12 +247,18 @@ class Hunyuan3DAdapter(Adapter):
                 f"{manifest}: parts.{index}.size_cm: {np.atleast_1d(spec.size_cm).tolist()} cm changes the "
                 f"reconstruction's aspect ratio by {100 * distortion:.1f}% (extents "
                 f"{np.round(mesh.extents, 4).tolist()} GLB units; allowed {100 * options.max_aspect_change:g}%): "
-                f"check the size and its axis order (x, y, z of the z-up part frame)")
+                f"check the size and its axis order (x, y, z of the z-up part frame)"
+            )
         mesh.apply_transform(np.diag([*factors, 1.0]))
         size = " x ".join(f"{e / CM:.4g}" for e in mesh.extents)
-        how = f"{factors.mean():.4g} m per GLB unit" if distortion < ASPECT_NOISE else (
-            f"{' / '.join(f'{f:.4g}' for f in factors)} m per GLB unit along x / y / z, aspect changed by "
-            f"{100 * distortion:.2g}%")
+        how = (
+            f"{factors.mean():.4g} m per GLB unit"
+            if distortion < ASPECT_NOISE
+            else (
+                f"{' / '.join(f'{f:.4g}' for f in factors)} m per GLB unit along x / y / z, aspect changed by "
+                f"{100 * distortion:.2g}%"
+            )
+        )
         notes.append(f"scaled to {size} cm ({how})")
         mesh.apply_transform(spec.pose.matrix())
         return mesh, notes

@@ -96,9 +96,18 @@ Category = Literal["bed", "bench", "box", "cabinet", "chair", "desk", "shelf", "
 #: Model name prefix (one or two ``_`` tokens) -> category. Bookcases are shelves (as in
 #: IKEA-Manual); the swivel chair and the toy table keep their kind.
 CATEGORY_OF_PREFIX: dict[str, Category] = {
-    "bed": "bed", "bench": "bench", "bookcase": "shelf", "box": "box", "cabinet": "cabinet",
-    "chair": "chair", "desk": "desk", "shelf": "shelf", "swivel_chair": "chair", "table": "table",
-    "toy_table": "table", "tvunit": "tvunit",
+    "bed": "bed",
+    "bench": "bench",
+    "bookcase": "shelf",
+    "box": "box",
+    "cabinet": "cabinet",
+    "chair": "chair",
+    "desk": "desk",
+    "shelf": "shelf",
+    "swivel_chair": "chair",
+    "table": "table",
+    "toy_table": "table",
+    "tvunit": "tvunit",
 }
 #: Largest allowed gap from a part to its nearest other part, as a share of the longest side
 #: of the object's bounding box.
@@ -110,9 +119,14 @@ UNSUPPORTED_ORIENTATIONS = ("euler", "axisangle", "xyaxes", "zaxis")
 #: Elements refused (path from the root -> what it brings), as they would move or add parts
 #: unseen.
 UNSUPPORTED_ELEMENTS = {
-    ".//include": "an included file", ".//frame": "a pose frame", ".//replicate": "replicated bodies",
-    ".//attach": "an attached model", ".//default//geom": "geom defaults", ".//default//mesh": "mesh defaults",
-    ".//*[@class]": "a default class", ".//*[@childclass]": "a default class",
+    ".//include": "an included file",
+    ".//frame": "a pose frame",
+    ".//replicate": "replicated bodies",
+    ".//attach": "an attached model",
+    ".//default//geom": "geom defaults",
+    ".//default//mesh": "mesh defaults",
+    ".//*[@class]": "a default class",
+    ".//*[@childclass]": "a default class",
     "compiler[@coordinate='global']": "global coordinates",
 }
 #: The category of a model whose name has no known prefix (it is rejected when loaded).
@@ -145,7 +159,7 @@ def product_of(name: str) -> str | None:
     prefix = category_prefix(name)
     if prefix is None:
         return None
-    rest = name.lower().split("_")[prefix.count("_") + 1:]
+    rest = name.lower().split("_")[prefix.count("_") + 1 :]
     if len(rest) < 2 or not _NUMBER.fullmatch(rest[-1]) or not rest[0].isalpha():
         return None
     return rest[0]
@@ -180,8 +194,9 @@ def read_model(path: Path) -> Model:
     try:
         parser.Parse(Path(path).read_bytes(), True)
     except expat.ExpatError as exc:
-        raise AdapterError(f"{path}:{exc.lineno}: malformed XML ({expat.ErrorString(exc.code)}, "
-                           f"column {exc.offset + 1})") from None
+        raise AdapterError(
+            f"{path}:{exc.lineno}: malformed XML ({expat.ErrorString(exc.code)}, column {exc.offset + 1})"
+        ) from None
     root = builder.close()
     if root.tag != "mujoco":
         raise AdapterError(f"{path}:{lines[root]}: root element <{root.tag}>, expected <mujoco> (a MuJoCo model)")
@@ -195,8 +210,9 @@ def refuse_unsupported(model: Model) -> None:
     for where, what in UNSUPPORTED_ELEMENTS.items():
         element = model.root.find(where)
         if element is not None:
-            raise AdapterError(f"{model.at(element)}: <{element.tag}> ({what}) is not supported by adapter "
-                               "'ikea_furniture_env'")
+            raise AdapterError(
+                f"{model.at(element)}: <{element.tag}> ({what}) is not supported by adapter 'ikea_furniture_env'"
+            )
 
 
 def numbers(model: Model, element: ElementTree.Element, attribute: str, default: str, size: int) -> np.ndarray:
@@ -215,8 +231,10 @@ def local_pose(model: Model, element: ElementTree.Element) -> np.ndarray:
     """(4, 4) pose of a body or geom in its parent's frame, from ``pos`` and w-first ``quat``."""
     refused = [a for a in UNSUPPORTED_ORIENTATIONS if a in element.attrib]
     if refused:
-        raise AdapterError(f"{model.at(element)}: <{element.tag} {element.get('name', '')}> sets "
-                           f"{refused[0]!r}; only pos and quat orientations are supported")
+        raise AdapterError(
+            f"{model.at(element)}: <{element.tag} {element.get('name', '')}> sets "
+            f"{refused[0]!r}; only pos and quat orientations are supported"
+        )
     quat = numbers(model, element, "quat", "1 0 0 0", 4)
     if np.linalg.norm(quat) < 1e-12:
         raise AdapterError(f"{model.at(element)}: <{element.tag}> quat {element.get('quat')!r} is zero")
@@ -277,8 +295,9 @@ def is_mesh_geom(geom: ElementTree.Element) -> bool:
     return geom.get("type") == "mesh" or (geom.get("type") is None and geom.get("mesh") is not None)
 
 
-def mesh_bodies(model: Model, element: ElementTree.Element,
-                parent: np.ndarray) -> Iterator[tuple[ElementTree.Element, np.ndarray]]:
+def mesh_bodies(
+    model: Model, element: ElementTree.Element, parent: np.ndarray
+) -> Iterator[tuple[ElementTree.Element, np.ndarray]]:
     """``(body, (4, 4) model-frame pose)`` of ``element``'s child bodies and theirs, depth first."""
     for body in element.iterfind("body"):
         pose = parent @ local_pose(model, body)
@@ -295,17 +314,24 @@ def part_specs(model: Model, assets: dict[str, MeshAsset]) -> list[PartSpec]:
     for body, pose in [(worldbody, np.eye(4)), *mesh_bodies(model, worldbody, np.eye(4))]:
         geoms = [g for g in body.iterfind("geom") if is_mesh_geom(g)]
         if geoms:
-            specs.append(PartSpec(body.get("name", body.tag),
-                                  [(mesh_of(model, g, assets, body), pose @ local_pose(model, g)) for g in geoms]))
+            specs.append(
+                PartSpec(
+                    body.get("name", body.tag),
+                    [(mesh_of(model, g, assets, body), pose @ local_pose(model, g)) for g in geoms],
+                )
+            )
     return specs
 
 
-def mesh_of(model: Model, geom: ElementTree.Element, assets: dict[str, MeshAsset],
-            body: ElementTree.Element) -> MeshAsset:
+def mesh_of(
+    model: Model, geom: ElementTree.Element, assets: dict[str, MeshAsset], body: ElementTree.Element
+) -> MeshAsset:
     name = geom.get("mesh")
     if name not in assets:
-        raise AdapterError(f"{model.at(geom)}: geom {geom.get('name', '')!r} of body {body.get('name', '')!r} "
-                           f"names mesh {name!r}, not in <asset> (meshes: {sorted(assets)})")
+        raise AdapterError(
+            f"{model.at(geom)}: geom {geom.get('name', '')!r} of body {body.get('name', '')!r} "
+            f"names mesh {name!r}, not in <asset> (meshes: {sorted(assets)})"
+        )
     return assets[name]
 
 
@@ -357,7 +383,8 @@ def require_assembled(model: Model, specs: list[PartSpec], meshes: list[trimesh.
         raise AdapterError(
             f"{model.path}: not assembled (a partial or exploded layout): part{'s' if len(apart) > 1 else ''} "
             f"{', '.join(apart)} farther than {allowed:.4g} m ({ASSEMBLED_GAP:.0%} of the object's longest "
-            "side) from every other part")
+            "side) from every other part"
+        )
 
 
 # ----------------------------------------------------------------------------- adapter
@@ -393,8 +420,10 @@ class IkeaFurnitureEnvAdapter(Adapter):
         if not specs:
             raise AdapterError(f"{ref.path}: no mesh parts (no <body> under <worldbody> holds a mesh geom)")
         if category_prefix(ref.path.stem) is None:
-            raise AdapterError(f"{ref.path}: the model name {ref.path.stem!r} starts with no known category "
-                               f"prefix ({sorted(CATEGORY_OF_PREFIX)})")
+            raise AdapterError(
+                f"{ref.path}: the model name {ref.path.stem!r} starts with no known category "
+                f"prefix ({sorted(CATEGORY_OF_PREFIX)})"
+            )
         require_files(model, specs)
         meshes = [union([placed_mesh(model, mesh, pose) for mesh, pose in spec.geoms]) for spec in specs]
         require_assembled(model, specs, meshes)

@@ -83,7 +83,9 @@ def missing_part_files(files: list[Path], expected: int | None) -> list[str]:
     numbers = []
     for f in files:
         if not f.stem.isdigit():
-            raise AdapterError(f"{f}: part files of an IKEA-Manual piece are named by their number (00.obj, 01.obj, ...)")
+            raise AdapterError(
+                f"{f}: part files of an IKEA-Manual piece are named by their number (00.obj, 01.obj, ...)"
+            )
         numbers.append(int(f.stem))
     width = len(files[0].stem)
     count = max(max(numbers) + 1, expected or 0)

@@ -44,8 +44,7 @@ OBJS_DIR = "objs"
 FURNITURE = ("Bed", "Chair", "StorageFurniture", "Table")
 LICENSE = "PartNet / ShapeNet terms of use (non-commercial research and education)"
 ATTRIBUTION = (
-    "Kaichun Mo, Shilin Zhu, Angel X. Chang, Li Yi, Subarna Tripathi, Leonidas J. Guibas, Hao Su "
-    "(PartNet, CVPR 2019)"
+    "Kaichun Mo, Shilin Zhu, Angel X. Chang, Li Yi, Subarna Tripathi, Leonidas J. Guibas, Hao Su (PartNet, CVPR 2019)"
 )
 UNKNOWN_CATEGORY = "unknown"
 LAYOUT = "<anno_id>/{result.json, meta.json, objs/*.obj}"
@@ -171,7 +170,8 @@ class PartNetAdapter(Adapter):
             attribution=ATTRIBUTION,
             files=files,
             changes=[f"merged {n_objs} leaf obj files into {len(parts)} parts at hierarchy level {options.level}"]
-            if n_objs > len(parts) else [],
+            if n_objs > len(parts)
+            else [],
         )
 
 

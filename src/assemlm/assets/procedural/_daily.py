@@ -76,14 +76,12 @@ class Design:
     rests: tuple[tuple[str, str], ...] = ()
 
 
-def band_fit(inner: str, outer: str, start: float, end: float, clearance: float,
-             axis: str = "z") -> Fit:
+def band_fit(inner: str, outer: str, start: float, end: float, clearance: float, axis: str = "z") -> Fit:
     """The :class:`Fit` of an insertion spanning ``start..end`` (m) along ``axis``, shrunk by
     :data:`BAND_MARGIN` at both ends so floors, shoulders and lips stay outside the band."""
     if axis not in ("x", "y", "z"):
         raise ValueError(f"axis must be x, y or z, got {axis!r}")
-    return Fit(inner, outer, float(start + BAND_MARGIN), float(end - BAND_MARGIN),
-               float(clearance), axis)
+    return Fit(inner, outer, float(start + BAND_MARGIN), float(end - BAND_MARGIN), float(clearance), axis)
 
 
 # ----------------------------------------------------------------------------- clearances
@@ -112,8 +110,9 @@ def rectangle(lo: Point, hi: Point) -> CrossSection:
     return polygon([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
 
 
-def rounded_rect(width: float, depth: float, radius: float, centre: Point = (0.0, 0.0),
-                 segments: int = SMALL_SEGMENTS) -> CrossSection:
+def rounded_rect(
+    width: float, depth: float, radius: float, centre: Point = (0.0, 0.0), segments: int = SMALL_SEGMENTS
+) -> CrossSection:
     """``width`` x ``depth`` rectangle centred at ``centre`` with corners rounded by
     ``radius`` (m); ``segments`` per full circle of rounding."""
     if not 0 < radius < min(width, depth) / 2:
@@ -122,8 +121,9 @@ def rounded_rect(width: float, depth: float, radius: float, centre: Point = (0.0
     return core.offset(radius, JoinType.Round, circular_segments=segments).translate(centre)
 
 
-def regular_polygon(circumradius: float, sides: int, phase_deg: float = 0.0,
-                    centre: Point = (0.0, 0.0)) -> CrossSection:
+def regular_polygon(
+    circumradius: float, sides: int, phase_deg: float = 0.0, centre: Point = (0.0, 0.0)
+) -> CrossSection:
     """Regular ``sides``-gon with a vertex at angle ``phase_deg`` from +x."""
     angles = np.deg2rad(phase_deg) + 2 * np.pi * np.arange(sides) / sides
     pts = np.stack([np.cos(angles), np.sin(angles)], axis=1) * circumradius + np.asarray(centre)
@@ -140,8 +140,7 @@ def axisym(half_profile: Sequence[Point]) -> CrossSection:
     return polygon(pts) + polygon(pts * np.array([-1.0, 1.0]))
 
 
-def thread_rings(r_inner: float, r_root: float, r_crest: float, pitch: float,
-                 z0: float, z1: float) -> CrossSection:
+def thread_rings(r_inner: float, r_root: float, r_crest: float, pitch: float, z0: float, z1: float) -> CrossSection:
     """Half ``(r, z)`` section (r >= 0, for :func:`revolve`) of a screw thread approximated as
     stacked rings between heights ``z0..z1`` (m): root flat p/4, flank 5p/16, crest flat p/8,
     flank 5p/16, on a core from ``r_inner`` (0 for a solid rod) to ``r_root``."""
@@ -151,8 +150,7 @@ def thread_rings(r_inner: float, r_root: float, r_crest: float, pitch: float,
     rings = int((z1 - z0) // pitch)
     for i in range(rings):
         z = z0 + i * pitch
-        outline += [(r_root, z), (r_root, z + pitch / 4),
-                    (r_crest, z + 9 * pitch / 16), (r_crest, z + 11 * pitch / 16)]
+        outline += [(r_root, z), (r_root, z + pitch / 4), (r_crest, z + 9 * pitch / 16), (r_crest, z + 11 * pitch / 16)]
     outline += [(r_root, z0 + rings * pitch)]
     if z1 > z0 + rings * pitch + 1e-9:
         outline += [(r_root, z1)]
@@ -188,15 +186,15 @@ def prism(section: CrossSection, z0: float, z1: float) -> Manifold:
     return section.extrude(z1 - z0).translate((0.0, 0.0, z0))
 
 
-def rounded_box(width: float, depth: float, z0: float, z1: float, radius: float,
-                centre: Point = (0.0, 0.0)) -> Manifold:
+def rounded_box(
+    width: float, depth: float, z0: float, z1: float, radius: float, centre: Point = (0.0, 0.0)
+) -> Manifold:
     """Box ``width`` (x) by ``depth`` (y) from ``z0`` to ``z1`` (m) with vertical edges
     rounded by ``radius``."""
     return prism(rounded_rect(width, depth, radius, centre), z0, z1)
 
 
-def hollow_box(width: float, depth: float, height: float, wall: float,
-               radius: float) -> Manifold:
+def hollow_box(width: float, depth: float, height: float, wall: float, radius: float) -> Manifold:
     """Closed rounded box ``width`` x ``depth`` x ``height`` (m) with ``wall``-thick sides,
     bottom and top, standing on z = 0, centred in x and y."""
     outer = rounded_rect(width, depth, radius)
@@ -207,15 +205,13 @@ def hollow_box(width: float, depth: float, height: float, wall: float,
 def extrude_x(section_yz: CrossSection, x0: float, x1: float) -> Manifold:
     """A section drawn in the (y, z) plane extruded along x from ``x0`` to ``x1`` (m)."""
     solid = section_yz.extrude(x1 - x0)  # (u, v, w) = (y, z, x - x0)
-    return solid.transform(np.array([[0.0, 0.0, 1.0, x0], [1.0, 0.0, 0.0, 0.0],
-                                     [0.0, 1.0, 0.0, 0.0]]))
+    return solid.transform(np.array([[0.0, 0.0, 1.0, x0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]))
 
 
 def extrude_y(section_xz: CrossSection, y0: float, y1: float) -> Manifold:
     """A section drawn in the (x, z) plane extruded along y from ``y0`` to ``y1`` (m)."""
     solid = section_xz.extrude(y1 - y0)  # (u, v, w) = (x, z, y1 - y): a proper rotation
-    return solid.transform(np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, y1],
-                                     [0.0, 1.0, 0.0, 0.0]]))
+    return solid.transform(np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, y1], [0.0, 1.0, 0.0, 0.0]]))
 
 
 def slab(z_lo: float, z_hi: float) -> Manifold:
@@ -223,10 +219,17 @@ def slab(z_lo: float, z_hi: float) -> Manifold:
     return Manifold.cube((2 * FAR, 2 * FAR, z_hi - z_lo)).translate((-FAR, -FAR, z_lo))
 
 
-def vessel(profile: Sequence[Point], wall: float, segments: int = SEGMENTS, *,
-           cavity_from: float = 0.0, cavity_to: float | None = None,
-           bore_radius: float | None = None,
-           attachments: Sequence[Manifold] = (), cuts: Sequence[Manifold] = ()) -> Manifold:
+def vessel(
+    profile: Sequence[Point],
+    wall: float,
+    segments: int = SEGMENTS,
+    *,
+    cavity_from: float = 0.0,
+    cavity_to: float | None = None,
+    bore_radius: float | None = None,
+    attachments: Sequence[Manifold] = (),
+    cuts: Sequence[Manifold] = (),
+) -> Manifold:
     """A hollow body of revolution with walls ``wall`` thick (m).
 
     ``profile`` is the outer ``(r, z)`` half-profile, from the axis at the bottom to the axis
@@ -247,7 +250,10 @@ def vessel(profile: Sequence[Point], wall: float, segments: int = SEGMENTS, *,
         slope = (rim[0] - below[0]) / (rim[1] - below[1])
         raise_by = 10 * wall
         extended = [p for p in pts if p[1] < z_top] + [
-            rim, (rim[0] + slope * raise_by, z_top + raise_by), (0.0, z_top + raise_by)]
+            rim,
+            (rim[0] + slope * raise_by, z_top + raise_by),
+            (0.0, z_top + raise_by),
+        ]
         zone = axisym(extended) ^ rectangle((-FAR, cavity_from), (FAR, FAR))
         cavity2d = zone.offset(-wall, JoinType.Round, circular_segments=SMALL_SEGMENTS)
     else:
@@ -265,8 +271,9 @@ def vessel(profile: Sequence[Point], wall: float, segments: int = SEGMENTS, *,
     return body
 
 
-def loop_handle(x_attach: float, z_low: float, z_high: float, tube_radius: float,
-                inner_x: tuple[float, float], reach: float = 0.0) -> Manifold:
+def loop_handle(
+    x_attach: float, z_low: float, z_high: float, tube_radius: float, inner_x: tuple[float, float], reach: float = 0.0
+) -> Manifold:
     """A D-shaped handle in the xz-plane on the +x side (m): a half torus of major radius
     ``(z_high - z_low) / 2`` whose ends, at heights ``z_low`` and ``z_high``, are ``reach``
     beyond ``x_attach``, and straight tubes from those ends back to ``inner_x`` (x at the low
@@ -283,15 +290,23 @@ def loop_handle(x_attach: float, z_low: float, z_high: float, tube_radius: float
         length = x_end - x_in
         if length <= 0:
             raise ValueError("handle stub must point towards the body (inner_x < x_attach)")
-        stub = Manifold.cylinder(length, tube_radius, tube_radius,
-                                 circular_segments=SMALL_SEGMENTS)
+        stub = Manifold.cylinder(length, tube_radius, tube_radius, circular_segments=SMALL_SEGMENTS)
         handle += stub.rotate((0.0, 90.0, 0.0)).translate((x_in, 0.0, z))
     return handle
 
 
-def drop_in_lid(z_seat: float, flange_radius: float, thickness: float, lip_radius: float,
-                lip_wall: float, lip_depth: float, dome_height: float, knob_radius: float,
-                knob_height: float, segments: int = SEGMENTS) -> Manifold:
+def drop_in_lid(
+    z_seat: float,
+    flange_radius: float,
+    thickness: float,
+    lip_radius: float,
+    lip_wall: float,
+    lip_depth: float,
+    dome_height: float,
+    knob_radius: float,
+    knob_height: float,
+    segments: int = SEGMENTS,
+) -> Manifold:
     """A lid resting on a rim at height ``z_seat`` (m): a flat flange out to
     ``flange_radius`` whose underside is at ``z_seat``, a domed shell ``thickness`` thick
     inside the lip, a lip ring (outer radius ``lip_radius``, ``lip_wall`` thick) hanging
@@ -302,16 +317,20 @@ def drop_in_lid(z_seat: float, flange_radius: float, thickness: float, lip_radiu
     radii = np.linspace(0.0, inner, 9)
     rise = dome_height * (1 - (radii / inner) ** 2)
     underside = [(float(r), z_seat + float(h)) for r, h in zip(radii, rise)]
-    top = [(float(r), z_seat + thickness + float(h))
-           for r, h in zip(radii[::-1], rise[::-1]) if r >= knob_radius]
+    top = [(float(r), z_seat + thickness + float(h)) for r, h in zip(radii[::-1], rise[::-1]) if r >= knob_radius]
     z_knob_base = z_seat + thickness + dome_height * (1 - (knob_radius / inner) ** 2)
     knob_top = z_seat + thickness + dome_height + knob_height
     half = [
         *underside,
-        (inner, z_seat - lip_depth), (lip_radius, z_seat - lip_depth), (lip_radius, z_seat),
-        (flange_radius, z_seat), (flange_radius, z_seat + thickness),
+        (inner, z_seat - lip_depth),
+        (lip_radius, z_seat - lip_depth),
+        (lip_radius, z_seat),
+        (flange_radius, z_seat),
+        (flange_radius, z_seat + thickness),
         *top,
-        (knob_radius, z_knob_base), (knob_radius * 1.25, knob_top - knob_radius * 0.5),
-        (knob_radius * 0.8, knob_top), (0.0, knob_top),
+        (knob_radius, z_knob_base),
+        (knob_radius * 1.25, knob_top - knob_radius * 0.5),
+        (knob_radius * 0.8, knob_top),
+        (0.0, knob_top),
     ]
     return lathe(half, segments)

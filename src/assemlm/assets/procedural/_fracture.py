@@ -85,9 +85,7 @@ def offset(section: CrossSection, delta: float) -> CrossSection:
     return grown.simplify(SIMPLIFY_EPS)
 
 
-def vessel_sections(
-    outline: np.ndarray, wall: float, floor: float
-) -> tuple[CrossSection, CrossSection]:
+def vessel_sections(outline: np.ndarray, wall: float, floor: float) -> tuple[CrossSection, CrossSection]:
     """(wall, cavity) sections of an open vessel whose outer surface follows ``outline``
     ((r, z) from the foot to the rim, metres): the wall is ``wall`` thick (inward offset of
     the silhouette), the floor ``max(wall, floor)``; the rim is cut flat at the last point's
@@ -142,8 +140,14 @@ def rod(start: Sequence[float], end: Sequence[float], r_start: float, r_end: flo
 
 
 # ----------------------------------------------------------------------------- base shapes
-def _with_handle(rng: np.random.Generator, body: Manifold, cavity: CrossSection,
-                 outline: np.ndarray, height_share: tuple[float, float], size: float) -> Manifold:
+def _with_handle(
+    rng: np.random.Generator,
+    body: Manifold,
+    cavity: CrossSection,
+    outline: np.ndarray,
+    height_share: tuple[float, float],
+    size: float,
+) -> Manifold:
     """``body`` with a loop handle on +x: a torus arc of major radius ``size`` (m, at most
     38 % of the vessel's height) around a height drawn in ``height_share`` of the vessel's
     height, minus the cavity, fused with the wall."""
@@ -163,8 +167,7 @@ def mug(rng: np.random.Generator) -> Manifold:
     top = radius * rng.uniform(0.95, 1.08)
     outline = np.array([(radius * 0.9, 0.0), (radius, 0.008), (top, height)])
     section, cavity = vessel_sections(outline, wall, floor)
-    return _with_handle(rng, revolve(section), cavity, outline, (0.48, 0.52),
-                        rng.uniform(0.025, 0.035))
+    return _with_handle(rng, revolve(section), cavity, outline, (0.48, 0.52), rng.uniform(0.025, 0.035))
 
 
 def teacup(rng: np.random.Generator) -> Manifold:
@@ -173,11 +176,9 @@ def teacup(rng: np.random.Generator) -> Manifold:
     foot, rim = rng.uniform(0.022, 0.03), rng.uniform(0.04, 0.055)
     height = rng.uniform(0.05, 0.07)
     wall = rng.uniform(0.0025, 0.004)
-    outline = smooth_profile([(foot, 0.0), (foot + 0.35 * (rim - foot), 0.3 * height),
-                              (rim, height)])
+    outline = smooth_profile([(foot, 0.0), (foot + 0.35 * (rim - foot), 0.3 * height), (rim, height)])
     section, cavity = vessel_sections(outline, wall, wall * 1.5)
-    return _with_handle(rng, revolve(section), cavity, outline, (0.48, 0.52),
-                        rng.uniform(0.015, 0.02))
+    return _with_handle(rng, revolve(section), cavity, outline, (0.48, 0.52), rng.uniform(0.015, 0.02))
 
 
 def bowl(rng: np.random.Generator) -> Manifold:
@@ -197,8 +198,7 @@ def plate(rng: np.random.Generator) -> Manifold:
     radius, height = rng.uniform(0.10, 0.15), rng.uniform(0.015, 0.03)
     flat = radius * rng.uniform(0.55, 0.7)
     wall = rng.uniform(0.004, 0.006)
-    outline = smooth_profile([(flat, 0.0), (flat + 0.5 * (radius - flat), 0.6 * height),
-                              (radius, height)])
+    outline = smooth_profile([(flat, 0.0), (flat + 0.5 * (radius - flat), 0.6 * height), (radius, height)])
     return revolve(vessel_sections(outline, wall, wall)[0])
 
 
@@ -210,8 +210,7 @@ def vase(rng: np.random.Generator) -> Manifold:
     neck = belly * rng.uniform(0.35, 0.55)
     lip = neck * rng.uniform(1.1, 1.4)
     belly_z = rng.uniform(0.3, 0.5)
-    outline = smooth_profile([(base, 0.0), (belly, belly_z * height), (neck, 0.82 * height),
-                              (lip, height)], points=32)
+    outline = smooth_profile([(base, 0.0), (belly, belly_z * height), (neck, 0.82 * height), (lip, height)], points=32)
     wall, floor = rng.uniform(0.004, 0.008), rng.uniform(0.008, 0.015)
     return revolve(vessel_sections(outline, wall, floor)[0])
 
@@ -224,8 +223,7 @@ def wine_glass(rng: np.random.Generator) -> Manifold:
     bowl_h, rim = rng.uniform(0.07, 0.10), rng.uniform(0.035, 0.045)
     wall = rng.uniform(0.002, 0.003)
     z0 = foot_t + stem_h
-    outline = smooth_profile([(2.0 * stem_r, z0), (rim * 1.1, z0 + 0.55 * bowl_h),
-                              (rim, z0 + bowl_h)])
+    outline = smooth_profile([(2.0 * stem_r, z0), (rim * 1.1, z0 + 0.55 * bowl_h), (rim, z0 + bowl_h)])
     cup, _ = vessel_sections(outline, wall, 3 * wall)
     overlap = 2 * wall  # the stem reaches into the bowl's floor
     foot = CrossSection.square((2 * foot_r, foot_t)).translate((-foot_r, 0.0))
@@ -291,8 +289,7 @@ def spoon(rng: np.random.Generator) -> Manifold:
     length, thickness = rng.uniform(0.12, 0.16), rng.uniform(0.0025, 0.004)
     neck, end = rng.uniform(0.006, 0.009), rng.uniform(0.012, 0.018)
     x0 = a - 0.8 * shell  # the handle starts inside the bowl's wall
-    blade = CrossSection([np.array([(0.0, -neck / 2), (length, -end / 2), (length, end / 2),
-                                    (0.0, neck / 2)])])
+    blade = CrossSection([np.array([(0.0, -neck / 2), (length, -end / 2), (length, end / 2), (0.0, neck / 2)])])
     blade = blade + CrossSection.circle(end / 2, DETAIL_SEGMENTS).translate((length, 0.0))
     handle = Manifold.extrude(blade, thickness).translate((0.0, 0.0, -thickness))
     handle = handle.rotate((0.0, -rng.uniform(5.0, 15.0), 0.0)).translate((x0, 0.0, 0.0))
@@ -338,15 +335,23 @@ def _figure(rng: np.random.Generator, width: float, base: float) -> Manifold:
     leg_len, torso_h = rng.uniform(1.0, 1.4) * scale, rng.uniform(0.9, 1.2) * scale
     hip = base + leg_len
     leg_r, gap = 0.09 * scale, 0.12 * scale
-    legs = [rod((s * gap, 0.0, base - 0.002), (s * 0.6 * gap, 0.0, hip + 0.1 * scale),
-                leg_r, leg_r * 0.9) for s in (-1.0, 1.0)]
+    legs = [
+        rod((s * gap, 0.0, base - 0.002), (s * 0.6 * gap, 0.0, hip + 0.1 * scale), leg_r, leg_r * 0.9)
+        for s in (-1.0, 1.0)
+    ]
     torso = ellipsoid(0.3 * scale, 0.18 * scale, torso_h / 2)
     torso = torso.translate((0.0, 0.0, hip + torso_h / 2))
     shoulder = hip + 0.85 * torso_h
     swing = rng.uniform(-0.3, 0.3, size=2) * scale
-    arms = [rod((s * 0.15 * scale, 0.0, shoulder),
-                (s * 0.42 * scale, swing[k], shoulder - 0.8 * torso_h), 0.07 * scale, 0.06 * scale)
-            for k, s in enumerate((-1.0, 1.0))]
+    arms = [
+        rod(
+            (s * 0.15 * scale, 0.0, shoulder),
+            (s * 0.42 * scale, swing[k], shoulder - 0.8 * torso_h),
+            0.07 * scale,
+            0.06 * scale,
+        )
+        for k, s in enumerate((-1.0, 1.0))
+    ]
     head_r = rng.uniform(0.18, 0.24) * scale
     head = Manifold.sphere(head_r, DETAIL_SEGMENTS)
     head = head.translate((0.0, 0.0, hip + torso_h + 0.8 * head_r))
@@ -430,9 +435,7 @@ def bodies(pieces: Sequence[Manifold]) -> list[Manifold]:
     return [body for piece in pieces for body in piece.decompose()]
 
 
-def _random_plane(
-    piece: Manifold, rng: np.random.Generator, thin: int | None
-) -> tuple[np.ndarray, float]:
+def _random_plane(piece: Manifold, rng: np.random.Generator, thin: int | None) -> tuple[np.ndarray, float]:
     """A random plane (unit normal, offset) through a point near the piece's box centre; for
     a slab its normal mostly lies in the slab's plane (cuts run through the thickness)."""
     normal = rng.normal(size=3)
@@ -444,9 +447,7 @@ def _random_plane(
     return normal, float(normal @ point)
 
 
-def plane_fracture(
-    shape: Manifold, n: int, rng: np.random.Generator, min_volume: float
-) -> list[Manifold] | None:
+def plane_fracture(shape: Manifold, n: int, rng: np.random.Generator, min_volume: float) -> list[Manifold] | None:
     """Split the largest piece by random planes until there are ``n`` pieces; a cut that
     leaves a body under ``min_volume`` (m^3) or more than ``n`` bodies is redrawn. ``None``
     when no valid cut is found in :data:`MAX_TRIES` draws."""
@@ -498,9 +499,7 @@ def voronoi_cells(seeds: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[Man
     return cells
 
 
-def voronoi_fracture(
-    shape: Manifold, n: int, rng: np.random.Generator, min_volume: float
-) -> list[Manifold] | None:
+def voronoi_fracture(shape: Manifold, n: int, rng: np.random.Generator, min_volume: float) -> list[Manifold] | None:
     """Intersect the shape with the Voronoi cells of ``n`` seeds; redraw the seeds while a
     body is under ``min_volume`` (m^3) or the bodies are not exactly ``n``. ``None`` after
     :data:`MAX_TRIES` draws."""

@@ -35,7 +35,11 @@ def box_part(name: str, lo: Sequence[float], hi: Sequence[float]) -> Part:
 
 
 def z_cylinder_part(
-    name: str, centre_xy: Sequence[float], radius: float, z_lo: float, z_hi: float,
+    name: str,
+    centre_xy: Sequence[float],
+    radius: float,
+    z_lo: float,
+    z_hi: float,
     segments: int = ROUND_SEGMENTS,
 ) -> Part:
     """A vertical cylinder part of ``radius`` (m) from ``z_lo`` to ``z_hi`` (m)."""
@@ -84,9 +88,7 @@ def open_front_cavity(
 
 
 # ----------------------------------------------------------------------------- sampling
-def spread(
-    rng: np.random.Generator, lo: float, hi: float, count: int, jitter: float
-) -> list[float]:
+def spread(rng: np.random.Generator, lo: float, hi: float, count: int, jitter: float) -> list[float]:
     """``count`` increasing positions from ``lo`` to ``hi`` (both ends included when
     ``count`` >= 2), evenly spaced, inner ones moved by up to ``jitter`` of the spacing."""
     if count == 1:
@@ -97,9 +99,7 @@ def spread(
     return [float(p) for p in positions]
 
 
-def stack(
-    rng: np.random.Generator, z_lo: float, z_hi: float, count: int, gap: float
-) -> list[tuple[float, float]]:
+def stack(rng: np.random.Generator, z_lo: float, z_hi: float, count: int, gap: float) -> list[tuple[float, float]]:
     """``count`` z ranges filling ``z_lo`` .. ``z_hi`` (m) from the bottom, each separated
     from the next by ``gap`` (m); heights vary by up to +-15 %. The first starts at
     ``z_lo``; the last ends at ``z_hi - gap``."""
@@ -126,8 +126,7 @@ class LegGrid:
     height: float
 
     @classmethod
-    def under(cls, half_width: float, half_depth: float, leg: float, height: float,
-              columns: int = 2) -> LegGrid:
+    def under(cls, half_width: float, half_depth: float, leg: float, height: float, columns: int = 2) -> LegGrid:
         """Legs whose outer faces lie on the rectangle ``|x| <= half_width``,
         ``|y| <= half_depth`` (m); ``columns`` 2 or 3 (a middle pair)."""
         outer = half_width - leg / 2
@@ -153,13 +152,10 @@ class LegGrid:
                 if round_legs:
                     parts.append(z_cylinder_part(name, (x, y), half, 0.0, self.height))
                 else:
-                    parts.append(box_part(name, (x - half, y - half, 0.0),
-                                          (x + half, y + half, self.height)))
+                    parts.append(box_part(name, (x - half, y - half, 0.0), (x + half, y + half, self.height)))
         return parts
 
-    def _inset_range(
-        self, centre: float, side: int, thickness: float, inset: float
-    ) -> tuple[float, float]:
+    def _inset_range(self, centre: float, side: int, thickness: float, inset: float) -> tuple[float, float]:
         """The range of a rail ``thickness`` wide inside a leg centred at ``centre``:
         ``inset`` (m) in from the leg's outer face on ``side`` (-1 or +1; 0 centres it)."""
         if side == 0:
@@ -174,8 +170,9 @@ class LegGrid:
             return -1
         return 1 if column == len(self.xs) - 1 else 0
 
-    def long_rails(self, prefix: str, z_lo: float, z_hi: float, thickness: float,
-                   inset: float = 0.0, rows: Sequence[int] = (0, 1)) -> list[Part]:
+    def long_rails(
+        self, prefix: str, z_lo: float, z_hi: float, thickness: float, inset: float = 0.0, rows: Sequence[int] = (0, 1)
+    ) -> list[Part]:
         """Rails along x between neighbouring legs of each row in ``rows`` (0 front, 1 back):
         ``prefix_front`` (or ``prefix_front_left`` / ``_right`` with three columns),
         ``thickness`` (m) deep, ``inset`` (m) in from the legs' outer faces, z ``z_lo`` ..
@@ -192,8 +189,15 @@ class LegGrid:
                 parts.append(box_part(name, (x_lo, y_lo, z_lo), (x_hi, y_hi, z_hi)))
         return parts
 
-    def cross_rails(self, prefix: str, z_lo: float, z_hi: float, thickness: float,
-                    inset: float = 0.0, columns: Sequence[int] | None = None) -> list[Part]:
+    def cross_rails(
+        self,
+        prefix: str,
+        z_lo: float,
+        z_hi: float,
+        thickness: float,
+        inset: float = 0.0,
+        columns: Sequence[int] | None = None,
+    ) -> list[Part]:
         """Rails along y between the front and back leg of each column in ``columns`` (all by
         default): ``prefix_left`` / ``_middle`` / ``_right``, ``thickness`` (m) wide, outer
         ones ``inset`` (m) in from the legs' outer faces, z ``z_lo`` .. ``z_hi`` (m)."""
@@ -202,10 +206,8 @@ class LegGrid:
         y_lo, y_hi = self.ys[0] + half, self.ys[1] - half
         parts = []
         for column in columns:
-            x_lo, x_hi = self._inset_range(self.xs[column], self._column_side(column),
-                                           thickness, inset)
-            parts.append(box_part(f"{prefix}_{self.columns[column]}", (x_lo, y_lo, z_lo),
-                                  (x_hi, y_hi, z_hi)))
+            x_lo, x_hi = self._inset_range(self.xs[column], self._column_side(column), thickness, inset)
+            parts.append(box_part(f"{prefix}_{self.columns[column]}", (x_lo, y_lo, z_lo), (x_hi, y_hi, z_hi)))
         return parts
 
     def inner_x(self, column: int) -> float:

@@ -64,9 +64,7 @@ def revolved(profile_rz: Sequence[Sequence[float]], segments: int) -> trimesh.Tr
     return mesh
 
 
-def planar_tube(
-    centreline: Centreline, length: float, radius: float, segments: int = 16, slices: int = 80
-) -> Manifold:
+def planar_tube(centreline: Centreline, length: float, radius: float, segments: int = 16, slices: int = 80) -> Manifold:
     """Round tube of ``radius`` along a planar ``centreline`` of arc ``length`` (metres).
 
     A straight cylinder along z (``slices`` sections) is bent so that its axis point at height s

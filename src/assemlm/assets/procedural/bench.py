@@ -26,8 +26,9 @@ from assemlm.assets.procedural._furniture import LegGrid, box_part
 from assemlm.assets.procedural.base import Part, ProceduralGenerator
 
 
-def _seat(rng: np.random.Generator, length: float, depth: float, z_lo: float, z_hi: float,
-          slats: bool) -> tuple[list[Part], float]:
+def _seat(
+    rng: np.random.Generator, length: float, depth: float, z_lo: float, z_hi: float, slats: bool
+) -> tuple[list[Part], float]:
     """The seat board or slats; returns them and the depth (m) of one slat (of the board)."""
     if not slats:
         board = box_part("seat", (-length / 2, -depth / 2, z_lo), (length / 2, depth / 2, z_hi))
@@ -39,13 +40,13 @@ def _seat(rng: np.random.Generator, length: float, depth: float, z_lo: float, z_
     for i in range(count):
         y_lo = -depth / 2 + i * (slat + gap)
         y_hi = depth / 2 if i == count - 1 else y_lo + slat
-        parts.append(box_part(f"seat_slat_{i + 1}", (-length / 2, y_lo, z_lo),
-                              (length / 2, y_hi, z_hi)))
+        parts.append(box_part(f"seat_slat_{i + 1}", (-length / 2, y_lo, z_lo), (length / 2, y_hi, z_hi)))
     return parts, slat
 
 
-def _backrest(rng: np.random.Generator, x_out: float, depth: float, seat_top: float,
-              support_depth: float) -> list[Part]:
+def _backrest(
+    rng: np.random.Generator, x_out: float, depth: float, seat_top: float, support_depth: float
+) -> list[Part]:
     """Two posts on the back of the seat with their outer faces at ``|x| = x_out`` and a board
     between them; the posts are at most ``support_depth`` deep so they stand on the seat."""
     post = rng.uniform(0.03, 0.05)
@@ -60,13 +61,13 @@ def _backrest(rng: np.random.Generator, x_out: float, depth: float, seat_top: fl
     return [
         box_part("back_post_left", (-x_out, y_hi - post_d, seat_top), (-inner, y_hi, top)),
         box_part("back_post_right", (inner, y_hi - post_d, seat_top), (x_out, y_hi, top)),
-        box_part("backrest", (-inner, y_mid - board_t / 2, top - board_h),
-                 (inner, y_mid + board_t / 2, top)),
+        box_part("backrest", (-inner, y_mid - board_t / 2, top - board_h), (inner, y_mid + board_t / 2, top)),
     ]
 
 
-def _leg_frame(rng: np.random.Generator, length: float, depth: float, seat_bottom: float,
-               max_inset: float) -> tuple[list[Part], float]:
+def _leg_frame(
+    rng: np.random.Generator, length: float, depth: float, seat_bottom: float, max_inset: float
+) -> tuple[list[Part], float]:
     """Legs, aprons and stretchers; returns them and the |x| of the outer leg faces. The legs
     are set in at most ``max_inset`` (m) so the front and back slats rest on them."""
     leg = rng.uniform(0.04, 0.07)
@@ -87,8 +88,9 @@ def _leg_frame(rng: np.random.Generator, length: float, depth: float, seat_botto
     return parts, length / 2 - inset
 
 
-def _panel_frame(rng: np.random.Generator, length: float, depth: float, seat_bottom: float,
-                 max_inset: float) -> tuple[list[Part], float]:
+def _panel_frame(
+    rng: np.random.Generator, length: float, depth: float, seat_bottom: float, max_inset: float
+) -> tuple[list[Part], float]:
     """Two end panels joined by a stretcher or a shelf; returns them and |x| of their outer
     faces. The panels are set in from the front and back by at most ``max_inset`` (m)."""
     thickness = rng.uniform(0.02, 0.04)

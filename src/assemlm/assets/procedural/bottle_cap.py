@@ -44,21 +44,19 @@ def cap_ribs(skirt_out: float, ribs: int, phase: float, z0: float, z1: float) ->
     period = 2 * np.pi / ribs
     half_w = 0.25 * period * skirt_out
     rib = box((skirt_out - 0.0003, -half_w, z0), (skirt_out + RIB_HEIGHT, half_w, z1))
-    return sum((rib.rotate((0.0, 0.0, float(np.degrees(phase + (i + 0.5) * period))))
-                for i in range(ribs)), Manifold())
+    return sum((rib.rotate((0.0, 0.0, float(np.degrees(phase + (i + 0.5) * period)))) for i in range(ribs)), Manifold())
 
 
-def bottle_profile(radius: float, neck_r: float, shoulder_z: float, shoulder_h: float,
-                   z_lip: float) -> list[tuple[float, float]]:
+def bottle_profile(
+    radius: float, neck_r: float, shoulder_z: float, shoulder_h: float, z_lip: float
+) -> list[tuple[float, float]]:
     """Outer (r, z) half-profile: rounded base edge, straight side, quarter-ellipse shoulder
     ``shoulder_h`` tall in to the neck radius at ``shoulder_z``, straight neck to the lip at
     ``z_lip`` (m)."""
     side_top = shoulder_z - shoulder_h
     angles = np.linspace(0.0, np.pi / 2, 9)
-    shoulder = [(neck_r + (radius - neck_r) * np.cos(a), side_top + shoulder_h * np.sin(a))
-                for a in angles]
-    return [(0.0, 0.0), (radius - 0.003, 0.0), (radius, 0.003), *shoulder,
-            (neck_r, z_lip), (0.0, z_lip)]
+    shoulder = [(neck_r + (radius - neck_r) * np.cos(a), side_top + shoulder_h * np.sin(a)) for a in angles]
+    return [(0.0, 0.0), (radius - 0.003, 0.0), (radius, 0.003), *shoulder, (neck_r, z_lip), (0.0, z_lip)]
 
 
 def design(rng: np.random.Generator) -> Design:
@@ -83,16 +81,30 @@ def design(rng: np.random.Generator) -> Design:
     support = rod(crest + ring_dr, z_ring, z_ring + SUPPORT_RING_HEIGHT)
     support -= rod(neck_r - 0.0005, z_ring - 0.001, z_ring + SUPPORT_RING_HEIGHT + 0.001)
     profile = bottle_profile(radius, neck_r, shoulder_z, shoulder * (radius - neck_r), z_lip)
-    bottle = vessel(profile, wall, cavity_from=0.0, cavity_to=shoulder_z,
-                    bore_radius=neck_r - neck_wall, attachments=(revolve(thread), support))
+    bottle = vessel(
+        profile,
+        wall,
+        cavity_from=0.0,
+        cavity_to=shoulder_z,
+        bore_radius=neck_r - neck_wall,
+        attachments=(revolve(thread), support),
+    )
 
     skirt_in = crest + radial_offset(clearance, SEGMENTS)
     skirt_out = skirt_in + skirt_t
     z_top = z_lip + top_t
-    shell = lathe([(skirt_in, z_skirt), (skirt_out, z_skirt), (skirt_out, z_top - 0.0008),
-                   (skirt_out - 0.0008, z_top), (0.0, z_top), (0.0, z_lip), (skirt_in, z_lip)])
-    ribs_solid = cap_ribs(skirt_out, ribs, rng.uniform(0.0, 2 * np.pi / ribs),
-                          z_skirt + 0.0003, z_top - 0.0012)
+    shell = lathe(
+        [
+            (skirt_in, z_skirt),
+            (skirt_out, z_skirt),
+            (skirt_out, z_top - 0.0008),
+            (skirt_out - 0.0008, z_top),
+            (0.0, z_top),
+            (0.0, z_lip),
+            (skirt_in, z_lip),
+        ]
+    )
+    ribs_solid = cap_ribs(skirt_out, ribs, rng.uniform(0.0, 2 * np.pi / ribs), z_skirt + 0.0003, z_top - 0.0012)
     cap = shell + ribs_solid
 
     return Design(

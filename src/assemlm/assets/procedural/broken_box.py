@@ -17,9 +17,7 @@ MIN_VOLUME_FRACTION = 0.06
 MAX_CUT_TRIES = 100
 
 
-def _random_cut(
-    piece: Manifold, rng: np.random.Generator, min_volume: float
-) -> tuple[Manifold, Manifold] | None:
+def _random_cut(piece: Manifold, rng: np.random.Generator, min_volume: float) -> tuple[Manifold, Manifold] | None:
     """Split ``piece`` by a random plane near its centre; ``None`` if a half is too small."""
     normal = rng.normal(size=3)
     normal /= np.linalg.norm(normal)

@@ -28,16 +28,13 @@ from assemlm.assets.procedural.base import Part, ProceduralGenerator
 SIDES = (("left", -1.0), ("right", 1.0))
 
 
-def _backrest_panel(
-    rng: np.random.Generator, width: float, depth: float, seat_top: float
-) -> list[Part]:
+def _backrest_panel(rng: np.random.Generator, width: float, depth: float, seat_top: float) -> list[Part]:
     """One board standing on the seat's back edge, full seat width or a little narrower."""
     thickness = rng.uniform(0.018, 0.03)
     height = rng.uniform(0.30, 0.45)
     half = width / 2 - rng.uniform(0.0, 0.03)
     y_hi = depth / 2
-    return [box_part("backrest", (-half, y_hi - thickness, seat_top),
-                     (half, y_hi, seat_top + height))]
+    return [box_part("backrest", (-half, y_hi - thickness, seat_top), (half, y_hi, seat_top + height))]
 
 
 def _backrest_posts(
@@ -49,8 +46,14 @@ def _backrest_posts(
     top = seat_top + height
     y_hi, y_lo = depth / 2, depth / 2 - post
     inner = width / 2 - post
-    parts = [box_part(f"back_post_{side}", (min(s * inner, s * width / 2), y_lo, seat_top),
-                      (max(s * inner, s * width / 2), y_hi, top)) for side, s in SIDES]
+    parts = [
+        box_part(
+            f"back_post_{side}",
+            (min(s * inner, s * width / 2), y_lo, seat_top),
+            (max(s * inner, s * width / 2), y_hi, top),
+        )
+        for side, s in SIDES
+    ]
     n_slats = int(rng.integers(1, 4))
     slat_t = rng.uniform(0.012, post)
     lowest = seat_top + rng.uniform(0.08, 0.15)
@@ -58,15 +61,20 @@ def _backrest_posts(
     slat_h = min(rng.uniform(0.04, 0.12), (top - lowest) / (2 * n_slats))
     y_mid = (y_lo + y_hi) / 2
     for i, z in enumerate(spread(rng, top - slat_h, lowest, n_slats, 0.2), start=1):
-        parts.append(box_part(f"backrest_slat_{i}", (-inner, y_mid - slat_t / 2, z),
-                              (inner, y_mid + slat_t / 2, z + slat_h)))
+        parts.append(
+            box_part(f"backrest_slat_{i}", (-inner, y_mid - slat_t / 2, z), (inner, y_mid + slat_t / 2, z + slat_h))
+        )
     if with_arms:
         parts += _arms(rng, width, depth, seat_top, post, min(height - 0.04, 0.26))
     return parts
 
 
 def _arms(
-    rng: np.random.Generator, width: float, depth: float, seat_top: float, post: float,
+    rng: np.random.Generator,
+    width: float,
+    depth: float,
+    seat_top: float,
+    post: float,
     max_height: float,
 ) -> list[Part]:
     """Per side an arm post standing on the seat near its front and an armrest on it reaching
@@ -80,10 +88,18 @@ def _arms(
     parts = []
     for side, s in SIDES:
         x_lo, x_hi = sorted((s * (width / 2 - post), s * width / 2))
-        parts.append(box_part(f"arm_post_{side}", (x_lo, post_front, seat_top),
-                              (x_hi, post_front + post_depth, seat_top + arm_height)))
-        parts.append(box_part(f"armrest_{side}", (x_lo, rest_front, seat_top + arm_height),
-                              (x_hi, back_face, seat_top + arm_height + arm_t)))
+        parts.append(
+            box_part(
+                f"arm_post_{side}", (x_lo, post_front, seat_top), (x_hi, post_front + post_depth, seat_top + arm_height)
+            )
+        )
+        parts.append(
+            box_part(
+                f"armrest_{side}",
+                (x_lo, rest_front, seat_top + arm_height),
+                (x_hi, back_face, seat_top + arm_height + arm_t),
+            )
+        )
     return parts
 
 
@@ -103,8 +119,7 @@ def _under_seat(rng: np.random.Generator, grid: LegGrid) -> list[Part]:
         parts += grid.cross_rails("stretcher", z, z + size, size, (grid.leg - size) / 2)
         if rng.random() < 0.5:
             z_front = rng.uniform(z + size + 0.02, z + size + 0.05)  # below the aprons
-            parts += grid.long_rails("stretcher", z_front, z_front + size, size,
-                                     (grid.leg - size) / 2, rows=(0,))
+            parts += grid.long_rails("stretcher", z_front, z_front + size, size, (grid.leg - size) / 2, rows=(0,))
     return parts
 
 
@@ -119,8 +134,7 @@ def build(rng: np.random.Generator) -> list[Part]:
     grid = LegGrid.under(width / 2 - inset, depth / 2 - inset, leg, seat_top - seat_t)
     round_legs = rng.random() < 0.3
 
-    parts = [box_part("seat", (-width / 2, -depth / 2, seat_top - seat_t),
-                      (width / 2, depth / 2, seat_top))]
+    parts = [box_part("seat", (-width / 2, -depth / 2, seat_top - seat_t), (width / 2, depth / 2, seat_top))]
     parts += grid.legs(round_legs)
     if not round_legs:
         parts += _under_seat(rng, grid)

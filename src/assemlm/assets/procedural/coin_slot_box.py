@@ -30,8 +30,18 @@ def coin(radius: float, thickness: float, rim_width: float, relief: float) -> Ma
     """A coin with axis y centred at the origin: a disc ``thickness`` thick at its rim, whose
     faces inside the rim are recessed by ``relief`` (m)."""
     t, b = thickness / 2, radius - rim_width
-    solid = lathe([(0.0, -t + relief), (b, -t + relief), (b, -t), (radius, -t),
-                   (radius, t), (b, t), (b, t - relief), (0.0, t - relief)])
+    solid = lathe(
+        [
+            (0.0, -t + relief),
+            (b, -t + relief),
+            (b, -t),
+            (radius, -t),
+            (radius, t),
+            (b, t),
+            (b, t - relief),
+            (0.0, t - relief),
+        ]
+    )
     return solid.rotate((90.0, 0.0, 0.0))
 
 
@@ -51,8 +61,7 @@ def design(rng: np.random.Generator) -> Design:
     cx, cy = rng.uniform(-slack_x, slack_x), rng.uniform(-slack_y, slack_y)
     half_len, half_w = radius + end_clearance, thickness / 2 + clearance
     container = hollow_box(width, depth, height, wall, corner)
-    container -= box((cx - half_len, cy - half_w, height - wall - 0.01),
-                     (cx + half_len, cy + half_w, height + 0.01))
+    container -= box((cx - half_len, cy - half_w, height - wall - 0.01), (cx + half_len, cy + half_w, height + 0.01))
     cz = height + (0.5 - inserted) * 2 * radius
     piece = coin(radius, thickness, rim_width, relief).translate((cx, cy, cz))
 

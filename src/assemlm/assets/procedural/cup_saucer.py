@@ -45,23 +45,38 @@ def design(rng: np.random.Generator) -> Design:
 
     recess_r = foot_r + radial_offset(clearance, SEGMENTS)
     z_well = floor_t + recess_d
-    saucer = lathe([(0.0, 0.0), (recess_r + ring_w, 0.0), (saucer_r, saucer_h - rim_t),
-                    (saucer_r, saucer_h), (recess_r + ring_w, z_well), (recess_r, z_well),
-                    (recess_r, floor_t), (0.0, floor_t)], SEGMENTS)
+    saucer = lathe(
+        [
+            (0.0, 0.0),
+            (recess_r + ring_w, 0.0),
+            (saucer_r, saucer_h - rim_t),
+            (saucer_r, saucer_h),
+            (recess_r + ring_w, z_well),
+            (recess_r, z_well),
+            (recess_r, floor_t),
+            (0.0, floor_t),
+        ],
+        SEGMENTS,
+    )
 
     z0 = floor_t  # the cup stands on the recess floor
     foot_top = z0 + recess_d + foot_extra
     base_r = foot_r + base_dr
-    profile = [(0.0, z0), (foot_r, z0), (foot_r, foot_top), (base_r, foot_top),
-               (top_r, z0 + cup_h), (0.0, z0 + cup_h)]
+    profile = [(0.0, z0), (foot_r, z0), (foot_r, foot_top), (base_r, foot_top), (top_r, z0 + cup_h), (0.0, z0 + cup_h)]
 
     def outer_r(z: float) -> float:
         return float(np.interp(z, [foot_top, z0 + cup_h], [base_r, top_r]))
 
     z_low = max(z0 + 0.3 * cup_h, saucer_h + tube_r + 0.003)
     z_high = z0 + cup_h - tube_r - 0.006
-    handle = loop_handle(max(outer_r(z_low), outer_r(z_high)), z_low, z_high, tube_r,
-                         (outer_r(z_low) - wall - 0.001, outer_r(z_high) - wall - 0.001), reach)
+    handle = loop_handle(
+        max(outer_r(z_low), outer_r(z_high)),
+        z_low,
+        z_high,
+        tube_r,
+        (outer_r(z_low) - wall - 0.001, outer_r(z_high) - wall - 0.001),
+        reach,
+    )
     cup = vessel(profile, wall, SEGMENTS, cavity_from=foot_top, attachments=(handle,))
 
     return Design(

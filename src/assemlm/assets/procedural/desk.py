@@ -34,7 +34,11 @@ from assemlm.assets.procedural.base import Part, ProceduralGenerator
 
 
 def _drawer_unit(
-    rng: np.random.Generator, side: float, x_face: float, y_lo: float, y_hi: float,
+    rng: np.random.Generator,
+    side: float,
+    x_face: float,
+    y_lo: float,
+    y_hi: float,
     under_top: float,
 ) -> tuple[list[Part], float]:
     """A carcass with drawers whose outer side lies on ``x = x_face`` (the support's inner
@@ -57,23 +61,22 @@ def _drawer_unit(
     radius, length = rng.uniform(0.008, 0.013), rng.uniform(0.02, 0.03)
     x_mid = (x_lo + x_hi) / 2
     for i, (z0, z1) in enumerate(stack(rng, cavity_lo[2], cavity_hi[2], count, gap), start=1):
-        drawer = tray((cavity_lo[0], y_lo, z0), (cavity_hi[0], cavity_hi[1], z1),
-                      tray_wall, tray_wall)
+        drawer = tray((cavity_lo[0], y_lo, z0), (cavity_hi[0], cavity_hi[1], z1), tray_wall, tray_wall)
         parts.append(solid_part(f"drawer_{i}", drawer))
         if with_knobs:
             parts.append(knob(f"handle_{i}", x_mid, y_lo, (z0 + z1) / 2, radius, length))
     return parts, x_other
 
 
-def _panel_desk(
-    rng: np.random.Generator, width: float, depth: float, under_top: float
-) -> list[Part]:
+def _panel_desk(rng: np.random.Generator, width: float, depth: float, under_top: float) -> list[Part]:
     thickness = rng.uniform(0.018, 0.03)
     x_out = width / 2 - rng.uniform(0.0, 0.05)
     x_in = x_out - thickness
     y_lo, y_hi = -depth / 2 + rng.uniform(0.0, 0.05), depth / 2 - rng.uniform(0.0, 0.03)
-    parts = [box_part("panel_left", (-x_out, y_lo, 0.0), (-x_in, y_hi, under_top)),
-             box_part("panel_right", (x_in, y_lo, 0.0), (x_out, y_hi, under_top))]
+    parts = [
+        box_part("panel_left", (-x_out, y_lo, 0.0), (-x_in, y_hi, under_top)),
+        box_part("panel_right", (x_in, y_lo, 0.0), (x_out, y_hi, under_top)),
+    ]
     left, right = -x_in, x_in
     if rng.random() < 0.5:
         side = float(rng.choice((-1.0, 1.0)))
@@ -97,8 +100,7 @@ def _leg_desk(rng: np.random.Generator, width: float, depth: float, under_top: f
     if with_rails:
         apron = rng.uniform(0.06, 0.10)
         thickness = rng.uniform(0.018, min(0.025, leg))
-        parts += grid.cross_rails("rail", under_top - apron, under_top, thickness,
-                                  rng.uniform(0.0, leg - thickness))
+        parts += grid.cross_rails("rail", under_top - apron, under_top, thickness, rng.uniform(0.0, leg - thickness))
     left, right = grid.inner_x(0), grid.inner_x(1)
     if with_unit:
         side = float(rng.choice((-1.0, 1.0)))
@@ -113,8 +115,7 @@ def _leg_desk(rng: np.random.Generator, width: float, depth: float, under_top: f
     return parts
 
 
-def _modesty(rng: np.random.Generator, x_lo: float, x_hi: float, y_lo: float, y_hi: float,
-             under_top: float) -> Part:
+def _modesty(rng: np.random.Generator, x_lo: float, x_hi: float, y_lo: float, y_hi: float, under_top: float) -> Part:
     """The modesty panel between ``x_lo`` and ``x_hi`` (the supports' faces), hanging from
     the top, 0.25-0.5 m tall."""
     height = rng.uniform(0.25, 0.5)

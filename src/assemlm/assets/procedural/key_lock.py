@@ -34,8 +34,7 @@ from assemlm.assets.procedural.shapes import to_trimesh
 PINS = 5
 
 
-def keyway_section(width: float, height: float, groove_depth: float,
-                   groove_y: tuple[float, float]) -> CrossSection:
+def keyway_section(width: float, height: float, groove_depth: float, groove_y: tuple[float, float]) -> CrossSection:
     """The keyway in the xy-plane: a ``width`` (x) x ``height`` (y) slot centred at the
     origin with a ward groove ``groove_depth`` deep on the -x side at height ``groove_y[0]``
     and on the +x side at ``groove_y[1]`` (each groove 0.0012 tall)."""
@@ -46,8 +45,7 @@ def keyway_section(width: float, height: float, groove_depth: float,
     return slot + left + right
 
 
-def bitting_cuts(top_y: float, depths: np.ndarray, z_positions: np.ndarray,
-                 half_thickness: float) -> Manifold:
+def bitting_cuts(top_y: float, depths: np.ndarray, z_positions: np.ndarray, half_thickness: float) -> Manifold:
     """V cuts (90 degree) into the blade's top edge at ``top_y``: one per depth/height pair."""
     cutters = Manifold()
     for depth, z in zip(depths, z_positions):
@@ -74,8 +72,16 @@ def design(rng: np.random.Generator) -> Design:
     tip = face - blade_len
     keyway = keyway_section(kw_width, kw_height, groove_depth, groove_y)
     flange_r = housing_r + flange_dr
-    lock = lathe([(0.0, 0.0), (housing_r, 0.0), (housing_r, face - flange_t),
-                  (flange_r, face - flange_t), (flange_r, face), (0.0, face)])
+    lock = lathe(
+        [
+            (0.0, 0.0),
+            (housing_r, 0.0),
+            (housing_r, face - flange_t),
+            (flange_r, face - flange_t),
+            (flange_r, face),
+            (0.0, face),
+        ]
+    )
     lock -= prism(keyway, tip - extra_depth, face + 0.01)
 
     blade_section = keyway.offset(-clearance, JoinType.Miter)
@@ -83,16 +89,14 @@ def design(rng: np.random.Generator) -> Design:
     top_y = kw_height / 2 - clearance
     z_cuts = face - 0.004 - cut_pitch * np.arange(PINS)
     blade -= bitting_cuts(top_y, cut_depths, z_cuts, kw_width)
-    point = polygon([(top_y + 0.001, tip - 0.001), (top_y + 0.001, tip + 0.003),
-                     (top_y - 0.0025, tip - 0.001)])
+    point = polygon([(top_y + 0.001, tip - 0.001), (top_y + 0.001, tip + 0.003), (top_y - 0.0025, tip - 0.001)])
     blade -= extrude_x(point, -kw_width, kw_width)
 
     neck_len = rng.uniform(0.003, 0.006)
     # the shoulder is wider than the keyway (it stops on the face) and thicker than the blade
     shoulder_y = kw_height / 2 + 0.001
     shoulder_x = kw_width / 2 + groove_depth + 0.0003
-    shoulder = extrude_x(rectangle((-shoulder_y, face), (shoulder_y, face + neck_len + 0.002)),
-                         -shoulder_x, shoulder_x)
+    shoulder = extrude_x(rectangle((-shoulder_y, face), (shoulder_y, face + neck_len + 0.002)), -shoulder_x, shoulder_x)
     half_t = bow_t / 2
     bow_centre = (0.0, face + neck_len + bow_r)
     bow_disc = CrossSection.circle(bow_r, 32).translate(bow_centre)

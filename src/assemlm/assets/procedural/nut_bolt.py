@@ -40,8 +40,7 @@ def chamfered_hex(across_flats: float, z0: float, z1: float, turn_deg: float) ->
     prism = prism.rotate((0.0, 0.0, turn_deg)).translate((0.0, 0.0, z0))
     r_face, r_out = 0.475 * across_flats, circumradius * 1.05
     rise = (r_out - r_face) * np.tan(np.deg2rad(30.0))
-    cone = lathe([(0.0, z0), (r_face, z0), (r_out, z0 + rise), (r_out, z1 - rise),
-                  (r_face, z1), (0.0, z1)])
+    cone = lathe([(0.0, z0), (r_face, z0), (r_out, z0 + rise), (r_out, z1 - rise), (r_face, z1), (0.0, z1)])
     return prism ^ cone
 
 
@@ -63,13 +62,19 @@ def design(rng: np.random.Generator) -> Design:
     head = chamfered_hex(across, 0.0, head_h, 0.0)
     plain = rod(r_crest, head_h - 0.0005, z_thread + 1e-4, SHANK_SEGMENTS)
     threads = thread_rings(0.0, r_root, r_crest, pitch, z_thread, z_end - pitch / 2)
-    tip = lathe([(0.0, z_end - pitch / 2 - 1e-4), (r_root, z_end - pitch / 2 - 1e-4),
-                 (r_root - 0.2 * pitch, z_end), (0.0, z_end)], SHANK_SEGMENTS)
+    tip = lathe(
+        [
+            (0.0, z_end - pitch / 2 - 1e-4),
+            (r_root, z_end - pitch / 2 - 1e-4),
+            (r_root - 0.2 * pitch, z_end),
+            (0.0, z_end),
+        ],
+        SHANK_SEGMENTS,
+    )
     bolt = head + plain + threads.revolve(circular_segments=SHANK_SEGMENTS) + tip
 
     z_nut = rng.uniform(z_thread + pitch, z_end - pitch - nut_h)
-    bore = rod(r_crest + radial_offset(clearance, SHANK_SEGMENTS), z_nut - 0.01,
-               z_nut + nut_h + 0.01, SHANK_SEGMENTS)
+    bore = rod(r_crest + radial_offset(clearance, SHANK_SEGMENTS), z_nut - 0.01, z_nut + nut_h + 0.01, SHANK_SEGMENTS)
     nut = chamfered_hex(across, z_nut, z_nut + nut_h, rng.uniform(0.0, 60.0)) - bore
 
     return Design(

@@ -34,9 +34,19 @@ def plate(radius: float, rim_t: float, rim_w: float, well_r: float, depth: float
     """A plate with axis z and its well's underside at z = 0: the rim (z from ``depth`` to
     ``depth + rim_t``) spans radii ``radius - rim_w`` .. ``radius`` (m)."""
     rim_in = radius - rim_w
-    return lathe([(0.0, 0.0), (well_r, 0.0), (rim_in, depth), (radius, depth),
-                  (radius, depth + rim_t), (rim_in - 0.5 * rim_t, depth + rim_t),
-                  (well_r - 0.5 * rim_t, rim_t), (0.0, rim_t)], PLATE_SEGMENTS)
+    return lathe(
+        [
+            (0.0, 0.0),
+            (well_r, 0.0),
+            (rim_in, depth),
+            (radius, depth),
+            (radius, depth + rim_t),
+            (rim_in - 0.5 * rim_t, depth + rim_t),
+            (well_r - 0.5 * rim_t, rim_t),
+            (0.0, rim_t),
+        ],
+        PLATE_SEGMENTS,
+    )
 
 
 def standing(solid: Manifold, rim_mid: float, slot_y: float, floor_z: float) -> Manifold:
@@ -49,8 +59,7 @@ def standing(solid: Manifold, rim_mid: float, slot_y: float, floor_z: float) -> 
 
 def design(rng: np.random.Generator) -> Design:
     """Parts ``rack`` and ``plate_0`` (and ``plate_1``) (see the module docstring)."""
-    radius, rim_t, rim_w = (rng.uniform(0.100, 0.140), rng.uniform(0.004, 0.006),
-                            rng.uniform(0.020, 0.035))
+    radius, rim_t, rim_w = (rng.uniform(0.100, 0.140), rng.uniform(0.004, 0.006), rng.uniform(0.020, 0.035))
     well_r, depth = rng.uniform(0.45, 0.65) * (radius - rim_w), rng.uniform(0.012, 0.022)
     slots, pitch = int(rng.integers(3, 7)), rng.uniform(0.030, 0.045)
     slot_d, height = rng.uniform(0.008, 0.015), rng.uniform(0.020, 0.035)

@@ -28,13 +28,13 @@ from assemlm.assets.procedural.base import Part, ProceduralGenerator
 from assemlm.assets.procedural.shapes import box, to_trimesh
 
 
-def _blades(spacing: float, width: float, thickness: float, z0: float, z1: float,
-            grow: float = 0.0) -> Manifold:
+def _blades(spacing: float, width: float, thickness: float, z0: float, z1: float, grow: float = 0.0) -> Manifold:
     """The two blades (or, with ``grow`` > 0, their slots) between heights z0..z1: thin along
     x, wide along y, centred at x = +-spacing/2."""
     half_t, half_w = thickness / 2 + grow, width / 2 + grow
-    return sum((box((x - half_t, -half_w, z0), (x + half_t, half_w, z1))
-                for x in (-spacing / 2, spacing / 2)), Manifold())
+    return sum(
+        (box((x - half_t, -half_w, z0), (x + half_t, half_w, z1)) for x in (-spacing / 2, spacing / 2)), Manifold()
+    )
 
 
 def design(rng: np.random.Generator) -> Design:

@@ -39,18 +39,16 @@ def design(rng: np.random.Generator) -> Design:
     front = -depth / 2
     half_len, half_h = letter_w / 2 + side_gap, letter_t / 2 + clearance
     postbox = hollow_box(width, depth, height, wall, corner)
-    postbox -= box((-half_len, front - 0.01, slot_z - half_h),
-                   (half_len, front + wall + 0.01, slot_z + half_h))
+    postbox -= box((-half_len, front - 0.01, slot_z - half_h), (half_len, front + wall + 0.01, slot_z + half_h))
     hood_z = slot_z + half_h + 0.004
-    postbox += box((-half_len - 0.01, front - 0.012, hood_z),
-                   (half_len + 0.01, front + 0.001, hood_z + 0.004))
+    postbox += box((-half_len - 0.01, front - 0.012, hood_z), (half_len + 0.01, front + 0.001, hood_z + 0.004))
     door_top = slot_z - half_h - 0.03
-    postbox += box((-width / 2 + 0.02, front - 0.002, 0.03),
-                   (width / 2 - 0.02, front + 0.001, door_top))
+    postbox += box((-width / 2 + 0.02, front - 0.002, 0.03), (width / 2 - 0.02, front + 0.001, door_top))
 
     y_back = front + wall + inside  # the letter's inner end
-    letter = rounded_box(letter_w, letter_l, slot_z - letter_t / 2, slot_z + letter_t / 2, 0.003,
-                         centre=(0.0, y_back - letter_l / 2))
+    letter = rounded_box(
+        letter_w, letter_l, slot_z - letter_t / 2, slot_z + letter_t / 2, 0.003, centre=(0.0, y_back - letter_l / 2)
+    )
 
     return Design(
         parts=[("postbox", to_trimesh(postbox)), ("letter", to_trimesh(letter))],

@@ -45,21 +45,29 @@ def design(rng: np.random.Generator) -> Design:
     handle_h, handle_drop = rng.uniform(0.025, 0.040), rng.uniform(0.012, 0.020)
     reach, tube_r = rng.uniform(0.005, 0.015), rng.uniform(0.004, 0.006)
     overhang, lid_t = rng.uniform(0.002, 0.006), rng.uniform(0.002, 0.003)
-    dome_h, lip_wall, lip_depth = (rng.uniform(0.010, 0.030), rng.uniform(0.0015, 0.0025),
-                                   rng.uniform(0.006, 0.012))
+    dome_h, lip_wall, lip_depth = (rng.uniform(0.010, 0.030), rng.uniform(0.0015, 0.0025), rng.uniform(0.006, 0.012))
     knob_r, knob_h = rng.uniform(0.008, 0.015), rng.uniform(0.012, 0.025)
     clearance = rng.uniform(0.0003, 0.0008)
 
     radius = inner_r + wall
     z_high = height - handle_drop
-    handle = loop_handle(radius, z_high - handle_h, z_high, tube_r,
-                         (inner_r - 0.001, inner_r - 0.001), reach)
-    pot = vessel(pot_profile(radius, height, edge_r), wall, SEGMENTS,
-                 attachments=(handle, handle.rotate((0.0, 0.0, 180.0))))
+    handle = loop_handle(radius, z_high - handle_h, z_high, tube_r, (inner_r - 0.001, inner_r - 0.001), reach)
+    pot = vessel(
+        pot_profile(radius, height, edge_r), wall, SEGMENTS, attachments=(handle, handle.rotate((0.0, 0.0, 180.0)))
+    )
 
-    lid = drop_in_lid(height, radius + overhang, lid_t,
-                      inner_r - radial_offset(clearance, SEGMENTS), lip_wall, lip_depth,
-                      dome_h, knob_r, knob_h, SEGMENTS)
+    lid = drop_in_lid(
+        height,
+        radius + overhang,
+        lid_t,
+        inner_r - radial_offset(clearance, SEGMENTS),
+        lip_wall,
+        lip_depth,
+        dome_h,
+        knob_r,
+        knob_h,
+        SEGMENTS,
+    )
 
     return Design(
         parts=[("pot", to_trimesh(pot)), ("lid", to_trimesh(lid))],

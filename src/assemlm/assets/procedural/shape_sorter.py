@@ -49,8 +49,7 @@ def cross(circumradius: float) -> CrossSection:
     return arm + arm.rotate(90.0)
 
 
-def shape_section(kind: str, circumradius: float, turn_deg: float,
-                  centre: tuple[float, float]) -> CrossSection:
+def shape_section(kind: str, circumradius: float, turn_deg: float, centre: tuple[float, float]) -> CrossSection:
     """The hole (or block) outline of ``kind`` fitting in a circle of ``circumradius`` (m),
     turned by ``turn_deg`` and centred at ``centre``."""
     if kind in SIDES:

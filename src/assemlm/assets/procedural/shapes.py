@@ -22,9 +22,7 @@ def box(lo: Sequence[float], hi: Sequence[float]) -> Manifold:
     return Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
 
 
-def z_cylinder(
-    radius: float, height: float, base: Sequence[float], segments: int = CIRCLE_SEGMENTS
-) -> Manifold:
+def z_cylinder(radius: float, height: float, base: Sequence[float], segments: int = CIRCLE_SEGMENTS) -> Manifold:
     """Cylinder along +z with its bottom face centred at ``base`` (3,)."""
     if radius <= 0 or height <= 0:
         raise ValueError(f"cylinder needs radius, height > 0, got {radius}, {height}")

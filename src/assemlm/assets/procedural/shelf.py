@@ -42,12 +42,19 @@ def build(rng: np.random.Generator) -> list[Part]:
     # with a top the highest level is left free: the top board takes its place
     levels = spread(rng, kick, sides_top - shelf_t, count + int(with_top), 0.1)[:count]
     setback = rng.uniform(0.0, 0.02)
-    parts += [box_part(f"shelf_{i}", (-x_in, front + setback, z), (x_in, back, z + shelf_t))
-              for i, z in enumerate(levels, start=1)]
+    parts += [
+        box_part(f"shelf_{i}", (-x_in, front + setback, z), (x_in, back, z + shelf_t))
+        for i, z in enumerate(levels, start=1)
+    ]
     if with_top:
         overhang, overhang_front = rng.uniform(0.0, 0.02, size=2)
-        parts.append(box_part("top", (-width / 2 - overhang, front - overhang_front, sides_top),
-                              (width / 2 + overhang, depth / 2, height)))
+        parts.append(
+            box_part(
+                "top",
+                (-width / 2 - overhang, front - overhang_front, sides_top),
+                (width / 2 + overhang, depth / 2, height),
+            )
+        )
     if kick >= 0.05 and rng.random() < 0.5:
         plinth_t = rng.uniform(0.016, 0.02)
         y_lo = front + setback + rng.uniform(0.0, 0.03)

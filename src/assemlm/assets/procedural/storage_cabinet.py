@@ -31,8 +31,7 @@ from assemlm.assets.procedural._furniture import (
 from assemlm.assets.procedural.base import Part, ProceduralGenerator
 
 #: (name, sign of x, sign of y) of the base legs.
-CORNERS = (("leg_front_left", -1, -1), ("leg_front_right", 1, -1),
-           ("leg_back_left", -1, 1), ("leg_back_right", 1, 1))
+CORNERS = (("leg_front_left", -1, -1), ("leg_front_right", 1, -1), ("leg_back_left", -1, 1), ("leg_back_right", 1, 1))
 
 
 def _base(rng: np.random.Generator, width: float, depth: float) -> tuple[float, list[Part]]:
@@ -43,8 +42,7 @@ def _base(rng: np.random.Generator, width: float, depth: float) -> tuple[float, 
     if kind == 1:
         height = rng.uniform(0.06, 0.12)
         setback = rng.uniform(0.0, 0.05)
-        return height, [box_part("plinth", (-width / 2, -depth / 2 + setback, 0.0),
-                                 (width / 2, depth / 2, height))]
+        return height, [box_part("plinth", (-width / 2, -depth / 2 + setback, 0.0), (width / 2, depth / 2, height))]
     height = rng.uniform(0.08, 0.18)
     leg = rng.uniform(0.03, 0.05)
     round_legs = rng.random() < 0.5
@@ -54,8 +52,7 @@ def _base(rng: np.random.Generator, width: float, depth: float) -> tuple[float, 
         if round_legs:
             parts.append(z_cylinder_part(name, (cx, cy), leg / 2, 0.0, height))
         else:
-            parts.append(box_part(name, (cx - leg / 2, cy - leg / 2, 0.0),
-                                  (cx + leg / 2, cy + leg / 2, height)))
+            parts.append(box_part(name, (cx - leg / 2, cy - leg / 2, 0.0), (cx + leg / 2, cy + leg / 2, height)))
     return height, parts
 
 
@@ -63,9 +60,7 @@ def _knob_params(rng: np.random.Generator) -> tuple[float, float]:
     return rng.uniform(0.008, 0.015), rng.uniform(0.02, 0.035)
 
 
-def _doors(
-    rng: np.random.Generator, width: float, front: float, z_lo: float, z_hi: float
-) -> list[Part]:
+def _doors(rng: np.random.Generator, width: float, front: float, z_lo: float, z_hi: float) -> list[Part]:
     """One or two overlay doors in front of the carcass (their backs on ``y = front``)."""
     thickness = rng.uniform(0.016, 0.022)
     y_lo = front - thickness
@@ -79,8 +74,10 @@ def _doors(
         knobs = [("handle", side * (width / 2 - margin))]
     else:
         gap = rng.uniform(0.002, 0.004)
-        parts = [box_part("door_left", (-width / 2, y_lo, z_lo), (-gap / 2, front, z_hi)),
-                 box_part("door_right", (gap / 2, y_lo, z_lo), (width / 2, front, z_hi))]
+        parts = [
+            box_part("door_left", (-width / 2, y_lo, z_lo), (-gap / 2, front, z_hi)),
+            box_part("door_right", (gap / 2, y_lo, z_lo), (width / 2, front, z_hi)),
+        ]
         knobs = [("handle_left", -gap / 2 - margin), ("handle_right", gap / 2 + margin)]
     if with_knobs:
         parts += [knob(name, x, y_lo, z_knob, radius, length) for name, x in knobs]
@@ -88,7 +85,11 @@ def _doors(
 
 
 def _shelves(
-    rng: np.random.Generator, x_in: float, front: float, back: float, z_lo: float,
+    rng: np.random.Generator,
+    x_in: float,
+    front: float,
+    back: float,
+    z_lo: float,
     z_hi: float,
 ) -> list[Part]:
     """0-3 shelves between the sides, evenly spaced (+-15 %) between bottom and top."""
@@ -96,13 +97,13 @@ def _shelves(
     thickness = rng.uniform(0.016, 0.025)
     setback = rng.uniform(0.0, 0.02)
     levels = spread(rng, z_lo, z_hi - thickness, count + 2, 0.15)[1:-1]
-    return [box_part(f"shelf_{i}", (-x_in, front + setback, z), (x_in, back, z + thickness))
-            for i, z in enumerate(levels, start=1)]
+    return [
+        box_part(f"shelf_{i}", (-x_in, front + setback, z), (x_in, back, z + thickness))
+        for i, z in enumerate(levels, start=1)
+    ]
 
 
-def _drawers(
-    rng: np.random.Generator, x_in: float, front: float, back: float, z_lo: float, z_hi: float
-) -> list[Part]:
+def _drawers(rng: np.random.Generator, x_in: float, front: float, back: float, z_lo: float, z_hi: float) -> list[Part]:
     """2-5 stacked open trays filling the opening between the sides (touching them), the
     lowest on the bottom panel, 2-4 mm apart; each optionally with a centred knob."""
     count = int(rng.integers(2, 6))
@@ -113,8 +114,7 @@ def _drawers(
     radius, length = _knob_params(rng)
     parts = []
     for i, (lo, hi) in enumerate(stack(rng, z_lo, z_hi, count, gap), start=1):
-        parts.append(solid_part(f"drawer_{i}", tray((-x_in, front, lo), (x_in, tray_back, hi),
-                                                    wall, wall)))
+        parts.append(solid_part(f"drawer_{i}", tray((-x_in, front, lo), (x_in, tray_back, hi), wall, wall)))
         if with_knobs:
             parts.append(knob(f"handle_{i}", 0.0, front, (lo + hi) / 2, radius, length))
     return parts

@@ -32,8 +32,7 @@ from assemlm.assets.procedural.base import Part, ProceduralGenerator
 #: Segments of round tabletops (bigger than legs, so more segments).
 TOP_SEGMENTS = 96
 #: (name, unit direction in xy) of the four feet of a square pedestal.
-FEET = (("foot_front", (0, -1)), ("foot_back", (0, 1)),
-        ("foot_left", (-1, 0)), ("foot_right", (1, 0)))
+FEET = (("foot_front", (0, -1)), ("foot_back", (0, 1)), ("foot_left", (-1, 0)), ("foot_right", (1, 0)))
 
 
 def _round_top(radius: float, z_lo: float, z_hi: float) -> Part:
@@ -51,8 +50,7 @@ def _four_legs(rng: np.random.Generator, height: float, top_t: float) -> list[Pa
     with_shelf = rng.random() < 0.4
     round_legs = not (with_rails or with_shelf) and rng.random() < 0.5
 
-    parts = [box_part("tabletop", (-width / 2, -depth / 2, leg_top),
-                      (width / 2, depth / 2, height))]
+    parts = [box_part("tabletop", (-width / 2, -depth / 2, leg_top), (width / 2, depth / 2, height))]
     parts += grid.legs(round_legs)
     if with_rails:
         apron = rng.uniform(0.06, 0.12)
@@ -89,8 +87,7 @@ def _pedestal(rng: np.random.Generator, height: float, top_t: float) -> list[Par
     if rng.random() < 0.5:
         parts = [_round_top(size / 2, leg_top, height)]
     else:
-        parts = [box_part("tabletop", (-size / 2, -size / 2, leg_top),
-                          (size / 2, size / 2, height))]
+        parts = [box_part("tabletop", (-size / 2, -size / 2, leg_top), (size / 2, size / 2, height))]
     column_top = leg_top
     support: list[Part] = []
     if rng.random() < 0.5:

@@ -85,11 +85,13 @@ def backrest(dims: BlocksDims):
 def build(rng: np.random.Generator | None) -> list[Part]:
     """Parts ``base``, ``seat``, ``backrest`` (metres); ``rng=None``: the paper-like chair."""
     dims = jittered(BlocksDims(), rng)
-    return [("base", to_trimesh(base(dims))), ("seat", to_trimesh(seat(dims))),
-            ("backrest", to_trimesh(backrest(dims)))]
+    return [
+        ("base", to_trimesh(base(dims))),
+        ("seat", to_trimesh(seat(dims))),
+        ("backrest", to_trimesh(backrest(dims))),
+    ]
 
 
 GENERATOR = ProceduralGenerator(
-    exact_first_instance=True,
-    name="build_blocks", macro_category="daily", build=build, order=build_order
+    exact_first_instance=True, name="build_blocks", macro_category="daily", build=build, order=build_order
 )

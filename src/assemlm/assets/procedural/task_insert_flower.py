@@ -93,8 +93,9 @@ def bloom(dims: FlowerDims) -> Manifold:
     """Head and petal ring around +z, with the stem's end at the origin."""
     parts = [Manifold.sphere(dims.head_radius, 32).translate((0.0, 0.0, 0.4 * dims.head_radius))]
     petal = ellipsoid((dims.petal_length / 2, dims.petal_width / 2, dims.petal_thickness / 2))
-    petal = petal.rotate((0.0, -30.0, 0.0)).translate((dims.head_radius + 0.3 * dims.petal_length,
-                                                       0.0, 0.6 * dims.head_radius))
+    petal = petal.rotate((0.0, -30.0, 0.0)).translate(
+        (dims.head_radius + 0.3 * dims.petal_length, 0.0, 0.6 * dims.head_radius)
+    )
     parts += [petal.rotate((0.0, 0.0, k * 360.0 / PETALS)) for k in range(PETALS)]
     return union(parts)
 
@@ -138,8 +139,10 @@ def check_stem_in_opening(dims: FlowerDims, straight: float) -> None:
     ``MIN_LIP_GAP`` inside the opening."""
     reach = stem_reach_at(dims, straight, VASE_HEIGHT - dims.vase_floor)
     if reach > VASE_OPENING / 2 - MIN_LIP_GAP:
-        raise GeneratorError(f"insert_flower: the stem reaches {reach:.4f} m from the axis at the "
-                             f"lip, opening radius {VASE_OPENING / 2} m")
+        raise GeneratorError(
+            f"insert_flower: the stem reaches {reach:.4f} m from the axis at the "
+            f"lip, opening radius {VASE_OPENING / 2} m"
+        )
 
 
 def build(rng: np.random.Generator | None) -> list[Part]:
@@ -152,5 +155,4 @@ def build(rng: np.random.Generator | None) -> list[Part]:
     return [("vase", vase), ("flower", flower_mesh)]
 
 
-GENERATOR = ProceduralGenerator(
-    exact_first_instance=True,name="insert_flower", macro_category="daily", build=build)
+GENERATOR = ProceduralGenerator(exact_first_instance=True, name="insert_flower", macro_category="daily", build=build)

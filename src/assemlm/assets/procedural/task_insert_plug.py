@@ -63,13 +63,16 @@ def contact_offsets() -> tuple[float, float]:
 def power_strip(dims: PlugDims):
     """The strip: a box with two blind openings per socket in its top face (manifold)."""
     top = dims.strip_height
-    strip = box((-dims.strip_length / 2, -dims.strip_width / 2, 0.0),
-                (dims.strip_length / 2, dims.strip_width / 2, top))
+    strip = box(
+        (-dims.strip_length / 2, -dims.strip_width / 2, 0.0), (dims.strip_length / 2, dims.strip_width / 2, top)
+    )
     for centre in socket_centres(dims):
         for dx in contact_offsets():
             x = centre + dx
-            strip -= box((x - OPENING_WIDTH / 2, -OPENING_LENGTH / 2, top - dims.slot_depth),
-                         (x + OPENING_WIDTH / 2, OPENING_LENGTH / 2, top + 0.01))
+            strip -= box(
+                (x - OPENING_WIDTH / 2, -OPENING_LENGTH / 2, top - dims.slot_depth),
+                (x + OPENING_WIDTH / 2, OPENING_LENGTH / 2, top + 0.01),
+            )
     return strip
 
 
@@ -78,22 +81,23 @@ def charger_plug(dims: PlugDims):
     contacts reaching ``INSERTION_DEPTH`` below it (manifold)."""
     top = dims.strip_height
     x0 = socket_centres(dims)[PLUG_SOCKET]
-    plug = box((x0 - dims.body_x / 2, -dims.body_y / 2, top),
-               (x0 + dims.body_x / 2, dims.body_y / 2, top + dims.body_z))
+    plug = box(
+        (x0 - dims.body_x / 2, -dims.body_y / 2, top), (x0 + dims.body_x / 2, dims.body_y / 2, top + dims.body_z)
+    )
     for dx in contact_offsets():
         x = x0 + dx
         # the contact overlaps the body by 1 mm so the union is one solid
-        plug += box((x - CONTACT_THICKNESS / 2, -CONTACT_WIDTH / 2, top - INSERTION_DEPTH),
-                    (x + CONTACT_THICKNESS / 2, CONTACT_WIDTH / 2, top + 0.001))
+        plug += box(
+            (x - CONTACT_THICKNESS / 2, -CONTACT_WIDTH / 2, top - INSERTION_DEPTH),
+            (x + CONTACT_THICKNESS / 2, CONTACT_WIDTH / 2, top + 0.001),
+        )
     return plug
 
 
 def build(rng: np.random.Generator | None) -> list[Part]:
     """Parts ``power_strip`` then ``charger_plug`` (metres); ``rng=None``: the paper's object."""
     dims = jittered(PlugDims(), rng)
-    return [("power_strip", to_trimesh(power_strip(dims))),
-            ("charger_plug", to_trimesh(charger_plug(dims)))]
+    return [("power_strip", to_trimesh(power_strip(dims))), ("charger_plug", to_trimesh(charger_plug(dims)))]
 
 
-GENERATOR = ProceduralGenerator(
-    exact_first_instance=True,name="insert_plug", macro_category="daily", build=build)
+GENERATOR = ProceduralGenerator(exact_first_instance=True, name="insert_plug", macro_category="daily", build=build)

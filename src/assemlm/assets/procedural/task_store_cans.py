@@ -28,8 +28,12 @@ CAN_DIAMETER = 0.07
 #: Inside side of a square compartment (m; paper: 7.5 cm).
 COMPARTMENT = 0.075
 #: (name suffix, sign of x, sign of y) of each compartment, in part order.
-COMPARTMENTS = (("front_left", -1.0, -1.0), ("front_right", 1.0, -1.0),
-                ("back_left", -1.0, 1.0), ("back_right", 1.0, 1.0))
+COMPARTMENTS = (
+    ("front_left", -1.0, -1.0),
+    ("front_right", 1.0, -1.0),
+    ("back_left", -1.0, 1.0),
+    ("back_right", 1.0, 1.0),
+)
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,10 @@ def basket(dims: CansDims):
     solid = box((-half, -half, 0.0), (half, half, dims.basket_height))
     for _, sx, sy in COMPARTMENTS:
         cx, cy = compartment_centre(dims, sx, sy)
-        solid -= box((cx - COMPARTMENT / 2, cy - COMPARTMENT / 2, dims.floor),
-                     (cx + COMPARTMENT / 2, cy + COMPARTMENT / 2, dims.basket_height + 0.01))
+        solid -= box(
+            (cx - COMPARTMENT / 2, cy - COMPARTMENT / 2, dims.floor),
+            (cx + COMPARTMENT / 2, cy + COMPARTMENT / 2, dims.basket_height + 0.01),
+        )
     return solid
 
 
@@ -72,6 +78,5 @@ def build(rng: np.random.Generator | None) -> list[Part]:
 
 
 GENERATOR = ProceduralGenerator(
-    exact_first_instance=True,
-    name="store_cans", macro_category="daily", build=build, order=build_order
+    exact_first_instance=True, name="store_cans", macro_category="daily", build=build, order=build_order
 )

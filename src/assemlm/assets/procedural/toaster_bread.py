@@ -39,8 +39,7 @@ def bread_outline(width: float, height: float) -> CrossSection:
     for x in (-0.23 * width, 0.23 * width):
         outline += CrossSection.circle(lobe, 32).translate((x, height))
     r = CRUST_ROUNDING
-    return outline.offset(-r, JoinType.Round, circular_segments=16).offset(
-        r, JoinType.Round, circular_segments=16)
+    return outline.offset(-r, JoinType.Round, circular_segments=16).offset(r, JoinType.Round, circular_segments=16)
 
 
 def design(rng: np.random.Generator) -> Design:

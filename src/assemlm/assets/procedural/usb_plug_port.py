@@ -44,19 +44,18 @@ def design(rng: np.random.Generator) -> Design:
     hw, hh = shell_w / 2, shell_h / 2  # shell outer half sizes (x, y)
     iw, ih = hw - wall, hh - wall  # shell inner half sizes
     port = rounded_box(block[0], block[1], 0.0, face, 0.003)
-    port -= box((-hw - clearance, -hh - clearance, edge - floor_gap),
-                (hw + clearance, hh + clearance, face + 0.01))
+    port -= box((-hw - clearance, -hh - clearance, edge - floor_gap), (hw + clearance, hh + clearance, face + 0.01))
     tongue_y0 = -ih + insulator + clearance
-    port += box((-iw + clearance, tongue_y0, edge - floor_gap - 0.001),
-                (iw - clearance, ih - clearance, face - tongue_gap))
+    port += box(
+        (-iw + clearance, tongue_y0, edge - floor_gap - 0.001), (iw - clearance, ih - clearance, face - tongue_gap)
+    )
 
     plug = rounded_box(body[0], body[1], face, face + body[2], 0.003)
     plug += rod(cord_r, face + body[2] - 0.001, face + body[2] + 0.02, SMALL_SEGMENTS)
     shell = box((-hw, -hh, edge), (hw, hh, face + 0.001))
     shell -= box((-iw, -ih, edge - 0.001), (iw, ih, face + 0.002))
     fused = 1e-5  # the insulator overlaps the shell walls so the union is one solid
-    plug += shell + box((-iw - fused, -ih - fused, edge + 0.0005),
-                        (iw + fused, -ih + insulator, face + 0.001))
+    plug += shell + box((-iw - fused, -ih - fused, edge + 0.0005), (iw + fused, -ih + insulator, face + 0.001))
 
     return Design(
         parts=[("port", to_trimesh(port)), ("plug", to_trimesh(plug))],
