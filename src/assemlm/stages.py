@@ -74,7 +74,7 @@ def _warmup_stage(name: str, function: str, encoder_keys: tuple[str, ...], descr
         name=name,
         function=f"assemlm.training.warmup:{function}",
         description=description,
-        params=(*WARMUP_SETTINGS[:1], *encoder_keys, *WARMUP_SETTINGS[1:]),
+        params=(*WARMUP_SETTINGS[:1], *encoder_keys, *WARMUP_SETTINGS[1:]),  # seed, the encoder, the rest
         deps=_WARMUP_DEPS,
         outs=(f"models/{name}",),
         metrics=f"metrics/{name}.json",
