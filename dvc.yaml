@@ -197,6 +197,7 @@ stages:
     - metrics/warmup.json
     - metrics/sft.json
     - src/assemlm/release.py
+    - src/assemlm/bench/shards.py
     outs:
     - models/release
     metrics:

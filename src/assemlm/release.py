@@ -18,6 +18,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from assemlm.bench.shards import read_manifest
 from assemlm.config import RELEASE_SETTINGS, Params
 from assemlm.fileio import file_sha256, write_json_atomic, write_text_atomic
 
@@ -51,7 +52,7 @@ CARD_SPLITS = {"test": "test", "test_so3": "test, both clouds rotated uniformly"
 def release_record(method: str, params: Params, workdir: Path, tables: dict[str, Any]) -> dict[str, Any]:
     """``release.json`` of one released model (see the module docstring)."""
     model_dir, metrics_file, what = RELEASED[method]
-    manifest = json.loads((workdir / "data/bench/manifest.json").read_text())
+    manifest = read_manifest(workdir / "data/bench")
     rows = {
         split: {m: by_method[m]["All"] for m in (method, "identity") if m in by_method}
         for split, by_method in tables.items()

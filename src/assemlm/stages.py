@@ -199,6 +199,7 @@ STAGES: tuple[Stage, ...] = (
             "metrics/warmup.json",
             "metrics/sft.json",
             "src/assemlm/release.py",
+            "src/assemlm/bench/shards.py",
         ),
         outs=("models/release",),
         metrics="metrics/release.json",

@@ -404,8 +404,15 @@ def test_cli_batch_writes_a_list_atomically(model_dir: Path, tmp_path: Path, cap
 
 
 def test_cli_argument_errors_exit_2(tmp_path: Path, model_dir: Path, capsys):
-    assert main(["predict", "--model", str(tmp_path / "missing"), "--fixed", "a.npy", "--moving", "b.npy"]) == 2
+    for name in ("a.npy", "b.npy"):
+        np.save(tmp_path / name, np.zeros((20, 3), dtype=np.float32))
+    a, b = str(tmp_path / "a.npy"), str(tmp_path / "b.npy")
+    assert main(["predict", "--model", str(tmp_path / "missing"), "--fixed", a, "--moving", b]) == 2
     assert "assemlm sft" in capsys.readouterr().err
+    # The input files are checked before any model loads.
+    assert main(["predict", "--model", str(tmp_path / "missing"), "--fixed", a, "--moving", "absent.npy"]) == 2
+    err = capsys.readouterr().err
+    assert "absent.npy: no such file" in err and "assemlm sft" not in err
     assert (
         main(
             [

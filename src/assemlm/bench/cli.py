@@ -266,10 +266,12 @@ def _manifest_stats(bench: Path, splits: dict[str, dict[str, int]], warnings: li
     if not path.is_file():
         warnings.append(f"{path} is missing: rejection counts unknown")
         return None
+    from assemlm.bench.shards import read_manifest
+
     try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise BenchCommandError(f"{path}: not valid JSON: {exc}") from None
+        manifest = read_manifest(bench)
+    except ValueError as exc:
+        raise BenchCommandError(str(exc)) from None
     rejected = manifest.get("rejected", {})
     counts = manifest.get("counts", {})
     for split in sorted(set(counts) | set(splits)):

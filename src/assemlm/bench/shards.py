@@ -13,6 +13,7 @@ candidates rejected.
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -143,6 +144,24 @@ def decode_png(data: bytes) -> np.ndarray:
     """A manual PNG column's bytes -> (H, W, 3) uint8 RGB (Lineart's grey PNGs too)."""
     with Image.open(io.BytesIO(data)) as image:
         return np.asarray(image.convert("RGB"), dtype=np.uint8)
+
+
+MANIFEST_FILE = "manifest.json"
+
+
+def read_manifest(bench_dir: Path) -> dict[str, Any]:
+    """``manifest.json`` of ``bench_dir``; a missing, unreadable or non-JSON file is an error
+    naming it (``FileNotFoundError``, else ``ValueError``)."""
+    path = Path(bench_dir) / MANIFEST_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no AssemBench manifest (run `assemlm generate`)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a valid manifest (not JSON: {exc})") from None
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{path}: not a valid manifest (a JSON {type(manifest).__name__}, not an object)")
+    return manifest
 
 
 def split_shards(bench_dir: Path, split: str) -> list[Path]:

@@ -69,8 +69,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     try:
         _check_input_mode(args)
         decoding, expected = _decoding_defaults(args)
+        # The files first (seconds before the model loads); the model's own minimum cloud
+        # size is checked by predict_poses.
+        inputs = _cli_inputs(args, min_points=1)
         model, processor = load_model(args.model, _device(args.device))
-        inputs = _cli_inputs(args, processor.min_points)
         results = predict_poses((model, processor), inputs, args.batch_size, decoding, expected)
     except (ParamsError, FileNotFoundError, ValueError) as exc:
         return fail(str(exc))

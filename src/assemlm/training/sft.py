@@ -22,7 +22,6 @@ model is registered in the MLflow model registry with the alias ``candidate``
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -33,7 +32,7 @@ from torch.utils.data import Subset
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import BenchDataset, BenchSample, required_split_shards, variant_from_params
-from assemlm.bench.shards import read_split
+from assemlm.bench.shards import read_manifest, read_split
 from assemlm.config import SFT_SETTINGS, Params, params_hash
 from assemlm.fileio import file_sha256
 from assemlm.geometry.pose import rotations_from_pose9
@@ -150,7 +149,7 @@ def run_fingerprint(
 ) -> str:
     """What makes two runs the same run: the settings, the data, the starting encoder or model,
     the layout."""
-    manifest = json.loads((bench_dir / "manifest.json").read_text())
+    manifest = read_manifest(bench_dir)
     encoder = None if encoder_dir is None else [file_sha256(p) for p in sorted(encoder_dir.rglob("*")) if p.is_file()]
     start = None if init_from is None else file_sha256(init_from / WEIGHTS_FILE)
     return str(

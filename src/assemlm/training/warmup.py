@@ -20,7 +20,6 @@ train objects held out by a stable hash, ``warmup.val_fraction``) runs on the ma
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +31,7 @@ from torch.utils.data import Dataset
 
 from assemlm.bench.generate import BENCH_DIR
 from assemlm.bench.loaders import required_split_shards
-from assemlm.bench.shards import read_pose_arrays
+from assemlm.bench.shards import read_manifest, read_pose_arrays
 from assemlm.config import WARMUP_SETTINGS, Params, WarmupConfig, params_hash
 from assemlm.fileio import file_sha256, write_json_atomic
 from assemlm.geometry.losses import assembled_moving, contact_loss, contact_targets, pose_loss
@@ -193,7 +192,7 @@ def run_fingerprint(
 ) -> str:
     """What makes two runs the same run: the stage's settings, the data, the starting weights
     and the layout."""
-    manifest = json.loads((bench_dir / "manifest.json").read_text())
+    manifest = read_manifest(bench_dir)
     settings = params_hash(params, WARMUP_SETTINGS)  # model.encoder: encoder_kind
     start = None if init_from is None else file_sha256(init_from / WEIGHTS_FILE)
     return str(stable_seed(settings, manifest.get("content_hash"), encoder_kind, num_processes, start))
