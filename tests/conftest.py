@@ -46,6 +46,27 @@ def subprocess_env(**extra: str) -> dict[str, str]:
     return env
 
 
+def accelerate_launch(stage: str, processes: int) -> list[str]:
+    """``accelerate launch`` of ``assemlm <stage>`` on ``processes`` CPU processes (gloo)."""
+    accelerate = Path(sys.executable).parent / "accelerate"
+    return [
+        str(accelerate),
+        "launch",
+        "--multi_gpu",
+        "--num_processes",
+        str(processes),
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        "-m",
+        "assemlm.cli",
+        stage,
+    ]
+
+
 def run(cmd: list[str], cwd: Path, **extra: str) -> subprocess.CompletedProcess:
     proc = subprocess.run(cmd, cwd=cwd, env=subprocess_env(**extra), capture_output=True, text=True)
     assert proc.returncode == 0, f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"

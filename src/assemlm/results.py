@@ -25,9 +25,12 @@ def read_metrics(root: Path, stage: str) -> dict[str, Any]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no metrics (run `dvc repro {stage}`)")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        metrics = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not JSON: {exc}") from None
+    if not isinstance(metrics, dict):
+        raise ValueError(f"{path}: a JSON {type(metrics).__name__}, not an object of metrics")
+    return metrics
 
 
 def _num(value: Any, digits: int = 4) -> str:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import mlflow
@@ -15,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 from tests.bench.small import SMALL, small_params
-from tests.conftest import subprocess_env
+from tests.conftest import accelerate_launch, subprocess_env
 
 from assemlm.config import PROJECT_ROOT, write_overrides
 from assemlm.eval.evaluate import evaluate
@@ -211,23 +210,7 @@ def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
     ws = workspace(tmp_path / "ws", bench)
     shutil.copy2(PROJECT_ROOT / "params.yaml", ws / "params.yaml")
     write_overrides(ws / "params.yaml", SMALL | TRAIN | {"sft.epochs": 2})
-    accelerate = Path(sys.executable).parent / "accelerate"
-    cmd = [
-        str(accelerate),
-        "launch",
-        "--multi_gpu",
-        "--num_processes",
-        "2",
-        "--num_machines",
-        "1",
-        "--mixed_precision",
-        "no",
-        "--dynamo_backend",
-        "no",
-        "-m",
-        "assemlm.cli",
-        "sft",
-    ]
+    cmd = accelerate_launch("sft", processes=2)
     env = subprocess_env(MLFLOW_TRACKING_URI=f"sqlite:///{ws / 'mlflow.db'}", ASSEMLM_ROOT=str(ws), OMP_NUM_THREADS="1")
     out = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 from tests.bench.small import SMALL, small_params
-from tests.conftest import PROJECT_ROOT, subprocess_env
+from tests.conftest import PROJECT_ROOT, accelerate_launch, subprocess_env
 
 from assemlm.config import write_overrides
 from assemlm.eval.evaluate import evaluate
@@ -197,23 +197,7 @@ def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
     import mlflow
 
     ws = stage_workspace(tmp_path / "ws", bench)
-    accelerate = Path(sys.executable).parent / "accelerate"
-    cmd = [
-        str(accelerate),
-        "launch",
-        "--multi_gpu",
-        "--num_processes",
-        "2",
-        "--num_machines",
-        "1",
-        "--mixed_precision",
-        "no",
-        "--dynamo_backend",
-        "no",
-        "-m",
-        "assemlm.cli",
-        "warmup",
-    ]
+    cmd = accelerate_launch("warmup", processes=2)
     out = subprocess.run(cmd, cwd=ws, env=stage_env(ws), capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     metrics = json.loads((ws / "metrics" / "warmup.json").read_text())

@@ -31,8 +31,3 @@ class PoseHead(nn.Module):
     def __init__(self, config: WarmupPoseConfig) -> None:
         super().__init__()
         self.config = config
-
-    def forward(
-        self, encoder: nn.Module, fixed: torch.Tensor, moving: torch.Tensor, d: torch.Tensor
-    ) -> HeadOutput:  # pragma: no cover - the contract
-        raise NotImplementedError
