@@ -7,6 +7,19 @@ STAMP := $(VENV)/.installed
 SERVE := $(ROOT)/.serve
 PREFECT_PORT ?= 4200
 MLFLOW_PORT ?= 5000
+# DB=postgres: MLflow and Prefect on a PostgreSQL cluster in .serve/pg (Debian's server) on PG_PORT
+DB ?= sqlite
+PG_PORT ?= 5432
+PG := $(PY) -m assemlm.postgres
+ifeq ($(DB),postgres)
+MLFLOW_STORE = $$($(PG) url $(SERVE)/pg --port $(PG_PORT) --databases mlflow)
+PREFECT_DB = PREFECT_API_DATABASE_CONNECTION_URL=$$($(PG) url $(SERVE)/pg --port $(PG_PORT) --databases prefect --driver asyncpg)
+else ifeq ($(DB),sqlite)
+MLFLOW_STORE = sqlite:///$(ROOT)/.mlflow/mlflow.db
+PREFECT_DB =
+else
+$(error DB=$(DB): expected sqlite or postgres)
+endif
 
 export PATH := $(VENV)/bin:$(PATH)
 export PREFECT_HOME := $(ROOT)/.prefect
@@ -56,12 +69,13 @@ bench: setup
 # background; their PIDs go to .serve/*.pid and `make stop` stops exactly those.
 serve: setup
 	@mkdir -p $(SERVE) $(ROOT)/.mlflow/artifacts
-	@echo "export PATH=$(VENV)/bin:\$$PATH PREFECT_HOME=$(PREFECT_HOME) PREFECT_API_URL=http://127.0.0.1:$(PREFECT_PORT)/api ASSEMLM_ROOT=$(ROOT) PREFECT_SERVER_ANALYTICS_ENABLED=false" > $(SERVE)/env
+	@echo "export PATH=$(VENV)/bin:\$$PATH PREFECT_HOME=$(PREFECT_HOME) PREFECT_API_URL=http://127.0.0.1:$(PREFECT_PORT)/api ASSEMLM_ROOT=$(ROOT) PREFECT_SERVER_ANALYTICS_ENABLED=false$(if $(filter postgres,$(DB)), MLFLOW_TRACKING_URI=$(MLFLOW_STORE))" > $(SERVE)/env
 	@. $(SERVE)/env; \
 	if [ -f $(SERVE)/prefect-server.pid ] && kill -0 $$(cat $(SERVE)/prefect-server.pid) 2>/dev/null; then echo "already serving (make stop first)"; exit 0; fi; \
-	setsid prefect server start --host 127.0.0.1 --port $(PREFECT_PORT) > $(SERVE)/prefect-server.log 2>&1 & echo $$! > $(SERVE)/prefect-server.pid; \
+	if [ $(DB) = postgres ]; then $(PG) start $(SERVE)/pg --port $(PG_PORT) --databases mlflow prefect || exit 1; fi; \
+	$(PREFECT_DB) setsid prefect server start --host 127.0.0.1 --port $(PREFECT_PORT) > $(SERVE)/prefect-server.log 2>&1 & echo $$! > $(SERVE)/prefect-server.pid; \
 	setsid mlflow server --host 127.0.0.1 --port $(MLFLOW_PORT) --workers 1 \
-	  --backend-store-uri sqlite:///$(ROOT)/.mlflow/mlflow.db \
+	  --backend-store-uri $(MLFLOW_STORE) \
 	  --default-artifact-root file://$(ROOT)/.mlflow/artifacts > $(SERVE)/mlflow.log 2>&1 & echo $$! > $(SERVE)/mlflow.pid; \
 	for i in $$(seq 120); do curl -sf http://127.0.0.1:$(PREFECT_PORT)/api/health >/dev/null && break; sleep 1; done; \
 	curl -sf http://127.0.0.1:$(PREFECT_PORT)/api/health >/dev/null || { echo "Prefect server did not start: see $(SERVE)/prefect-server.log"; exit 1; }; \
@@ -77,4 +91,5 @@ stop:
 	  kill -TERM -- -$$pid 2>/dev/null || kill -TERM $$pid 2>/dev/null || true; \
 	  for i in $$(seq 20); do kill -0 $$pid 2>/dev/null || break; sleep 0.5; done; \
 	  kill -KILL -- -$$pid 2>/dev/null || true; rm -f $$f; echo "stopped $$(basename $$f .pid) ($$pid)"; \
-	done
+	done; \
+	if [ -f $(SERVE)/pg/data/postmaster.pid ]; then $(PG) stop $(SERVE)/pg && echo "stopped postgres"; fi

@@ -17,6 +17,7 @@ stages:
     metrics:
     - metrics/ingest.json:
         cache: false
+        persist: true
   generate:
     desc: 'AssemBench steps: order, clouds, labels, manuals, instructions -> Parquet shards.'
     cmd: assemlm generate
@@ -44,6 +45,7 @@ stages:
     metrics:
     - metrics/generate.json:
         cache: false
+        persist: true
   warmup:
     desc: 'Geometry warm-up: point encoder + pose head on the train clouds (resumes after a kill).'
     cmd: assemlm warmup
@@ -69,6 +71,7 @@ stages:
     metrics:
     - metrics/warmup.json:
         cache: false
+        persist: true
   warmup_dgcnn:
     desc: The same warm-up with the plain DGCNN encoder (the w/o-equivariance ablation).
     cmd: assemlm warmup_dgcnn
@@ -93,6 +96,7 @@ stages:
     metrics:
     - metrics/warmup_dgcnn.json:
         cache: false
+        persist: true
   sft:
     desc: SFT of AssemLM on the pose tokens (resumes after a kill); registers the MLflow candidate.
     cmd: assemlm sft
@@ -119,6 +123,7 @@ stages:
     metrics:
     - metrics/sft.json:
         cache: false
+        persist: true
   sft_ablations:
     desc: The SFT ablation models listed in sft.ablations (none in the tiny profile).
     cmd: assemlm sft_ablations
@@ -145,6 +150,7 @@ stages:
     metrics:
     - metrics/sft_ablations.json:
         cache: false
+        persist: true
   evaluate:
     desc: Metric tables (DESIGN 6) of every method in eval.methods on the test split.
     cmd: assemlm evaluate
@@ -173,6 +179,7 @@ stages:
     metrics:
     - metrics/eval.json:
         cache: false
+        persist: true
     plots:
     - reports/plots:
         cache: false
@@ -203,6 +210,7 @@ stages:
     metrics:
     - metrics/release.json:
         cache: false
+        persist: true
   verify:
     desc: 'Physical verification (DESIGN 12): every evaluated pose checked in pybullet; physics SR beside
       geometric SR.'
@@ -254,6 +262,7 @@ stages:
     metrics:
     - metrics/verify.json:
         cache: false
+        persist: true
     plots:
     - reports/verify_plots:
         cache: false
@@ -288,6 +297,7 @@ stages:
     metrics:
     - metrics/finetune.json:
         cache: false
+        persist: true
   twin:
     desc: 'The four real tasks on a simulated Rizon 4s (DESIGN 9): k/30 per task and method beside the
       paper''s figures.'
@@ -332,6 +342,7 @@ stages:
     metrics:
     - metrics/twin.json:
         cache: false
+        persist: true
   replay:
     desc: 'Robot recordings (real_logs: MCAP, rosbag2, ROS 1) replayed offline into the twin''s success
       tables, FK checks and re-inference (DESIGN 8).'
@@ -349,6 +360,7 @@ stages:
     metrics:
     - metrics/replay.json:
         cache: false
+        persist: true
 plots:
 - reports/plots/rmse_t:
     x: rmse_t

@@ -28,7 +28,7 @@ deployments:
     work_pool:
       name: assemlm-process
   - name: twin
-    description: The real-task twin alone (sim.twin.methods on every task, 30 seeds); pass profile and overrides, e.g. {"sim.twin.methods": ["oracle"]}.
+    description: 'The real-task twin alone (sim.twin.methods on every task, 30 seeds); pass profile and overrides, e.g. {"sim.twin.methods": ["oracle"]}.'
     entrypoint: flows/pipeline.py:pipeline
     parameters:
       profile: small

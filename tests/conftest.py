@@ -46,6 +46,15 @@ def subprocess_env(**extra: str) -> dict[str, str]:
     return env
 
 
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def accelerate_launch(stage: str, processes: int) -> list[str]:
     """``accelerate launch`` of ``assemlm <stage>`` on ``processes`` CPU processes (gloo)."""
     accelerate = Path(sys.executable).parent / "accelerate"
@@ -92,6 +101,20 @@ def make_workspace(dest: Path, settings: dict | None = None) -> Path:
     run(["git", "add", "-A"], dest)
     run(["git", "commit", "-q", "-m", "workspace"], dest)
     return dest
+
+
+@pytest.fixture(autouse=True)
+def _cli_environment_kept(monkeypatch):
+    """What ``assemlm`` run in-process (``cli.main``) exports for its children (verbosity,
+    ``--allow-empty``, ``--max-rejected``) is put back after each test, so that no later
+    test inherits it."""
+    from assemlm.emptiness import ALLOW_EMPTY_ENV, MAX_REJECTED_ENV
+    from assemlm.log import QUIET_ENVIRONMENT, VERBOSITY_ENV
+
+    for name in (VERBOSITY_ENV, ALLOW_EMPTY_ENV, MAX_REJECTED_ENV, *QUIET_ENVIRONMENT):
+        monkeypatch.setenv(name, os.environ.get(name, ""))
+        if not os.environ[name]:
+            monkeypatch.delenv(name)
 
 
 @pytest.fixture(scope="session")

@@ -19,7 +19,20 @@ PACKAGE = "assemlm"
 #: Every top-level module or package of ``assemlm``, lowest layer first.
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("__init__", "geometry"),
-    ("fileio", "seeding", "emptiness", "registry", "workspace", "config", "steps", "tracking"),
+    (
+        "fileio",
+        "seeding",
+        "emptiness",
+        "registry",
+        "workspace",
+        "config",
+        "steps",
+        "tracking",
+        "supervise",
+        "log",
+        "bullet",
+        "postgres",
+    ),
     ("assets",),
     ("bench",),
     ("model",),
@@ -32,7 +45,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("twin",),
     ("replay",),
     ("stages",),
-    ("compare", "results", "cli", "flows"),
+    ("compare", "results", "serving", "cli", "flows"),
 )
 
 

@@ -6,7 +6,14 @@ Runs the registered stages on a small copy of the project (see ``conftest.FAST_S
 from __future__ import annotations
 
 import json
+import os
+import random
+import shutil
+import signal
+import subprocess
 import sys
+import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -14,7 +21,7 @@ import pytest
 from assemlm.config import load_params
 from assemlm.stages import STAGE_BY_NAME, stage_order
 
-from .conftest import run
+from .conftest import free_port, run, subprocess_env
 
 pytestmark = pytest.mark.slow
 DVC = [sys.executable, "-m", "dvc"]
@@ -165,3 +172,148 @@ def test_dvc_plots_show_draws_the_per_category_bars(reproduced: Path, tmp_path: 
     html = (tmp_path / "html" / "index.html").read_text()
     assert "RMSE(T) per category" in html and "SCD per category" in html
     assert "test-oracle-quantized.csv" in html and "test-predictions.png" in html
+
+
+def test_the_registered_model_serves_under_load_and_refuses_bad_requests(reproduced: Path):
+    """``mlflow models serve`` of ``models:/assemlm@candidate``: a test step's pose, 4
+    concurrent clients without an error, every bad request a 4xx, the server alive after."""
+    from assemlm.bench.shards import read_split
+    from assemlm.predict import inputs_from_samples
+    from assemlm.serving import bad_requests, load_test, ping, post, request_body, served
+
+    bench = reproduced / "data/bench"
+    sample = read_split(bench, "test", columns=["sample_id"]).column("sample_id")[0].as_py()
+    body = request_body(inputs_from_samples(bench, [sample]))
+    port = free_port()
+    with served("models:/assemlm@candidate", port, f"sqlite:///{reproduced / '.mlflow' / 'mlflow.db'}") as server:
+        status, answer = post(port, body)
+        assert status == 200, answer[-2000:]
+        (pose,) = json.loads(answer)["predictions"]
+        assert pose["id"] == sample and len(pose["pose9"]) == 9 and len(pose["transform"]) == 4
+        result = load_test(server, port, body, concurrency=4, requests=8)
+        assert result.errors == 0 and result.p50_s > 0
+        good = json.loads(body)["inputs"][0]
+        refused = {name: post(port, b, kind)[0] for name, (b, kind) in bad_requests(good).items()}
+        assert all(400 <= code < 500 for code in refused.values()), refused
+        assert ping(port)
+
+
+def test_a_team_remote_round_trips_every_output(reproduced: Path, tmp_path: Path):
+    """``dvc push`` to a shared remote (a directory here: what an NFS mount or an SSH/S3 URL
+    is to DVC), a fresh ``git clone``, ``dvc pull``: every output back, byte for byte, and
+    nothing left to reproduce."""
+    remote = tmp_path / "team-remote"
+    run([*DVC, "remote", "add", "-d", "team", str(remote)], reproduced)
+    run(["git", "commit", "-q", "-am", "the team remote"], reproduced)
+    run([*DVC, "push"], reproduced)
+    clone = tmp_path / "clone"
+    run(["git", "clone", "-q", str(reproduced), str(clone)], tmp_path)
+    run([*DVC, "pull"], clone)
+    for name in stage_order():
+        for out in STAGE_BY_NAME[name].outs:
+            assert file_bytes(clone / out) == file_bytes(reproduced / out), out
+    assert "up to date" in run([*DVC, "status"], clone).stdout.lower()
+
+
+def test_refused_params_under_dvc_repro_keep_the_last_good_outputs(reproduced: Path):
+    """DVC removes a stage's outputs before its command runs unless they persist: the
+    metrics persist, so a refused run (here an invalid ``bench.points``) loses nothing."""
+    import re
+
+    params = reproduced / "params.yaml"
+    good = params.read_text()
+    kept = {p: file_bytes(reproduced / p) for p in ("metrics/generate.json", "data/bench")}
+    params.write_text(re.sub(r"(?m)^(  points:) \d+", r"\1 -5", good, count=1))
+    try:
+        proc = subprocess.run(
+            [*DVC, "repro", "generate"], cwd=reproduced, env=subprocess_env(), capture_output=True, text=True
+        )
+    finally:
+        params.write_text(good)
+    assert proc.returncode != 0 and "bench.points" in proc.stdout + proc.stderr, proc.stdout + proc.stderr
+    assert {p: file_bytes(reproduced / p) for p in kept} == kept
+
+
+#: (stage, how it is killed, the window in seconds after its start that the kill lands in,
+#: the outputs that the rerun must give again; none: the stage's own test kills and resumes
+#: it, here its outputs are only put back). Loss curves: the same steps, losses within
+#: float32 rounding of a resume (tests/training/test_*_stage.py check it exactly).
+KILLS = (
+    ("ingest", "kill -9 supervisor", (2.0, 6.0), ("data/assets",)),
+    ("generate", "kill -9 stage", (3.0, 8.0), ()),  # tests/bench/test_generate.py
+    ("warmup", "SIGTERM supervisor", (4.0, 9.0), ()),  # tests/training/test_warmup_stage.py
+    ("sft", "SIGINT supervisor", (6.0, 14.0), ()),  # tests/training/test_sft_stage.py
+    ("evaluate", "kill -9 supervisor", (4.0, 10.0), ("reports/eval/tables.json",)),
+    ("verify", "kill -9 stage", (4.0, 10.0), ("reports/verify/tables.json",)),
+    ("twin", "SIGTERM supervisor", (4.0, 12.0), ()),  # tests/twin/test_stage.py
+)
+
+
+def file_bytes(path: Path) -> dict[str, bytes]:
+    """Every file under ``path`` (or ``path`` itself) by its relative name."""
+    if path.is_file():
+        return {path.name: path.read_bytes()}
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def without_wall_times(table):
+    if isinstance(table, dict):
+        return {k: without_wall_times(v) for k, v in table.items() if k != "wall_s"}
+    return table
+
+
+def same_outputs(out: str, before: Path, after: Path) -> None:
+    if out.endswith("history.json"):
+        first, second = (json.loads(p.read_text())["history"] for p in (before, after))
+        assert [r["step"] for r in first] == [r["step"] for r in second], out
+        assert max(abs(a["loss"] - b["loss"]) for a, b in zip(first, second)) <= 1e-5, out
+        return
+    if out.endswith(".json"):  # a table: the same but for the wall times it records
+        assert without_wall_times(json.loads(before.read_text())) == without_wall_times(json.loads(after.read_text()))
+        return
+    first, second = file_bytes(before), file_bytes(after)
+    assert sorted(first) == sorted(second), out
+    assert [k for k in first if first[k] != second[k]] == [], f"{out}: these differ after the kill and rerun"
+
+
+@pytest.mark.parametrize("stage, how, window, compared", KILLS, ids=[k[0] for k in KILLS])
+def test_a_killed_stage_leaves_no_process_and_its_rerun_gives_the_same_outputs(
+    reproduced: Path, tmp_path: Path, stage: str, how: str, window: tuple[float, float], compared: tuple[str, ...]
+):
+    """The real CLI (``assemlm <stage>``, as dvc.yaml calls it) with its outputs moved aside,
+    killed at a random point of its run: nothing it started is left running, and a rerun
+    gives again what the uninterrupted ``dvc repro`` gave."""
+    from assemlm.supervise import descendants
+
+    from .test_supervise import marked, wait_until
+
+    reference = tmp_path / "reference"
+    for out in STAGE_BY_NAME[stage].outs:
+        if (reproduced / out).exists():
+            (reference / out).parent.mkdir(parents=True, exist_ok=True)
+            (reproduced / out).rename(reference / out)
+    token = uuid.uuid4().hex
+    env = subprocess_env(ASSEMLM_KILL_TEST=token)
+    proc = subprocess.Popen(
+        ["assemlm", stage], cwd=reproduced, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    delay = random.Random(f"kill-{stage}").uniform(*window)
+    time.sleep(delay)
+    assert proc.poll() is None, f"{stage} ended within {delay:.1f} s: the kill window is too late"
+    sig = {"kill": signal.SIGKILL, "SIGTERM": signal.SIGTERM, "SIGINT": signal.SIGINT}[how.split()[0]]
+    target = proc.pid
+    if how.endswith("stage"):
+        target = next(pid for pid in descendants(proc.pid) if os.getpgid(pid) == pid)
+    os.kill(target, sig)
+    assert proc.wait(timeout=60) != 0
+    assert wait_until(lambda: not marked(token), 20), f"{stage}: left running: {marked(token)}"
+    if not compared:
+        for out in STAGE_BY_NAME[stage].outs:
+            shutil.rmtree(reproduced / out, ignore_errors=True)
+            if (reference / out).exists():
+                (reference / out).rename(reproduced / out)
+        return
+    run(["assemlm", stage], reproduced)
+    for out in compared:
+        same_outputs(out, reference / out, reproduced / out)
+    run([*DVC, "commit", "-f", stage], reproduced)  # the workspace's lock follows the rerun

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+
+import pytest
 
 from assemlm.config import PROJECT_ROOT, Params
 from assemlm.stages import STAGE_BY_NAME, STAGES, dvc_yaml_text, stage_order, upstream_of
@@ -61,3 +64,54 @@ def test_readme_stage_table_lists_exactly_the_registered_stages():
     table = readme.split("## Stages", 1)[1].split("\n## ", 1)[0]
     listed = [line.split("|")[1].strip().strip("`") for line in table.splitlines() if line.startswith("| `")]
     assert listed == stage_order()
+
+
+def stale_stages(status: dict) -> dict[str, list[str]]:
+    """From ``dvc status --json``: per stage, the committed inputs (git-tracked code and data,
+    params) that differ from ``dvc.lock``. Outputs and upstream outputs absent from a fresh
+    clone (``deleted``) are not staleness: they are what ``dvc repro`` makes."""
+    tracked = set(
+        subprocess.run(["git", "ls-files"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True).stdout.split()
+    )
+
+    def committed(path: str) -> bool:
+        return path in tracked or any(t.startswith(path.rstrip("/") + "/") for t in tracked)
+
+    stale: dict[str, list[str]] = {}
+    for stage, entries in status.items():
+        for entry in entries:
+            if not isinstance(entry, dict):
+                continue
+            for path, change in (entry.get("changed deps") or {}).items():
+                if isinstance(change, dict):  # params.yaml: {key: modified | new | deleted}
+                    stale.setdefault(stage, []).extend(f"{path}:{k} {v}" for k, v in change.items())
+                elif committed(path):
+                    stale.setdefault(stage, []).append(f"{path} {change}")
+    return stale
+
+
+def test_committed_lock_matches_the_committed_code_and_params():
+    """``dvc status`` of the committed tree: no stage's code, committed data or params differ
+    from ``dvc.lock`` (so the committed metrics are what ``dvc repro`` of this tree gives).
+    After changing a stage's code: ``dvc repro`` and commit ``dvc.lock`` and ``metrics/``."""
+    if not (PROJECT_ROOT / ".git").exists() or not (PROJECT_ROOT / ".dvc").exists():
+        pytest.skip("not a git + DVC checkout")
+    proc = subprocess.run(
+        [sys.executable, "-m", "dvc", "status", "--json"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True
+    )
+    assert stale_stages(json.loads(proc.stdout)) == {}, "run `dvc repro` and commit dvc.lock and metrics/"
+
+
+def test_stale_stages_reads_dvc_status():
+    status = {
+        "warmup": [{"changed deps": {"data/bench": "deleted", "src/assemlm/training": "modified"}}],
+        "generate": [
+            {"changed deps": {"params.yaml": {"bench.points": "modified"}}},
+            {"changed outs": {"data/bench": "deleted"}},
+        ],
+        "evaluate": [{"changed outs": {"reports/eval": "deleted"}}, "always changed"],
+    }
+    assert stale_stages(status) == {
+        "warmup": ["src/assemlm/training modified"],
+        "generate": ["params.yaml:bench.points modified"],
+    }

@@ -28,9 +28,11 @@ from assemlm.assets.cli import add_assets_commands
 from assemlm.bench.cli import add_bench_commands
 from assemlm.compare import add_compare_command
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, profile_overrides
-from assemlm.emptiness import ALLOW_EMPTY_ENV
+from assemlm.emptiness import ALLOW_EMPTY_ENV, MAX_REJECTED_ENV
+from assemlm.log import configure
 from assemlm.predict.cli import add_predict_command
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, load_stage_params, run_stage, stage_order
+from assemlm.supervise import supervised
 
 err = Console(stderr=True)
 
@@ -91,6 +93,8 @@ def cmd_stage(args: argparse.Namespace) -> int:
 
     if args.allow_empty:
         os.environ[ALLOW_EMPTY_ENV] = "1"
+    if getattr(args, "max_rejected", None) is not None:
+        os.environ[MAX_REJECTED_ENV] = args.max_rejected
     params_path = params_file(args.params).resolve()
     params = load_stage_params(params_path)
     if getattr(args, "paths", None):
@@ -144,11 +148,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assemlm", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more messages (-vv: debug everything)")
+    parser.add_argument(
+        "-q", "--quiet", action="count", default=0, help="warnings only, no progress (-qq: errors only)"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("stages", help="list the registered stages").set_defaults(func=cmd_stages)
     for name in stage_order():
-        p = sub.add_parser(name, help=STAGE_BY_NAME[name].description)
+        p = sub.add_parser(name, help=STAGE_BY_NAME[name].description, description=STAGE_BY_NAME[name].description)
         p.add_argument("--params", help="settings file (default: params.yaml of the workspace)")
+        if name == "ingest":
+            p.add_argument(
+                "--max-rejected",
+                metavar="N|P%",
+                help=f"fail (exit 1, after writing the report) when more than N objects, or P%% of them, "
+                f"are rejected; also {MAX_REJECTED_ENV}",
+            )
         p.add_argument(
             "--allow-empty",
             action="store_true",
@@ -181,7 +196,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command in this process; returns its exit status."""
+    return dispatch(parse(argv))
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    """The parsed command line, with logging set up for its ``-v``/``-q``."""
     args = build_parser().parse_args(argv)
+    if args.verbose or args.quiet:
+        configure(args.verbose - args.quiet)
+    else:
+        configure()
+    return args
+
+
+def entry() -> None:
+    """The ``assemlm`` executable: stage commands run supervised (:mod:`assemlm.supervise`:
+    nothing they start outlives them), the others as :func:`main`."""
+    args = parse()
+    if args.func is cmd_stage:
+        sys.exit(supervised(lambda: dispatch(args)))
+    sys.exit(dispatch(args))
+
+
+def dispatch(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except ParamsError as exc:
@@ -195,4 +233,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -14,6 +14,7 @@ the description of the AssemLM registry version that holds these weights.
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,8 @@ from typing import Any
 from assemlm.bench.shards import read_manifest
 from assemlm.config import RELEASE_SETTINGS, Params
 from assemlm.fileio import file_sha256, write_json_atomic, write_text_atomic
+
+logger = logging.getLogger(__name__)
 
 RELEASE_DIR = "models/release"
 #: method -> (the model directory, the stage metrics of its training, what it is).
@@ -178,12 +181,13 @@ def run_stage(params: Params, workdir: Path) -> dict[str, Any]:
     if mlflow.active_run() is not None:
         mlflow.log_artifacts(str(workdir / RELEASE_DIR), artifact_path="release")
         if "assemlm" in summary:
-            print(
+            logger.info(
+                "%s",
                 describe_version(
                     params.sft.registered_model,
                     summary["assemlm"]["weights_sha256"],
                     (workdir / RELEASE_DIR / "assemlm/README.md").read_text(),
-                )
+                ),
             )
     return summary
 

@@ -43,7 +43,10 @@ class Stage:
     params: tuple[str, ...]  # dotted params.yaml keys the stage reads
     deps: tuple[str, ...]  # files/folders (code included) whose change reruns the stage
     outs: tuple[str, ...]  # cached outputs (folders of shards)
-    metrics: str  # a small JSON file, not cached
+    #: A small JSON file, not cached, written atomically by :func:`run_stage` and kept by DVC
+    #: before the stage runs (``persist``): a run that fails or refuses its input leaves the
+    #: last good metrics in place.
+    metrics: str
     plots: tuple[str, ...] = field(default=())
     #: DVC keeps these outs before rerunning the stage (``persist``): the stage resumes or
     #: clears them itself.
@@ -366,7 +369,7 @@ def dvc_yaml_text() -> str:
             "params": list(s.params),
             "deps": list(s.deps),
             "outs": [{o: {"persist": True}} for o in s.outs] if s.persist else list(s.outs),
-            "metrics": [{s.metrics: {"cache": False}}],
+            "metrics": [{s.metrics: {"cache": False, "persist": True}}],
         }
         if s.plots:
             entry["plots"] = [{p: {"cache": False}} for p in s.plots]

@@ -90,3 +90,63 @@ def test_first_instance_of_a_real_task_set_is_the_reference_object():
         np.testing.assert_array_equal(a.vertices, b.vertices)
     other = adapter.load(second, params.assets.procedural)
     assert not all(np.array_equal(a.vertices, b.vertices) for (_, a), (_, b) in zip(other.parts, reference))
+
+
+def one_good_one_broken(root: Path) -> None:
+    """A folder source of two objects: ``good`` (two stacked boxes) and ``broken`` (a part
+    file that is not a mesh)."""
+    from tests.assets.fixtures_folder import tower, write_parts
+
+    write_parts(root / "good", ["a.obj", "b.obj"], tower([(1.0, 1.0, 1.0), (1.0, 1.0, 1.0)]))
+    (root / "broken").mkdir(parents=True)
+    (root / "broken" / "a.obj").write_text("this is not a mesh\n")
+    write_parts(root / "broken", ["b.obj"], tower([(1.0, 1.0, 1.0)]))
+
+
+def test_rejections_are_told_on_the_terminal_and_can_fail_the_stage(tmp_path: Path, monkeypatch, caplog):
+    """The counts and the commonest reason reach the log; past ``--max-rejected`` ingest
+    fails after writing its report, naming the count and the report."""
+    import logging
+
+    from assemlm.emptiness import MAX_REJECTED_ENV, TooManyRejectedError
+
+    one_good_one_broken(tmp_path / "input")
+    params = params_with_sources([{"adapter": "folder", "path": "input", "source": "mine"}])
+    caplog.set_level(logging.INFO, logger="assemlm")
+    report = ingest(params, tmp_path / "store", progress=False, workdir=tmp_path)
+    assert [r.object_id for r in report.rejected] == ["broken"]
+    assert "2 objects accepted, 1 rejected" in caplog.text and "rejected x1  mine:" in caplog.text
+    for allowed in ("1", "34%"):  # 1 of 3 objects passes both
+        monkeypatch.setenv(MAX_REJECTED_ENV, allowed)
+        ingest(params, tmp_path / "store", progress=False, workdir=tmp_path)
+    for limit in ("0", "33%"):
+        monkeypatch.setenv(MAX_REJECTED_ENV, limit)
+        (tmp_path / "store" / "report.md").unlink()
+        with pytest.raises(TooManyRejectedError, match=r"1 of 3 objects rejected, more than the 0 allowed.*report\.md"):
+            ingest(params, tmp_path / "store", progress=False, workdir=tmp_path)
+        assert (tmp_path / "store" / "report.md").is_file()  # written before the refusal
+    monkeypatch.setenv(MAX_REJECTED_ENV, "many")
+    with pytest.raises(TooManyRejectedError, match="expected a count"):
+        ingest(params, tmp_path / "store", progress=False, workdir=tmp_path)
+
+
+def test_max_rejected_flag_exits_non_zero(tmp_path: Path, monkeypatch):
+    from assemlm.cli import main
+    from assemlm.config import write_overrides
+
+    one_good_one_broken(tmp_path / "input")
+    (tmp_path / "params.yaml").write_text((PROJECT_ROOT / "params.yaml").read_text())
+    write_overrides(
+        tmp_path / "params.yaml",
+        {
+            "assets.procedural.categories": ["peg_in_hole"],
+            "assets.procedural.instances_per_category": 1,
+            "assets.sources": [{"adapter": "folder", "path": "input", "source": "mine"}],
+        },
+    )
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("ASSEMLM_MAX_REJECTED", raising=False)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    assert main(["-q", "ingest", "--max-rejected", "0"]) == 1
+    assert (tmp_path / "data/assets/report.md").is_file()
+    assert main(["-q", "ingest", "--max-rejected", "1"]) == 0

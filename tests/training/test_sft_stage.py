@@ -5,8 +5,10 @@ AssemLM's methods in the evaluation tables, and a 2-process ``accelerate launch`
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import mlflow
@@ -84,7 +86,7 @@ def test_a_finished_run_is_not_trained_again(trained: Path, tmp_path: Path):
     assert after["steps"] == before["steps"] and after["train_time_s"] == before["train_time_s"]
 
 
-def test_resume_from_a_checkpoint_continues_the_same_loss_curve(trained: Path, tmp_path: Path, capsys):
+def test_resume_from_a_checkpoint_continues_the_same_loss_curve(trained: Path, tmp_path: Path, caplog):
     ws = tmp_path / "resume"
     shutil.copytree(trained, ws, symlinks=True)
     checkpoints = list_checkpoints(ws / OUT_DIR / "checkpoints")
@@ -92,8 +94,9 @@ def test_resume_from_a_checkpoint_continues_the_same_loss_curve(trained: Path, t
     for later in checkpoints[1:]:  # as if killed after the first checkpoint
         shutil.rmtree(later)
     (ws / OUT_DIR / HISTORY_FILE).unlink()
+    caplog.set_level(logging.INFO, logger="assemlm")
     train_sft(params(), ws, ws / OUT_DIR, progress=False)
-    assert f"resuming from {checkpoints[0]}" in capsys.readouterr().out
+    assert f"resuming from {checkpoints[0]}" in caplog.text
     resumed, reference = history(ws / OUT_DIR)["history"], history(trained / OUT_DIR)["history"]
     assert [r["step"] for r in resumed] == [r["step"] for r in reference]
     np.testing.assert_allclose(
@@ -204,18 +207,44 @@ def test_the_registry_moves_champion_only_for_a_better_candidate(trained: Path, 
         mlflow.set_tracking_uri(None)
 
 
-def test_two_process_accelerate_launch(bench: Path, tmp_path: Path):
-    """``accelerate launch`` of the sft stage with 2 CPU processes (gloo): one MLflow run, a
-    registered candidate, the global batch 2 x the per-process batch."""
+def launch_with_config(stage: str, config: str, processes: int) -> list[str]:
+    """``accelerate launch`` of ``assemlm <stage>`` with the paper's config file ``config``
+    (profiles/accelerate/), on ``processes`` CPU processes (gloo) and in float32."""
+    accelerate = Path(sys.executable).parent / "accelerate"
+    return [
+        str(accelerate),
+        "launch",
+        "--config_file",
+        str(PROJECT_ROOT / "profiles" / "accelerate" / config),
+        "--num_processes",
+        str(processes),
+        "--mixed_precision",
+        "no",
+        "-m",
+        "assemlm.cli",
+        stage,
+    ]
+
+
+@pytest.mark.parametrize("launch", ["flags", "fsdp.yaml"])
+def test_two_process_accelerate_launch(bench: Path, tmp_path: Path, launch: str):
+    """``accelerate launch`` of the sft stage with 2 CPU processes (gloo), from flags and from
+    the paper's FSDP config file (profiles/accelerate/, what an 8-GPU run uses): one MLflow
+    run, a registered candidate, the global batch 2 x the per-process batch."""
     ws = workspace(tmp_path / "ws", bench)
     shutil.copy2(PROJECT_ROOT / "params.yaml", ws / "params.yaml")
     write_overrides(ws / "params.yaml", SMALL | TRAIN | {"sft.epochs": 2})
-    cmd = accelerate_launch("sft", processes=2)
+    cmd = accelerate_launch("sft", processes=2) if launch == "flags" else launch_with_config("sft", launch, 2)
     env = subprocess_env(MLFLOW_TRACKING_URI=f"sqlite:///{ws / 'mlflow.db'}", ASSEMLM_ROOT=str(ws), OMP_NUM_THREADS="1")
     out = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr
     metrics = json.loads((ws / "metrics" / "sft.json").read_text())
     assert metrics["processes"] == 2 and metrics["registered_version"] == 1
+    # on GPUs the configs give MULTI_GPU and FSDP; without, accelerate runs both as gloo
+    # data parallelism (FSDP needs CUDA): the same loop, sampler, checkpoints and tracking
+    kind = {"flags": "MULTI_GPU", "fsdp.yaml": "FSDP"}[launch]
+    kind = kind if torch.cuda.is_available() else "MULTI_CPU"
+    assert f"training on 2 process(es): {kind}" in out.stderr, out.stderr[-3000:]
     assert metrics["steps"] == 2 * (metrics["train_samples"] // (2 * 2))
     load_assemlm(ws / OUT_DIR / MODEL_DIR)
     mlflow.set_tracking_uri(f"sqlite:///{ws / 'mlflow.db'}")
@@ -238,3 +267,16 @@ def test_every_configurable_ablation_has_its_switches_and_method():
     assert {f"assemlm-{a.replace('_', '-')}" for a in SFT_ABLATIONS} <= set(METHODS)
     with pytest.raises(ValueError, match="sft.ablations"):
         params(**{"sft.ablations": ["no_brain"]})
+
+
+@pytest.mark.parametrize("name, kind", [("ddp.yaml", "MULTI_GPU"), ("fsdp.yaml", "FSDP")])
+def test_the_paper_accelerate_configs_load(name: str, kind: str):
+    """accelerate reads both config files as the 8-process bf16 runs they describe."""
+    from accelerate.commands.config.config_args import load_config_from_file
+
+    config = load_config_from_file(str(PROJECT_ROOT / "profiles" / "accelerate" / name))
+    assert config.distributed_type.value == kind and config.num_processes == 8
+    assert config.mixed_precision == "bf16"
+    if kind == "FSDP":
+        assert config.fsdp_config["fsdp_version"] == 2
+        assert config.fsdp_config["fsdp_transformer_layer_cls_to_wrap"] == "Qwen3VLTextDecoderLayer,Qwen3VLVisionBlock"

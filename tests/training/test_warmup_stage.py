@@ -5,6 +5,7 @@ the geometry-only methods in the evaluation."""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 import signal
@@ -85,11 +86,12 @@ def test_a_finished_run_is_not_trained_again(trained: Path, bench: Path, tmp_pat
     assert history(out)["metrics"]["train_time_s"] == before["metrics"]["train_time_s"]
 
 
-def test_other_settings_start_over(trained: Path, bench: Path, tmp_path: Path, capsys):
+def test_other_settings_start_over(trained: Path, bench: Path, tmp_path: Path, caplog):
     out = tmp_path / "w"
     shutil.copytree(trained, out)
+    caplog.set_level(logging.INFO, logger="assemlm")
     train_warmup(params(**{"warmup.lr": 0.01}), bench, out, progress=False)
-    assert "starting over" in capsys.readouterr().out
+    assert "starting over" in caplog.text
     assert history(out)["history"] != history(trained)["history"]
     assert history(out)["history"][0]["lr"] == pytest.approx(0.01, rel=0.5)
 
@@ -181,7 +183,7 @@ def test_kill_and_resume_continue_the_same_loss_curve(bench: Path, tmp_path: Pat
     assert not (ws / OUT_DIR / HISTORY_FILE).exists()
     out = subprocess.run(cmd, cwd=ws, env=stage_env(ws), capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert f"resuming from {checkpoints}" in out.stdout
+    assert f"resuming from {checkpoints}" in out.stderr
     resumed, reference = history(ws / OUT_DIR)["history"], history(whole)["history"]
     assert [r["step"] for r in resumed] == [r["step"] for r in reference]
     np.testing.assert_allclose(

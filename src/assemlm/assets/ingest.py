@@ -7,6 +7,7 @@ tree: every random choice derives from ``params.seed`` and stable ids (hashlib, 
 
 from __future__ import annotations
 
+import logging
 import re
 import shutil
 from collections import Counter
@@ -34,9 +35,10 @@ from assemlm.assets.store import (
 )
 from assemlm.assets.validate import check_parts, validate_object
 from assemlm.config import AssetsConfig, Params, format_validation_error, settings_error
-from assemlm.emptiness import require_output
+from assemlm.emptiness import check_rejections, require_output
 from assemlm.fileio import write_text_atomic
 from assemlm.geometry.frames import CanonicalTransform, UpAxis, canonical_transform
+from assemlm.log import show_progress
 from assemlm.registry import unknown_names
 from assemlm.seeding import stable_seed
 
@@ -44,6 +46,9 @@ from assemlm.seeding import stable_seed
 ASSETS_DIR = "data/assets"
 REPORT_JSON = "report.json"
 REPORT_MD = "report.md"
+#: The commonest rejection reasons ingest names on the terminal.
+REASONS_SHOWN = 5
+logger = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------- report
@@ -365,7 +370,7 @@ def ingest(params: Params, out_dir: Path, progress: bool = True, workdir: Path |
     written: set[Path] = set()
     items = source_inputs(params, workdir, report)
     tasks = [(item, params, out_dir) for item in items]
-    with Progress(disable=not progress) as bar:
+    with Progress(disable=not (progress and show_progress())) as bar:
         task = bar.add_task("ingest assets", total=len(items))
         for item, outcome in zip(items, _outcomes(tasks, params.assets.workers)):
             if outcome.row is None:
@@ -386,9 +391,27 @@ def ingest(params: Params, out_dir: Path, progress: bool = True, workdir: Path |
                 written.add(out_dir / item.source / item.object_id)
             bar.advance(task)
     report.write(out_dir)
+    log_outcome(report, out_dir / REPORT_MD)
     require_output(empty_sources(items, report), f"see {out_dir / REPORT_MD}")
     remove_stale_objects(out_dir, written)
+    check_rejections(len(report.rejected), len(items), "objects", f"see {out_dir / REPORT_MD}")
     return report
+
+
+def log_outcome(report: IngestReport, report_md: Path) -> None:
+    """How many objects were accepted and rejected, and the commonest reasons, on stderr."""
+    logger.info(
+        "ingest: %d objects accepted, %d rejected, %d sources skipped (report: %s)",
+        len(report.accepted),
+        len(report.rejected),
+        len(report.skipped_sources),
+        report_md,
+    )
+    reasons = Counter(f"{r.source}: {_reason_kind(r.reason)}" for r in report.rejected)
+    for reason, count in reasons.most_common(REASONS_SHOWN):
+        logger.warning("  rejected x%d  %s", count, reason)
+    for skipped in report.skipped_sources:
+        logger.warning("  skipped source %s (%s): %s", skipped.source, skipped.path, skipped.reason)
 
 
 def _reason_kind(reason: str) -> str:

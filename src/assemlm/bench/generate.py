@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import shutil
 from collections import Counter
 from dataclasses import dataclass, field
@@ -55,7 +56,12 @@ from assemlm.geometry.perturb import apply_rigid, perturbation_for, pose_label
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.sampling import fps_points, sample_surface
 from assemlm.geometry.tokenizer import PoseTokenizer
+from assemlm.log import show_progress
 from assemlm.seeding import stable_seed
+
+logger = logging.getLogger(__name__)
+#: The commonest rejection reasons generate names on the terminal.
+REASONS_SHOWN = 5
 
 ASSETS_DIR = "data/assets"
 BENCH_DIR = "data/bench"
@@ -341,7 +347,7 @@ def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = T
             if key not in done:
                 jobs.append((key, (split, index, len(shards), objects, params, out_dir)))
     entries = {k: done[k] for k in keys if k in done}
-    with Progress(disable=not progress) as bar:
+    with Progress(disable=not (progress and show_progress())) as bar:
         task = bar.add_task(
             f"generate: {len(jobs)} of {len(keys)} shards on a {describe_runner(params)}",
             total=len(keys),
@@ -361,8 +367,26 @@ def generate(params: Params, assets_dir: Path, out_dir: Path, progress: bool = T
     for child in out_dir.iterdir():  # shards of objects no longer in the store
         if child.name not in planned:
             shutil.rmtree(child) if child.is_dir() else child.unlink()
+    log_outcome(manifest, out_dir / "manifest.json")
     require_output(empty_splits(manifest, plan), f"see {out_dir / 'manifest.json'} (rejected)")
     return manifest
+
+
+def log_outcome(manifest: dict[str, Any], path: Path) -> None:
+    """Steps per split and what was rejected, with the commonest reasons, on stderr."""
+    steps = ", ".join(f"{split} {c.get('steps', 0)}" for split, c in manifest["counts"].items())
+    rejected = manifest["rejected"]
+    logger.info(
+        "generate: steps %s; rejected: %d labels out of range, %d steps without an instruction, %d objects (%s)",
+        steps,
+        rejected["label_out_of_range"],
+        rejected["no_instruction"],
+        len(rejected["invalid_objects"]),
+        path,
+    )
+    reasons = Counter(o["reason"] for o in rejected["invalid_objects"])
+    for reason, count in reasons.most_common(REASONS_SHOWN):
+        logger.warning("  rejected x%d objects: %s", count, reason)
 
 
 def empty_splits(manifest: dict[str, Any], plan: ShardPlan) -> list[str]:

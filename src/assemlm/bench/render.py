@@ -42,9 +42,10 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 import trimesh
 from PIL import Image, ImageDraw
+
+from assemlm.bullet import pb as p
 
 #: Accent colour of the new part (saturated orange), RGB in [0, 1].
 ACCENT_RGB = (0.95, 0.42, 0.08)

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +35,8 @@ from assemlm.geometry.rotations import random_rotations
 from assemlm.geometry.symmetry import rotation_classes
 from assemlm.seeding import stable_seed
 from assemlm.steps import StepBatch, StepSource, sample_metrics
+
+logger = logging.getLogger(__name__)
 
 REPORT_DIR = "reports/eval"
 #: Splits evaluated, with the "All" weighting of their tables (DESIGN 6).
@@ -146,8 +150,18 @@ def evaluate(
         picked = plots.prediction_sample(ids["sample_id"])
         predictions: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         classes = rotation_classes(batch.moving_cloud)
-        for name in params.eval.methods:
+        for k, name in enumerate(params.eval.methods, 1):
+            started = time.perf_counter()
             R_hat, t_hat, *parsed = METHODS[name].predict(batch, params, workdir)
+            logger.info(
+                "evaluate %s: %s (%d/%d), %d steps in %.1f s",
+                split,
+                name,
+                k,
+                len(params.eval.methods),
+                len(t_hat),
+                time.perf_counter() - started,
+            )
             predictions[name] = (R_hat[picked], t_hat[picked])
             parsed_ok = np.asarray(parsed[0] if parsed else np.ones(len(t_hat)), dtype=bool)
             poses.append(prediction_table(split, name, ids, R_hat, t_hat, parsed_ok))

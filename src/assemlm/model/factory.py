@@ -123,6 +123,27 @@ def build_assemlm(
     return model, build_processor(tokenizer, config)
 
 
+def paper_size_model(params: Any) -> AssemLMForPosePrediction:
+    """AssemLM at ``params``' sizes (``model.*``, ``bench.manual_size``) on Qwen3-VL-2B's
+    architecture (:func:`~assemlm.model.backbone.paper_backbone_config`), built on the meta
+    device: no weights, no memory; for parameter counts and memory estimates."""
+    tokenizer = bb.load_tokenizer(None)
+    add_special_tokens(tokenizer)
+    ids = tokenizer.convert_tokens_to_ids
+    config = AssemLMConfig(
+        vlm_config=bb.paper_backbone_config(),
+        encoder_config=EncoderConfig.from_params(params).model_dump(mode="json"),
+        tokens_per_cloud=params.model.tokens_per_cloud,
+        manual_size=params.bench.manual_size,
+        pointcloud_token_id=ids(POINTCLOUD_TOKEN),
+        pose_token_ids=ids(list(POSE_TOKENS)),
+        im_end_token_id=ids(IM_END_TOKEN),
+        pad_token_id=ids(PAD_TOKEN),
+    )
+    with torch.device("meta"):
+        return AssemLMForPosePrediction(config)
+
+
 def save_assemlm(model: AssemLMForPosePrediction, processor: AssemLMProcessor, directory: str | Path) -> Path:
     """Model, tokenizer and image-processor settings into ``directory``."""
     directory = Path(directory)

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from assemlm.config import LogsConfig, Params
 from assemlm.fileio import write_json_atomic, write_text_atomic
 from assemlm.geometry.metrics import geodesic_error_deg, rmse_translation
+from assemlm.log import tqdm_disable
 from assemlm.logs.reader import RecordingError
 from assemlm.replay.episodes import Episode
 from assemlm.replay.kinematics import KinematicsCheck, check_generation, pair_by_time
@@ -224,7 +225,7 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
         raise ValueError(f"no recordings under {', '.join(map(str, paths))}")
     shutil.rmtree(out_dir / "episodes", ignore_errors=True)
     found, records, read, failed = [], [], [], []
-    for path in tqdm(recordings, desc="replay", unit="recording", file=sys.stderr, disable=None):
+    for path in tqdm(recordings, desc="replay", unit="recording", file=sys.stderr, disable=tqdm_disable()):
         name = (
             str(path.resolve().relative_to(root.resolve()))
             if path.resolve().is_relative_to(root.resolve())

@@ -35,8 +35,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import pybullet as pb
 
+from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.sim.scene import StepScene, rotation_matrix
 

@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as pb
 from matplotlib.figure import Figure
 
 from assemlm.assets.store import object_dir, read_object
+from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.eval.plots import category_values, method_colors, prediction_sample, save_figure
 from assemlm.eval.tables import SampleMetrics, markdown_table, table_rows

@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from assemlm.assets.store import object_dir, read_object
 from assemlm.config import SimConfig
+from assemlm.log import tqdm_disable
 from assemlm.sim.checks import Tolerances, check_placement
 from assemlm.sim.convex import ConvexCache
 from assemlm.sim.scene import StepScene, object_scale
@@ -100,7 +101,7 @@ def run_checks(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_dir: 
         groups[(job.source, job.object_id)].append(job)
     tasks = [(group, cfg, asset_dir, cache_dir) for group in groups.values()]
     rows: list[dict[str, Any]] = []
-    bar = tqdm(total=len(jobs), desc="verify", unit="step", file=sys.stderr, disable=None)
+    bar = tqdm(total=len(jobs), desc="verify", unit="step", file=sys.stderr, disable=tqdm_disable())
     with contextlib.ExitStack() as stack:
         if cfg.workers > 1 and len(tasks) > 1:
             pool = stack.enter_context(multiprocessing.get_context("spawn").Pool(min(cfg.workers, len(tasks))))

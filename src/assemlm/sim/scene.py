@@ -19,10 +19,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import pybullet as pb
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.sim.convex import ConvexCache
 

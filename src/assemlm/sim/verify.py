@@ -19,6 +19,7 @@ Objects are spread over ``sim.workers`` processes; decompositions are cached und
 from __future__ import annotations
 
 import csv
+import logging
 import shutil
 import time
 from collections import defaultdict
@@ -39,6 +40,8 @@ from assemlm.sim import report
 from assemlm.sim.convex import CACHE_DIR
 from assemlm.sim.runner import Placement, StepJob, run_checks
 from assemlm.sim.scene import canonical_placement
+
+logger = logging.getLogger(__name__)
 
 ASSET_DIR = "data/assets"
 REPORT_DIR = "reports/verify"
@@ -157,9 +160,14 @@ def verify(params: Params, workdir: Path) -> dict[str, Any]:
     report.write_scene_pictures(jobs, rows, cfg, workdir / ASSET_DIR, workdir / CACHE_DIR, report_dir)
     checked = len(rows)
     decomposed = sum(r["decomposition_s"] for r in {(r["split"], r["sample_id"]): r for r in rows}.values())
-    print(
-        f"verify: {checked} placements of {len(jobs)} steps in {elapsed:.1f} s "
-        f"({checked / elapsed:.1f}/s with {cfg.workers} workers; decomposition {decomposed:.1f} s)"
+    logger.info(
+        "verify: %d placements of %d steps in %.1f s (%.1f/s with %d workers; decomposition %.1f s)",
+        checked,
+        len(jobs),
+        elapsed,
+        checked / elapsed,
+        cfg.workers,
+        decomposed,
     )
     return tables
 

@@ -4,6 +4,7 @@ checkpoint of the same run, MLflow metric logging and whole-directory replacemen
 
 from __future__ import annotations
 
+import logging
 import math
 import shutil
 from pathlib import Path
@@ -14,6 +15,8 @@ from torch.utils.data import Sampler
 
 from assemlm.seeding import stable_fraction
 from assemlm.training.checkpoints import TrainerState, list_checkpoints, load_checkpoint, read_trainer_state
+
+logger = logging.getLogger(__name__)
 
 
 def split_train_val(object_ids: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -68,10 +71,10 @@ def resume_or_start(accelerator: Any, root: Path, fingerprint: str) -> TrainerSt
         if read_trainer_state(latest).fingerprint == fingerprint:
             state = load_checkpoint(accelerator, latest)
             if accelerator.is_main_process:
-                print(f"resuming from {latest} (step {state.step})")
+                logger.info("resuming from %s (step %d)", latest, state.step)
             return state
         if accelerator.is_main_process:
-            print(f"{root}: checkpoints of other settings or data; starting over")
+            logger.info("%s: checkpoints of other settings or data; starting over", root)
             shutil.rmtree(root)
         accelerator.wait_for_everyone()
     return TrainerState(fingerprint=fingerprint)

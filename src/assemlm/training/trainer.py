@@ -10,6 +10,7 @@ what it writes from the trained model stays with the stage.
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from collections.abc import Callable
@@ -21,6 +22,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from assemlm.config import TrainingLoopConfig
+from assemlm.log import show_progress
 from assemlm.training.checkpoints import (
     CHECKPOINTS,
     TrainerState,
@@ -29,6 +31,8 @@ from assemlm.training.checkpoints import (
     save_checkpoint,
 )
 from assemlm.training.loop import EpochShuffle, log_metrics, lr_factor, resume_or_start
+
+logger = logging.getLogger(__name__)
 
 #: ``loss(model, batch) -> {"loss": total, **parts}``: the total is minimized, every entry
 #: (scalar tensors) is averaged over the processes and kept in the history.
@@ -40,9 +44,17 @@ def make_accelerator(grad_accum: int = 1, mixed_precision: str = "no"):
     ``cpu=True`` accelerate runs K launched CPU processes as K separate runs)."""
     from accelerate import Accelerator
 
-    return Accelerator(
+    accelerator = Accelerator(
         cpu=not torch.cuda.is_available(), gradient_accumulation_steps=grad_accum, mixed_precision=mixed_precision
     )
+    if accelerator.is_main_process:
+        logger.info(
+            "training on %d process(es): %s, %s",
+            accelerator.num_processes,
+            accelerator.distributed_type.value,
+            accelerator.device,
+        )
+    return accelerator
 
 
 @dataclass
@@ -115,7 +127,7 @@ def fit(accelerator, run: TrainingRun, seed: int) -> tuple[TrainerState, torch.n
         desc=run.name,
         unit="step",
         mininterval=2.0,
-        disable=not (run.progress and main),
+        disable=not (run.progress and main and show_progress()),
         file=sys.stderr,
     )
     started = time.perf_counter() - state.elapsed_s

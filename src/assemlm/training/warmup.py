@@ -39,6 +39,7 @@ from assemlm.geometry.perturb import rotate_inputs
 from assemlm.geometry.pose import pose9_from_rt
 from assemlm.geometry.rotations import axis_angle_to_matrix, random_rotations
 from assemlm.geometry.symmetry import pad_classes, rotate_classes, self_symmetries
+from assemlm.log import show_progress
 from assemlm.model.encoders import save_encoder
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
@@ -99,7 +100,7 @@ def moving_classes(pairs: PosePairs, progress: bool = True) -> np.ndarray:
         np.asarray(pairs.moving, dtype=np.float64),
         desc="moving-part symmetries",
         unit="step",
-        disable=not progress,
+        disable=not (progress and show_progress()),
         mininterval=2.0,
     )
     return pad_classes([self_symmetries(x) for x in clouds]).astype(np.float32)

@@ -10,8 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 
+from assemlm.bullet import pb
 from assemlm.sim.scene import quaternion_xyzw
 from assemlm.twin.rizon import FINGER_FORCE, FINGER_STROKE, HOME_Q, JOINTS, urdf_text
 

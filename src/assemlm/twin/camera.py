@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
 
+from assemlm.bullet import pb
 from assemlm.config import TwinConfig
 from assemlm.geometry.sampling import fps_points
 from assemlm.twin.tasks import Task

@@ -8,9 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 from PIL import Image, ImageDraw
 
+from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.sim.convex import ConvexCache
 from assemlm.twin.prompts import StepPrompt

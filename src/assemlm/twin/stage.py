@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from assemlm.config import TWIN_SETTINGS, Params, TwinConfig, params_hash
 from assemlm.fileio import file_sha256, write_json_atomic, write_text_atomic
+from assemlm.log import tqdm_disable
 from assemlm.model.pretrained import WEIGHTS_FILE
 from assemlm.sim.convex import ConvexCache
 from assemlm.twin.methods import build_method, model_dirs
@@ -146,7 +147,7 @@ def run_trials(
     wanted = [(t, m, s) for t in cfg.tasks for m in cfg.twin.methods for s in range(cfg.trials)]
     kept = [done[k] for k in wanted if k in done]
     cache = ConvexCache(workdir / CACHE_DIR, cfg.decomposition)
-    bar = tqdm(total=len(wanted), initial=len(kept), desc="twin", unit="trial", file=sys.stderr, disable=None)
+    bar = tqdm(total=len(wanted), initial=len(kept), desc="twin", unit="trial", file=sys.stderr, disable=tqdm_disable())
     with _open_log(path, fingerprint, kept) as log:
         for task_name, method, seed in wanted:
             if (task_name, method, seed) in done:

@@ -20,9 +20,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
 import trimesh
 
+from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.geometry.perturb import sample_local_perturbation
 from assemlm.twin.camera import depth_clouds, task_cameras

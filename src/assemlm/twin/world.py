@@ -13,9 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 import trimesh
 
+from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.sim.convex import ConvexCache
 from assemlm.sim.scene import PybulletWorld, quaternion_xyzw, rotation_matrix
