@@ -77,6 +77,10 @@ def stale_stages(status: dict) -> dict[str, list[str]]:
     def committed(path: str) -> bool:
         return path in tracked or any(t.startswith(path.rstrip("/") + "/") for t in tracked)
 
+    def holds_an_absent_output(path: str) -> bool:  # real_logs holds the twin's real_logs/sim
+        outs = [o for s in STAGES for o in s.outs if o.startswith(path.rstrip("/") + "/")]
+        return any(not (PROJECT_ROOT / o).exists() for o in outs)
+
     stale: dict[str, list[str]] = {}
     for stage, entries in status.items():
         for entry in entries:
@@ -85,7 +89,7 @@ def stale_stages(status: dict) -> dict[str, list[str]]:
             for path, change in (entry.get("changed deps") or {}).items():
                 if isinstance(change, dict):  # params.yaml: {key: modified | new | deleted}
                     stale.setdefault(stage, []).extend(f"{path}:{k} {v}" for k, v in change.items())
-                elif committed(path):
+                elif committed(path) and not holds_an_absent_output(path):
                     stale.setdefault(stage, []).append(f"{path} {change}")
     return stale
 
