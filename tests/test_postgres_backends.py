@@ -50,7 +50,7 @@ def small_workspace(tmp_path_factory) -> Path:
 
 
 def test_the_cluster_is_real_and_restartable(cluster: Cluster):
-    assert cluster.psql("SHOW server_version").startswith("15") or cluster.psql("SELECT version()")
+    assert cluster.psql("SELECT version()").startswith("PostgreSQL ")
     assert cluster.psql("SHOW listen_addresses").strip() == "127.0.0.1"
     cluster.start()  # already running: a no-op
     assert cluster.running()

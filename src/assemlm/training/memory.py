@@ -29,7 +29,7 @@ from typing import Any
 GIB = 1024**3
 STATE_BYTES = {"weights": 4, "grads": 4, "adam": 8}
 STRATEGIES = ("ddp", "fsdp", "zero2")
-#: Tokens of one instruction with its chat template (measured on the tiny profile's steps).
+#: An allowance for one instruction with its chat template (assumed, not measured).
 INSTRUCTION_TOKENS = 96
 ANSWER_TOKENS = 9
 
