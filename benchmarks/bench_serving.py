@@ -57,7 +57,7 @@ def main() -> int:
         alive = ping(port)
     print(f"serving {args.model_uri} ({sample}); baseline in-process predict: {in_process:.3f} s")
     print(markdown(results))
-    print(f"\nHTTP p50 at concurrency 1 / in-process: {results[0].p50_s / in_process:.2f}")
+    print(f"\nHTTP p50 at concurrency {results[0].concurrency} / in-process: {results[0].p50_s / in_process:.2f}")
     print("\n| bad request | status |\n|---|---:|")
     for name, status in refused.items():
         print(f"| {name} | {status} |")

@@ -18,6 +18,8 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,8 @@ DEFAULT_WORKDIR = Path(__file__).resolve().parents[1]
 
 def _env(parent_run_id: str) -> dict[str, str]:
     """The stage subprocess environment: this interpreter's bin first (dvc, assemlm), the
-    workspace, and the parent MLflow run."""
+    workspace, the parent MLflow run (and the DVC experiment the runs are saved as, when the
+    flow sets one)."""
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     env[tracking.PARENT_RUN_ENV] = parent_run_id
@@ -54,6 +57,23 @@ def metrics_artifact_key(stage: str) -> str:
     """The Prefect artifact key of a stage's metrics table (keys allow lowercase letters,
     digits and dashes only)."""
     return f"{stage.replace('_', '-')}-metrics"
+
+
+@contextmanager
+def _dvc_experiment(name: str | None) -> Iterator[None]:
+    """``$DVC_EXP_NAME`` set to ``name`` while the runs last (what ``dvc exp run`` sets, read by
+    :func:`assemlm.tracking.run_tags`), so that the pipeline run and the stage runs carry the
+    experiment they are saved as; ``None``: the workspace, as it was."""
+    before = os.environ.get("DVC_EXP_NAME")
+    if name:
+        os.environ["DVC_EXP_NAME"] = name
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("DVC_EXP_NAME", None)
+        else:
+            os.environ["DVC_EXP_NAME"] = before
 
 
 @task(task_run_name="{stage}")
@@ -92,9 +112,10 @@ def pipeline(
     unknown = sorted(set(stages or ()) - set(STAGE_BY_NAME))
     if unknown:
         raise ValueError(f"stages: no stage {unknown} (registered: {stage_order()})")
+    exp_name = (experiment_name or f"prefect-{flow_run.get_name() or 'run'}") if changes else None
     if changes:
         write_overrides(root / "params.yaml", changes)
-    with tracking.tracked_run("pipeline", params, root) as parent:
+    with _dvc_experiment(exp_name), tracking.tracked_run("pipeline", params, root) as parent:
         run_id = parent.info.run_id
         results: dict[str, Any] = {}
         previous = None
@@ -106,10 +127,9 @@ def pipeline(
             results[name] = future.result()
             previous = future
         tracking.log_metrics({f"{k}": v for k, v in results.items()}, run_id=run_id)
-    if changes:
-        name = experiment_name or f"prefect-{flow_run.get_name() or 'run'}"
-        _dvc(["exp", "save", "--force", "--name", name], root, _env(run_id))
-        print(f"saved DVC experiment {name}")
+    if exp_name:
+        _dvc(["exp", "save", "--force", "--name", exp_name], root, _env(run_id))
+        print(f"saved DVC experiment {exp_name}")
     return results
 
 

@@ -72,3 +72,21 @@ def test_the_pybullet_banner_is_shown_only_when_verbose(verbosity, banner):
         check=True,
     )
     assert out.stdout == "ok 0\n" and ("pybullet build time" in out.stderr) is banner
+
+
+def test_trimesh_zero_volume_warnings_are_silenced_by_default(restored_logging):
+    import warnings
+
+    import trimesh
+
+    def runtime_warnings(quiet: bool) -> list:
+        flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            if quiet:
+                log.configure(0)
+            flat.center_mass  # noqa: B018 (0/0: no volume)
+        return [w for w in caught if issubclass(w.category, RuntimeWarning)]
+
+    assert runtime_warnings(quiet=False)  # the warning exists: without configure() it shows
+    assert runtime_warnings(quiet=True) == []

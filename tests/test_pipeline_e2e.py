@@ -140,6 +140,8 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
     # only these were out of date (the release cards carry the evaluation's figures)
     assert {r.data.tags["stage"] for r in children} == {"evaluate", "release", "verify"}
+    # the runs carry the experiment they were saved as, not "workspace"
+    assert {r.data.tags["dvc_experiment"] for r in [parents[0], *children]} == {"flow-exp"}
     shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
     assert "flow-exp" in shown
 

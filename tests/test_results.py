@@ -69,7 +69,7 @@ def test_missing_metrics_name_the_file_and_check_fails_on_a_stale_page(tmp_path:
     assert cli.main(["results", "--check"]) == 1
     assert "differs from the committed metrics" in capsys.readouterr().err
     twin_metrics.write_text("[1, 2]")
-    with pytest.raises(ValueError, match=r"metrics/twin.json: a JSON list, not an object of metrics"):
+    with pytest.raises(ValueError, match=r"metrics/twin.json: not a valid metrics file \(a JSON list, not an object\)"):
         write_results(root)
     twin_metrics.unlink()
     with pytest.raises(FileNotFoundError, match=r"metrics/twin.json: no metrics \(run `dvc repro twin`\)"):

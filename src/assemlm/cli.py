@@ -29,7 +29,7 @@ from assemlm.bench.cli import add_bench_commands
 from assemlm.compare import add_compare_command
 from assemlm.config import PARAMS_FILE, ParamsError, flatten, profile_overrides
 from assemlm.emptiness import ALLOW_EMPTY_ENV, MAX_REJECTED_ENV
-from assemlm.log import configure
+from assemlm.log import configure, print_error
 from assemlm.predict.cli import add_predict_command
 from assemlm.stages import STAGE_BY_NAME, dvc_yaml_text, load_stage_params, run_stage, stage_order
 from assemlm.supervise import supervised
@@ -42,7 +42,10 @@ def parse_override(text: str) -> tuple[str, object]:
     key, sep, value = text.partition("=")
     if not sep or not key:
         raise ParamsError(f"override {text!r}: expected key=value")
-    return key.strip(), yaml.safe_load(value)
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise ParamsError(f"override {text!r}: the value is not valid YAML ({' '.join(str(exc).split())})") from None
 
 
 def hydra_value(value: object) -> str:
@@ -223,12 +226,12 @@ def dispatch(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except ParamsError as exc:
-        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        print_error(exc)
         return 2
     except (FileNotFoundError, ValueError) as exc:
         if os.environ.get("ASSEMLM_DEBUG"):
             raise
-        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        print_error(exc)
         return 1
 
 

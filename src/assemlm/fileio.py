@@ -1,4 +1,5 @@
-"""Small file helpers shared by every stage: atomic writes and content hashes."""
+"""Small file helpers shared by every stage: atomic writes, content hashes and JSON objects
+read with errors that name the file."""
 
 from __future__ import annotations
 
@@ -34,3 +35,19 @@ def file_sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def read_json_object(path: Path, what: str, missing: str) -> dict[str, Any]:
+    """The JSON object stored in ``path``. Errors name the file: ``FileNotFoundError`` when it
+    is absent (``missing`` says why or what to run), ``ValueError`` when it is not UTF-8 JSON
+    or not an object (``what`` names what the file should have been)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: {missing}")
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a valid {what} (not JSON: {exc})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: not a valid {what} (a JSON {type(value).__name__}, not an object)")
+    return value

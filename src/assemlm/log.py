@@ -9,11 +9,13 @@ Messages go to stderr; results a command is asked for (tables, JSON) go to stdou
 
 from __future__ import annotations
 
+import builtins
 import contextlib
 import importlib
 import logging
 import os
 import sys
+import warnings
 from collections.abc import Iterator
 from types import ModuleType
 
@@ -44,8 +46,10 @@ QUIET_ENVIRONMENT = (
     "TRANSFORMERS_VERBOSITY",
     "HF_HUB_DISABLE_PROGRESS_BARS",
 )
-#: ``-W`` filters: the resource tracker's "leaked semaphore" warning after a pool is killed.
-QUIET_WARNINGS = ("ignore:resource_tracker:UserWarning",)
+#: ``-W`` filters: the resource tracker's "leaked semaphore" warning after a pool is killed;
+#: numpy's 0/0 warnings inside trimesh's mass properties (the volume of an open real part or
+#: of an empty intersection, which validation handles).
+QUIET_WARNINGS = ("ignore:resource_tracker:UserWarning", "ignore::RuntimeWarning:trimesh.triangles")
 
 
 def verbosity() -> int:
@@ -83,6 +87,12 @@ class StderrHandler(logging.StreamHandler):
         pass
 
 
+def _apply_warning_option(option: str) -> None:
+    """One ``-W`` option (``action:message:category:module``) as a filter of this process."""
+    action, message, category, module = (option.split(":") + [""] * 4)[:4]
+    warnings.filterwarnings(action, message=message, category=getattr(builtins, category or "Warning"), module=module)
+
+
 def configure(level: int | None = None) -> int:
     """Set up logging for verbosity ``level`` (default: :func:`verbosity`): one stderr handler
     on the root logger (replacing the one an earlier call added), the levels above; records
@@ -106,8 +116,11 @@ def configure(level: int | None = None) -> int:
         for option in QUIET_WARNINGS:
             if option not in sys.warnoptions:
                 sys.warnoptions.append(option)  # what multiprocessing passes to its helpers
-        if QUIET_WARNINGS[0] not in os.environ.get("PYTHONWARNINGS", ""):
-            os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), *QUIET_WARNINGS]))
+        present = os.environ.get("PYTHONWARNINGS", "")
+        if missing := [option for option in QUIET_WARNINGS if option not in present]:
+            os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [present, *missing]))
+        for option in QUIET_WARNINGS:  # this process too (its filters were set at start)
+            _apply_warning_option(option)
     return level
 
 
@@ -135,3 +148,12 @@ def quiet_import(name: str) -> ModuleType:
         return importlib.import_module(name)
     with output_silenced():
         return importlib.import_module(name)
+
+
+def print_error(message: object) -> None:
+    """``error: <message>`` on stderr: red on a terminal, never folded (a path in it stays one
+    piece to copy) and never read as rich markup (``[...]`` in a message is text)."""
+    from rich.console import Console
+    from rich.markup import escape
+
+    Console(stderr=True).print(f"[red]error:[/red] {escape(str(message))}", highlight=False, soft_wrap=True)

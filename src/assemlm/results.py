@@ -8,9 +8,10 @@ the twin's real tasks, the replayed recordings, and the released models with the
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
+
+from assemlm.fileio import read_json_object
 
 RESULTS_FILE = "docs/results.md"
 METRICS_DIR = "metrics"
@@ -21,16 +22,9 @@ TASKS = ("insert_plug", "store_cans", "insert_flower", "build_blocks")
 
 def read_metrics(root: Path, stage: str) -> dict[str, Any]:
     """``metrics/<stage>.json`` under ``root``; a missing or unreadable file names itself."""
-    path = root / METRICS_DIR / f"{stage}.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no metrics (run `dvc repro {stage}`)")
-    try:
-        metrics = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not JSON: {exc}") from None
-    if not isinstance(metrics, dict):
-        raise ValueError(f"{path}: a JSON {type(metrics).__name__}, not an object of metrics")
-    return metrics
+    return read_json_object(
+        root / METRICS_DIR / f"{stage}.json", "metrics file", f"no metrics (run `dvc repro {stage}`)"
+    )
 
 
 def _num(value: Any, digits: int = 4) -> str:
@@ -144,7 +138,7 @@ def released_section(root: Path, pipeline: dict[str, dict[str, Any]]) -> list[st
         for name, r in pipeline.items()
     ]
     for path in sorted((root / RELEASED_DIR).glob("*/release.json")):
-        r = json.loads(path.read_text())
+        r = read_json_object(path, "release record", "no such file")
         test = r["test"]
         rows.append(
             [

@@ -7,6 +7,8 @@ from __future__ import annotations
 import io
 import json
 import stat
+import subprocess
+import sys
 import tarfile
 import time
 import zipfile
@@ -19,6 +21,8 @@ from pydantic import ValidationError
 from assemlm.assets.adapters import ADAPTERS, AdapterError
 from assemlm.assets.adapters._layouts import natural_key, safe_id
 from assemlm.assets.archives import (
+    MAX_LINK_BYTES,
+    RATIO_FREE_BYTES,
     ArchiveError,
     archive_stem,
     extract_archive,
@@ -36,6 +40,7 @@ from tests.assets import (
     fixtures_twobytwo,
 )
 from tests.assets.fixtures_folder import box, ingest_source, tower, write_parts, zip_folder
+from tests.bad_inputs.scale_and_bombs import tar_gz_of_zeros, zip_of_zeros
 from tests.conftest import SHARED_DATA
 
 MINE = ["biassembly", "breaking_bad", "folder", "ikea_manual", "partnet", "twobytwo"]
@@ -270,6 +275,83 @@ def test_archive_limits_and_unreadable_archives(tmp_path: Path):
     (tmp_path / "bad.zip").write_bytes(b"PK nonsense")
     with pytest.raises(ArchiveError, match=f"{tmp_path / 'bad.zip'}: unreadable .zip archive"):
         extract_archive(tmp_path / "bad.zip", tmp_path)
+
+
+MIB = 2**20
+#: Lists both bombs in a child process; prints its peak RSS before and after, and the errors.
+LIST_BOMBS = """
+import json, resource, sys
+from pathlib import Path
+from assemlm.assets.archives import ArchiveError, extract_archive
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+errors = []
+for archive, dest in zip(sys.argv[1::2], sys.argv[2::2]):
+    try:
+        extract_archive(Path(archive), Path(dest))
+        errors.append(None)
+    except ArchiveError as exc:
+        errors.append(str(exc))
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"base_kib": base, "peak_kib": peak, "errors": errors}))
+"""
+
+
+@pytest.fixture(scope="module")
+def bombs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """1 GiB of zeros each, a few MB on disk: a zip of one member, a .tar.gz of 16 x 64 MiB."""
+    base = tmp_path_factory.mktemp("bombs")
+    zip_bomb = zip_of_zeros(base / "bomb.zip", {"bomb/b.obj": 2**30}, level=1)
+    tar_bomb = tar_gz_of_zeros(base / "bomb.tar.gz", {f"bomb/part_{i:02d}.obj": 64 * MIB for i in range(16)}, level=1)
+    return zip_bomb, tar_bomb
+
+
+def test_bombs_are_refused_from_the_listing_with_flat_memory(bombs, tmp_path: Path):
+    zip_bomb, tar_bomb = bombs
+    dests = [tmp_path / "zip", tmp_path / "tar"]
+    for d in dests:
+        d.mkdir()
+    argv = [str(p) for pair in zip(bombs, dests) for p in pair]
+    run = subprocess.run([sys.executable, "-c", LIST_BOMBS, *argv], capture_output=True, text=True, check=True)
+    out = json.loads(run.stdout)
+    zip_size, tar_size = zip_bomb.stat().st_size, tar_bomb.stat().st_size
+    assert out["errors"][0] == (
+        f"{zip_bomb}: compression ratio {2**30 / zip_size:.1f}, more than the limit of 100 (a decompression "
+        f"bomb?): the members up to 'bomb/b.obj' declare {2**30} bytes of content in {zip_size} bytes on disk"
+    )
+    crossing = 100 * tar_size // (64 * MIB) + 1  # members read, header by header, until the ratio is passed
+    assert crossing < 16  # refused before the last header
+    assert out["errors"][1] == (
+        f"{tar_bomb}: compression ratio {crossing * 64 * MIB / tar_size:.1f}, more than the limit of 100 (a "
+        f"decompression bomb?): the members up to 'bomb/part_{crossing - 1:02d}.obj' declare "
+        f"{crossing * 64 * MIB} bytes of content in {tar_size} bytes on disk"
+    )
+    assert out["peak_kib"] - out["base_kib"] < 100 * 1024  # flat: under 100 MiB above the baseline
+    assert [list(d.iterdir()) for d in dests] == [[], []]  # nothing written
+
+
+def test_compression_ratio_limit_is_exact(tmp_path: Path):
+    archive = zip_of_zeros(tmp_path / "z.zip", {"bomb/b.obj": 2 * MIB}, level=9)
+    ratio = 2 * MIB / archive.stat().st_size  # about 1000: zeros deflate that well
+    out = tmp_path / "out"
+    out.mkdir()
+    with pytest.raises(ArchiveError, match=rf"compression ratio {ratio:.1f}, more than the limit of 100 "):
+        extract_archive(archive, out)
+    assert list(out.iterdir()) == []
+    with pytest.raises(ArchiveError, match=f"more than the limit of {ratio * (1 - 1e-9):g}"):
+        extract_archive(archive, out, max_ratio=ratio * (1 - 1e-9))
+    extract_archive(archive, out, max_ratio=ratio * (1 + 1e-9))
+    assert (out / "bomb" / "b.obj").stat().st_size == 2 * MIB
+    # at most RATIO_FREE_BYTES of content is never a bomb, whatever its ratio
+    assert RATIO_FREE_BYTES == MIB
+    extract_archive(zip_of_zeros(tmp_path / "free.zip", {"a.obj": MIB}), tmp_path / "out")
+    with pytest.raises(ArchiveError, match="compression ratio"):
+        extract_archive(zip_of_zeros(tmp_path / "over.zip", {"a.obj": MIB + 1}), tmp_path / "out")
+
+
+def test_zip_symlink_member_is_read_only_when_small(tmp_path: Path):
+    archive = zip_with(tmp_path / "l.zip", part_bytes(), {"obj/c.obj": "b" * (MAX_LINK_BYTES + 1)})
+    with pytest.raises(ArchiveError, match=f"member 'obj/c.obj': symlink of {MAX_LINK_BYTES + 1} bytes"):
+        extract_archive(archive, tmp_path)
 
 
 def test_archive_names_and_member_path_rules():

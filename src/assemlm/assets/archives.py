@@ -9,7 +9,14 @@ outside the extraction folder or is not plain data:
 - a symbolic or hard link whose target is absolute or leaves the folder (targets resolve
   against the link's own folder; hard-link targets are archive paths);
 - a device, FIFO or other special file;
-- more than ``max_members`` members or more than ``max_bytes`` of declared file content.
+- more than ``max_members`` members or more than ``max_bytes`` of declared file content;
+- a decompression bomb: declared content more than ``max_ratio`` times the archive's size on
+  disk (checked only above ``RATIO_FREE_BYTES`` of content, where a bomb could matter).
+
+The limits are checked from the listing, as it is read: a zip's central directory is read
+without decompressing anything, and a tar is read header by header (a compressed tar streams
+through the decompressor in small blocks), so a bomb is refused with flat memory, after reading
+only the headers up to the member that crosses a limit.
 
 Links that stay inside are never created as links: each is written as a copy of the regular
 file it names (a link to a folder, to another link or to a missing member is refused), so no
@@ -24,7 +31,7 @@ import stat
 import tarfile
 import tempfile
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path, PureWindowsPath
@@ -35,6 +42,14 @@ ARCHIVE_SUFFIXES = (".tar.bz2", ".tar.gz", ".tar.xz", ".tbz2", ".tgz", ".txz", "
 #: Default limits: members per archive, and total declared bytes of the regular files.
 MAX_MEMBERS = 10_000
 MAX_BYTES = 4 * 2**30
+#: Default largest compression ratio: declared content bytes / archive bytes on disk. Mesh
+#: text (OBJ, ASCII PLY) compresses 3-10x and binary meshes less; zeros deflate ~1000x.
+MAX_RATIO = 100.0
+#: Declared content below this many bytes is never refused for its ratio (harmless in memory,
+#: and a tiny archive of regular text can exceed any ratio).
+RATIO_FREE_BYTES = 2**20
+#: Largest declared size of a zip symlink member (its content is the target path).
+MAX_LINK_BYTES = 4096
 
 MemberKind = Literal["file", "dir", "link"]
 
@@ -111,8 +126,7 @@ def _fail(archive: Path, member: str, problem: str) -> ArchiveError:
     return ArchiveError(f"{archive}: member {member!r}: {problem}")
 
 
-def _zip_members(archive: Path, zf: zipfile.ZipFile) -> list[Member]:
-    members = []
+def _zip_members(archive: Path, zf: zipfile.ZipFile) -> Iterator[Member]:
     for info in zf.infolist():
         problem = path_problem(info.filename)
         if problem:
@@ -120,23 +134,23 @@ def _zip_members(archive: Path, zf: zipfile.ZipFile) -> list[Member]:
         name = normalized(info.filename)
         mode = info.external_attr >> 16
         if stat.S_ISLNK(mode):
+            if info.file_size > MAX_LINK_BYTES:
+                raise _fail(archive, info.filename, f"symlink of {info.file_size} bytes (at most {MAX_LINK_BYTES})")
             raw = zf.read(info).decode("utf-8", "replace")
             target = link_target(name, raw, relative_to_link=True)
             if target is None:
                 raise _fail(archive, info.filename, f"symlink to {raw!r} points outside the archive folder")
-            members.append(Member(name, "link", target=target))
+            yield Member(name, "link", target=target)
         elif info.is_dir():
-            members.append(Member(name, "dir"))
+            yield Member(name, "dir")
         elif stat.S_IFMT(mode) not in (0, stat.S_IFREG, stat.S_IFDIR):  # 0: permission bits only
             raise _fail(archive, info.filename, "special file (not a regular file or folder)")
         else:
-            members.append(Member(name, "file", size=info.file_size))
-    return members
+            yield Member(name, "file", size=info.file_size)
 
 
-def _tar_members(archive: Path, tf: tarfile.TarFile) -> list[Member]:
-    members = []
-    for info in tf.getmembers():
+def _tar_members(archive: Path, tf: tarfile.TarFile) -> Iterator[Member]:
+    for info in tf:  # header by header: the next header is read only when this one is checked
         problem = path_problem(info.name)
         if problem:
             raise _fail(archive, info.name, problem)
@@ -146,22 +160,37 @@ def _tar_members(archive: Path, tf: tarfile.TarFile) -> list[Member]:
             if target is None:
                 kind = "symlink" if info.issym() else "hard link"
                 raise _fail(archive, info.name, f"{kind} to {info.linkname!r} points outside the archive folder")
-            members.append(Member(name, "link", target=target))
+            yield Member(name, "link", target=target)
         elif info.isdir():
-            members.append(Member(name, "dir"))
+            yield Member(name, "dir")
         elif info.isfile():
-            members.append(Member(name, "file", size=info.size))
+            yield Member(name, "file", size=info.size)
         else:
             raise _fail(archive, info.name, "special file (device, FIFO or other; not a regular file or folder)")
-    return members
 
 
-def _check_limits(archive: Path, members: list[Member], max_members: int, max_bytes: int) -> None:
-    if len(members) > max_members:
-        raise ArchiveError(f"{archive}: {len(members)} members, more than the limit of {max_members}")
-    total = sum(m.size for m in members)
-    if total > max_bytes:
-        raise ArchiveError(f"{archive}: {total} bytes of content, more than the limit of {max_bytes}")
+def _limited(
+    archive: Path, members: Iterable[Member], max_members: int, max_bytes: int, max_ratio: float
+) -> list[Member]:
+    """``members`` as a list, refused at the first member that crosses a limit (no later
+    member is read). The ratio is declared content bytes over the archive's bytes on disk."""
+    on_disk = max(archive.stat().st_size, 1)
+    listed: list[Member] = []
+    total = 0
+    for member in members:
+        listed.append(member)
+        total += member.size
+        if len(listed) > max_members:
+            raise ArchiveError(f"{archive}: at least {len(listed)} members, more than the limit of {max_members}")
+        if total > max_bytes:
+            raise ArchiveError(f"{archive}: at least {total} bytes of content, more than the limit of {max_bytes}")
+        if total > max(RATIO_FREE_BYTES, max_ratio * on_disk):
+            raise ArchiveError(
+                f"{archive}: compression ratio {total / on_disk:.1f}, more than the limit of {max_ratio:g} "
+                f"(a decompression bomb?): the members up to {member.name!r} declare {total} bytes of content "
+                f"in {on_disk} bytes on disk"
+            )
+    return listed
 
 
 # ----------------------------------------------------------------------------- writing
@@ -205,9 +234,11 @@ def _write_members(
         shutil.copyfile(dest.joinpath(*member.target.split("/")), path)
 
 
-def list_members(archive: Path) -> list[Member]:
+def list_members(
+    archive: Path, max_members: int = MAX_MEMBERS, max_bytes: int = MAX_BYTES, max_ratio: float = MAX_RATIO
+) -> list[Member]:
     """Every member of ``archive``, checked (raises :class:`ArchiveError` on the first unsafe
-    member or an unreadable archive)."""
+    member, the first member crossing a limit, or an unreadable archive)."""
     archive = Path(archive)
     suffix = archive_suffix(archive)
     if suffix is None:
@@ -217,9 +248,9 @@ def list_members(archive: Path) -> list[Member]:
     try:
         if suffix == ".zip":
             with zipfile.ZipFile(archive) as zf:
-                return _zip_members(archive, zf)
+                return _limited(archive, _zip_members(archive, zf), max_members, max_bytes, max_ratio)
         with tarfile.open(archive, "r:*") as tf:
-            return _tar_members(archive, tf)
+            return _limited(archive, _tar_members(archive, tf), max_members, max_bytes, max_ratio)
     except ArchiveError:
         raise
     except (zipfile.BadZipFile, tarfile.TarError, EOFError, OSError, ValueError) as exc:
@@ -227,13 +258,16 @@ def list_members(archive: Path) -> list[Member]:
 
 
 def extract_archive(
-    archive: Path, dest: Path, max_members: int = MAX_MEMBERS, max_bytes: int = MAX_BYTES
+    archive: Path,
+    dest: Path,
+    max_members: int = MAX_MEMBERS,
+    max_bytes: int = MAX_BYTES,
+    max_ratio: float = MAX_RATIO,
 ) -> list[Member]:
     """Extract ``archive`` into the existing folder ``dest`` after checking every member (see
     the module docstring); returns the members. Nothing is written when a check fails."""
     archive, dest = Path(archive), Path(dest)
-    members = list_members(archive)
-    _check_limits(archive, members, max_members, max_bytes)
+    members = list_members(archive, max_members, max_bytes, max_ratio)
     order = sorted(members, key=lambda m: (m.kind != "dir", m.name))
     try:
         if archive_suffix(archive) == ".zip":
@@ -252,8 +286,10 @@ def extract_archive(
 
 
 @contextmanager
-def extracted(archive: Path, max_members: int = MAX_MEMBERS, max_bytes: int = MAX_BYTES) -> Iterator[Path]:
+def extracted(
+    archive: Path, max_members: int = MAX_MEMBERS, max_bytes: int = MAX_BYTES, max_ratio: float = MAX_RATIO
+) -> Iterator[Path]:
     """A temporary folder holding the safely extracted ``archive``; removed on exit."""
     with tempfile.TemporaryDirectory(prefix="assemlm-archive-") as tmp:
-        extract_archive(archive, Path(tmp), max_members, max_bytes)
+        extract_archive(archive, Path(tmp), max_members, max_bytes, max_ratio)
         yield Path(tmp)

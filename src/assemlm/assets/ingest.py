@@ -285,12 +285,13 @@ def ingest_one(item: SourceInput, params: Params, out_dir: Path) -> tuple[Accept
     Raises :class:`_Rejected` (validation) or any exception (a broken input).
     """
     obj = item.adapter.load(item.ref, item.options)
-    raw = check_parts(obj.meshes, obj.names)
+    raw = check_parts(obj.meshes, obj.names, obj.metres_per_unit)
     if not raw.ok:
         raise _Rejected("; ".join(raw.reasons), obj.category)
     meshes, transform = canonicalize(raw.meshes, obj.up)
+    scale_m = None if obj.metres_per_unit is None else transform.scale_m(obj.metres_per_unit)
     seed = stable_seed(params.seed, item.source, item.object_id)
-    result = validate_object(meshes, obj.names, params.assets.contact_tau, seed=seed)
+    result = validate_object(meshes, obj.names, params.assets.contact_tau, seed=seed, scale_m=scale_m)
     if not result.ok:  # named as the source names them, so the user finds the part
         raise _Rejected("; ".join(result.reasons), obj.category)
     names, renamed = part_names(result.meshes, obj)
@@ -301,7 +302,7 @@ def ingest_one(item: SourceInput, params: Params, out_dir: Path) -> tuple[Accept
         macro_category=obj.macro_category,
         license=obj.license,
         attribution=obj.attribution,
-        scale_m=None if obj.metres_per_unit is None else transform.scale_m(obj.metres_per_unit),
+        scale_m=scale_m,
         original_up=obj.up,
         split=item.declared_split(obj.split),
         order=obj.order,

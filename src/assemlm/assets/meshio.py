@@ -3,6 +3,9 @@
 Formats: OBJ, PLY, STL, OFF, GLB and glTF. A file holding a scene (several geometries, glTF
 node transforms) is flattened into one mesh with the scene graph applied. Vertices and faces
 are kept as the file has them (``process=False``): repairs happen in validation, recorded.
+A file larger than ``MAX_MESH_BYTES`` is refused unread: trimesh parses a whole file in
+memory, and OBJ text costs about 15 times its size while parsed (a 200 MB OBJ of vertex
+lines peaked at 3.2 GB), so one oversized part could exhaust an ingest worker.
 """
 
 from __future__ import annotations
@@ -13,6 +16,9 @@ import numpy as np
 import trimesh
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+#: Largest part mesh file read (bytes): 128 MiB, over 30 times the largest real part file in
+#: the shared data (3.8 MB), and about 2 GB of parser memory at most for OBJ text.
+MAX_MESH_BYTES = 128 * 2**20
 
 
 class MeshReadError(ValueError):
@@ -32,8 +38,14 @@ def load_mesh(path: Path) -> trimesh.Trimesh:
         raise MeshReadError(f"{path}: unknown mesh format {suffix!r}; allowed: {', '.join(MESH_SUFFIXES)}")
     if not path.is_file():
         raise MeshReadError(f"{path}: no such file")
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise MeshReadError(f"{path}: empty file (0 bytes)")
+    if size > MAX_MESH_BYTES:
+        raise MeshReadError(
+            f"{path}: {size} bytes, more than the limit of {MAX_MESH_BYTES} bytes for one part mesh "
+            "(assemlm.assets.meshio.MAX_MESH_BYTES)"
+        )
     try:
         loaded = trimesh.load(path, process=False, force=None)
     except Exception as exc:  # trimesh raises many kinds for a broken file

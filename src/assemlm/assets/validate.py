@@ -1,9 +1,14 @@
 """Checks run on every object before it enters the store.
 
 - Part checks (any frame): at least 2 parts; no empty, non-finite or malformed mesh; no
-  zero-area part. Safe repairs, each recorded: drop degenerate and duplicate faces, merge
-  duplicate vertices, drop unreferenced vertices, make the winding consistent and closed
+  zero-area part; no part that is no solid (fewer than ``MIN_FACES`` triangles, or flat); no
+  mixed scales (two parts whose sizes differ more than ``MAX_PART_RATIO`` times; reported
+  first, since the smaller part of such a pair can be below the zero-area tolerance once the
+  object is normalized). Safe repairs, each recorded: drop degenerate and duplicate faces,
+  merge duplicate vertices, drop unreferenced vertices, make the winding consistent and closed
   meshes outward-facing. Repairs never move a vertex.
+- Object size (when the source gives its unit): the assembled object's longest box side in
+  metres (``scale_m``) within ``SIZE_RANGE_M``.
 - Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame, the
   contact graph (min distance between surface samples < ``contact_tau``, canonical units)
   reaches every part from the base (the part with the lowest min z), and no two watertight
@@ -31,6 +36,18 @@ FRAME_TOL = 1e-6
 MIN_AREA = 1e-12
 #: Largest allowed overlap of two parts, as a share of the smaller part's volume.
 PENETRATION_TOL = 0.01
+#: Fewest triangles of a solid part (a tetrahedron, the simplest closed solid, has 4).
+MIN_FACES = 4
+#: A part is flat (no volume) when the RMS distance of its vertices from their best-fit plane
+#: is below this share of their RMS spread along the main axis (real IKEA panels: >= 2e-3).
+FLAT_TOL = 1e-6
+#: Plausible sizes (metres) of an assembled object, its longest box side: from a 1 mm part
+#: set to a 100 m structure. Outside, the unit is wrong (mm read as m is 1000x) or the mesh is
+#: no object a robot assembles.
+SIZE_RANGE_M = (1e-3, 100.0)
+#: Largest ratio between the sizes (longest box side) of two parts of one object: a 0.1 mm
+#: part in a 1 m object (real IKEA objects: at most 236, a 2 mm part of a 0.5 m desk).
+MAX_PART_RATIO = 1e4
 
 
 @dataclass
@@ -115,23 +132,77 @@ def _repair_orientation(mesh: trimesh.Trimesh) -> list[str]:
     return repairs
 
 
-def check_parts(meshes: list[trimesh.Trimesh], names: list[str] | None = None) -> ValidationResult:
-    """Part checks and safe repairs (works in any frame and unit)."""
+def part_size(mesh: trimesh.Trimesh) -> float:
+    """The longest bounding-box side of a well-formed mesh's face vertices (mesh units)."""
+    return float(np.ptp(np.asarray(mesh.vertices)[np.asarray(mesh.faces).ravel()], axis=0).max())
+
+
+def solid_problem(mesh: trimesh.Trimesh) -> str | None:
+    """Why a repaired part with surface is no solid (too few triangles, or flat); ``None``
+    when it may be one."""
+    n = len(mesh.faces)
+    if n == 1:
+        return "a single triangle, not a solid part"
+    if n < MIN_FACES:
+        return f"only {n} triangles, not a solid part (a closed solid has at least {MIN_FACES})"
+    spread = np.linalg.eigvalsh(np.cov(np.asarray(mesh.vertices).T))  # ascending variances
+    if spread[0] <= FLAT_TOL**2 * spread[-1]:
+        return "flat (every vertex in one plane, no volume), not a solid part"
+    return None
+
+
+def mixed_scale_problems(sizes: dict[int, float], names: list[str], metres_per_unit: float | None = None) -> list[str]:
+    """One reason when the largest and smallest of ``sizes`` (part index -> :func:`part_size`,
+    mesh units) differ more than ``MAX_PART_RATIO`` times, in metres when the unit is known."""
+    if len(sizes) < 2:
+        return []
+    big, small = max(sizes, key=sizes.get), min(sizes, key=sizes.get)
+    if sizes[big] <= MAX_PART_RATIO * sizes[small]:
+        return []
+    unit, factor = ("m", metres_per_unit) if metres_per_unit else ("units", 1.0)
+    ratio = sizes[big] / sizes[small] if sizes[small] > 0 else float("inf")
+    return [
+        f"mixed scales: {_label(names, big)} is {sizes[big] * factor:.4g} {unit} across, "
+        f"{_label(names, small)} is {sizes[small] * factor:.4g} {unit} across "
+        f"(ratio {ratio:.3g}; at most {MAX_PART_RATIO:g} within one object)"
+    ]
+
+
+def size_problems(scale_m: float | None) -> list[str]:
+    """The object's size ``scale_m`` (metres per canonical unit, i.e. its longest box side in
+    metres; ``None``: unit unknown, not checked) outside ``SIZE_RANGE_M``."""
+    lo, hi = SIZE_RANGE_M
+    if scale_m is None or lo <= scale_m <= hi:
+        return []
+    return [f"implausible size: the object is {scale_m:.4g} m across (plausible: {lo:g} m to {hi:g} m; a wrong unit?)"]
+
+
+def check_parts(
+    meshes: list[trimesh.Trimesh], names: list[str] | None = None, metres_per_unit: float | None = None
+) -> ValidationResult:
+    """Part checks and safe repairs (works in any frame and unit; ``metres_per_unit`` only
+    words the mixed-scales reason in metres)."""
     names = names or default_names(len(meshes))
     result = ValidationResult()
     if len(meshes) < 2:
         result.reasons.append(f"fewer than 2 parts ({len(meshes)})")
+    part_reasons: list[str] = []
+    sizes: dict[int, float] = {}
     for i, mesh in enumerate(meshes):
         problems = part_problems(mesh)
         if problems:
-            result.reasons += [f"{_label(names, i)}: {p}" for p in problems]
+            part_reasons += [f"{_label(names, i)}: {p}" for p in problems]
             result.meshes.append(mesh)
             continue
+        sizes[i] = part_size(mesh)  # before repairs, which can merge a tiny part away
         repaired, repairs = repair_part(mesh)
         result.repairs += [f"{_label(names, i)}: {r}" for r in repairs]
-        if len(repaired.faces) == 0 or repaired.area < MIN_AREA:
-            result.reasons.append(f"{_label(names, i)}: zero surface area")
         result.meshes.append(repaired)
+        if len(repaired.faces) == 0 or repaired.area < MIN_AREA:
+            part_reasons.append(f"{_label(names, i)}: zero surface area")
+        elif problem := solid_problem(repaired):
+            part_reasons.append(f"{_label(names, i)}: {problem}")
+    result.reasons += mixed_scale_problems(sizes, names, metres_per_unit) + part_reasons
     return result
 
 
@@ -231,15 +302,18 @@ def validate_object(
     contact_tau: float,
     samples: int = CONTACT_SAMPLES,
     seed: int = 0,
+    scale_m: float | None = None,
 ) -> ValidationResult:
-    """All checks of an object whose parts ``meshes`` are in the canonical frame (assembled).
+    """All checks of an object whose parts ``meshes`` are in the canonical frame (assembled);
+    ``scale_m``: metres per canonical unit (``None``: unknown, the size is not checked).
 
     The frame and contact checks run only when every part passes the part checks.
     """
     names = names or default_names(len(meshes))
     if len(names) != len(meshes):
         raise ValueError(f"{len(names)} names for {len(meshes)} meshes")
-    result = check_parts(meshes, names)
+    result = check_parts(meshes, names, scale_m)
+    result.reasons += size_problems(scale_m)
     if result.ok:
         result.reasons += canonical_frame_problems(result.meshes)
     if result.ok:

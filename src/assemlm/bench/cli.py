@@ -267,6 +267,7 @@ def _manifest_stats(bench: Path, splits: dict[str, dict[str, int]], warnings: li
         warnings.append(f"{path} is missing: rejection counts unknown")
         return None
     from assemlm.bench.shards import read_manifest
+    from assemlm.fileio import file_sha256
 
     try:
         manifest = read_manifest(bench)
@@ -286,6 +287,10 @@ def _manifest_stats(bench: Path, splits: dict[str, dict[str, int]], warnings: li
             f"manifest.json lists {len(listed)} shards, {bench} holds {len(present)} "
             f"({len(listed - present)} missing, {len(present - listed)} not listed)"
         )
+    for entry in manifest.get("shards", []):
+        shard = bench / str(entry.get("file"))
+        if shard.is_file() and file_sha256(shard) != entry.get("sha256"):
+            warnings.append(f"{shard}: its sha256 differs from the one manifest.json records (changed since written)")
     return {
         "params_hash": manifest.get("params_hash"),
         "content_hash": manifest.get("content_hash"),

@@ -41,11 +41,11 @@ from assemlm.bench import shards
 from assemlm.bench.shards import (
     INSTRUCTION_KINDS,
     STYLES,
+    checked_shards,
     clouds,
     fixed_arrays,
     instruction_column,
     manual_column,
-    split_shards,
 )
 
 #: Per-step id and name columns, returned as Python values.
@@ -158,11 +158,12 @@ def decode_png(data: bytes) -> torch.Tensor:
 
 # ----------------------------------------------------------------------------- shard reading
 def required_split_shards(bench_dir: Path, split: str) -> list[Path]:
-    """:func:`split_shards`, or a clear error for a missing dir or a split without shards."""
+    """:func:`~assemlm.bench.shards.checked_shards`, or a clear error for a missing dir or a
+    split without shards."""
     bench_dir = Path(bench_dir)
     if not bench_dir.is_dir():
         raise FileNotFoundError(f"bench dir {bench_dir} does not exist (run the generate stage)")
-    files = split_shards(bench_dir, split)
+    files = checked_shards(bench_dir, split)
     if not files:
         present = sorted({p.name.split("-")[0] for p in bench_dir.glob("*-*-of-*.parquet")})
         raise ValueError(f"no shards for split {split!r} in {bench_dir}; splits present: {present}")

@@ -13,7 +13,6 @@ candidates rejected.
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from PIL import Image
 
-from assemlm.fileio import file_sha256, temporary_sibling
+from assemlm.fileio import file_sha256, read_json_object, temporary_sibling
 
 SCHEMA_VERSION = 2
 _CLOUD = pa.list_(pa.list_(pa.float32(), 3))
@@ -152,16 +151,9 @@ MANIFEST_FILE = "manifest.json"
 def read_manifest(bench_dir: Path) -> dict[str, Any]:
     """``manifest.json`` of ``bench_dir``; a missing, unreadable or non-JSON file is an error
     naming it (``FileNotFoundError``, else ``ValueError``)."""
-    path = Path(bench_dir) / MANIFEST_FILE
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no AssemBench manifest (run `assemlm generate`)")
-    try:
-        manifest = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a valid manifest (not JSON: {exc})") from None
-    if not isinstance(manifest, dict):
-        raise ValueError(f"{path}: not a valid manifest (a JSON {type(manifest).__name__}, not an object)")
-    return manifest
+    return read_json_object(
+        Path(bench_dir) / MANIFEST_FILE, "manifest", "no AssemBench manifest (run `assemlm generate`)"
+    )
 
 
 def split_shards(bench_dir: Path, split: str) -> list[Path]:
@@ -169,9 +161,55 @@ def split_shards(bench_dir: Path, split: str) -> list[Path]:
     return sorted(bench_dir.glob(f"{split}-*-of-*.parquet"))
 
 
-def read_split(bench_dir: Path, split: str, columns: list[str] | None = None) -> pa.Table:
-    """All rows of one split (empty table with the schema when the split has none)."""
+def listed_shards(bench_dir: Path, split: str) -> dict[str, int] | None:
+    """``{file name: rows}`` of the split's shards as ``manifest.json`` lists them (None when
+    the folder has no manifest, as benches written by hand or by tests)."""
+    path = Path(bench_dir) / MANIFEST_FILE
+    if not path.is_file():
+        return None
+    entries = read_manifest(bench_dir).get("shards", [])
+    try:
+        return {e["file"]: int(e["rows"]) for e in entries if e["split"] == split}
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ValueError(f"{path}: not a valid manifest (a shard entry lacks file, split or rows: {exc!r})") from None
+
+
+def _check_listed(bench_dir: Path, shards: list[Path], listed: dict[str, int]) -> None:
+    present = {s.name for s in shards}
+    if missing := sorted(set(listed) - present):
+        raise FileNotFoundError(
+            f"{Path(bench_dir) / missing[0]}: listed in {MANIFEST_FILE} but absent "
+            f"({len(missing)} of the split's {len(listed)} shards missing; rerun `assemlm generate`)"
+        )
+    if unlisted := sorted(present - set(listed)):
+        raise ValueError(f"{Path(bench_dir) / unlisted[0]}: a shard {MANIFEST_FILE} does not list (of another run?)")
+
+
+def _footer_rows(shard: Path) -> int:
+    try:
+        return pq.ParquetFile(shard).metadata.num_rows
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise ValueError(f"{shard}: not a readable Parquet shard: {exc}") from None
+
+
+def checked_shards(bench_dir: Path, split: str) -> list[Path]:
+    """:func:`split_shards`, checked against ``manifest.json`` where the folder has one: the
+    files it lists for the split, each with the rows it records (read from the Parquet footer)."""
     shards = split_shards(bench_dir, split)
+    listed = listed_shards(bench_dir, split)
+    if listed is None:
+        return shards
+    _check_listed(bench_dir, shards, listed)
+    for shard in shards:
+        if (rows := _footer_rows(shard)) != listed[shard.name]:
+            raise ValueError(f"{shard}: {rows} rows, {MANIFEST_FILE} records {listed[shard.name]}")
+    return shards
+
+
+def read_split(bench_dir: Path, split: str, columns: list[str] | None = None) -> pa.Table:
+    """All rows of one split (empty table with the schema when the split has none), from the
+    shards :func:`checked_shards` gives."""
+    shards = checked_shards(bench_dir, split)
     if not shards:
         return STEP_SCHEMA.empty_table() if columns is None else STEP_SCHEMA.empty_table().select(columns)
     tables = []

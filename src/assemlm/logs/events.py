@@ -251,6 +251,8 @@ def episode_events(recording: Recording) -> list[tuple[int, Event]]:
             for m in recording.messages(topics)
         ]
     sidecar = annotation_file(recording.path)
+    if sidecar is None and recording.damage:  # the events may be past the damage: say what it is
+        raise ValueError(f"unreadable recording: {recording.damage}")
     if sidecar is None:
         raise ValueError(
             f"{recording.path} has no {EPISODE} events and no annotation file "

@@ -153,6 +153,18 @@ def save_assemlm(model: AssemLMForPosePrediction, processor: AssemLMProcessor, d
     return directory
 
 
+def _check_weights(path: Path) -> None:
+    """``ValueError`` naming ``path`` when its safetensors header is broken or promises more
+    bytes than the file holds (a torn copy)."""
+    from safetensors import SafetensorError, safe_open
+
+    try:
+        with safe_open(path, framework="pt") as weights:
+            weights.keys()
+    except (SafetensorError, OSError) as exc:
+        raise ValueError(f"{path}: unreadable weights ({exc})") from None
+
+
 def load_assemlm(
     directory: str | Path,
     device: str | torch.device = "cpu",
@@ -163,6 +175,7 @@ def load_assemlm(
     missing = [n for n in ("config.json", "model.safetensors", *PROCESSOR_FILES) if not (directory / n).is_file()]
     if missing:
         raise ValueError(f"{directory}: not an AssemLM checkpoint (missing {', '.join(missing)})")
+    _check_weights(directory / "model.safetensors")
     try:
         model = AssemLMForPosePrediction.from_pretrained(directory, dtype=torch.float32)
     except Exception as exc:  # transformers raises many kinds for torn or mismatched files

@@ -41,6 +41,11 @@ from assemlm.geometry.tokenizer import (
 )
 
 IGNORE_INDEX = -100
+#: The largest coordinate a cloud may hold, canonical units. The canonical frame scales the
+#: assembled object to about 1 unit (DESIGN 2) and the pose tokens cover translations of
+#: ``pose.translation_range`` units: a cloud 100 times larger is in other units (millimetres,
+#: say) or broken, and its pose would only clamp to the token range.
+MAX_COORDINATE = 100.0
 IMAGE_PAD_TOKEN = "<|image_pad|>"
 VISION_START_TOKEN = "<|vision_start|>"
 VISION_END_TOKEN = "<|vision_end|>"
@@ -90,8 +95,8 @@ def as_pil(image: Any, what: str) -> Image.Image:
 
 
 def as_cloud(points: Any, what: str, min_points: int) -> torch.Tensor:
-    """``(N, 3)`` float32 tensor; ``ValueError`` for a wrong shape, too few points or
-    non-finite values."""
+    """``(N, 3)`` float32 tensor; ``ValueError`` for a wrong shape, too few points,
+    non-finite values or coordinates beyond :data:`MAX_COORDINATE`."""
     array = points.detach().cpu().numpy() if isinstance(points, torch.Tensor) else np.asarray(points)
     if array.ndim != 2 or array.shape[1] != 3:
         raise ValueError(f"{what}: expected an (N, 3) point cloud, got shape {array.shape}")
@@ -99,6 +104,11 @@ def as_cloud(points: Any, what: str, min_points: int) -> torch.Tensor:
         raise ValueError(f"{what}: {len(array)} points; the encoder needs at least {min_points}")
     if not np.isfinite(array).all():
         raise ValueError(f"{what}: {int((~np.isfinite(array)).any(axis=1).sum())} points are NaN or infinite")
+    if (largest := float(np.abs(array).max(initial=0.0))) > MAX_COORDINATE:
+        raise ValueError(
+            f"{what}: implausible scale: a coordinate of {largest:.3g} canonical units, more than "
+            f"{MAX_COORDINATE:g} (the canonical frame spans about 1 unit: rescale the cloud)"
+        )
     return torch.as_tensor(array, dtype=torch.float32)
 
 

@@ -57,13 +57,12 @@ def _cli_inputs(args: argparse.Namespace, min_points: int) -> list[PredictInput]
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     from assemlm.config import ParamsError
     from assemlm.fileio import write_json_atomic
+    from assemlm.log import print_error
 
     def fail(message: str) -> int:
-        Console(stderr=True).print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+        print_error(message)
         return 2
 
     try:

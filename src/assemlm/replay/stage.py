@@ -115,9 +115,9 @@ def reinference(episode: Episode, series: Series, predict: Predictor) -> list[di
 
 
 def replay_recording(
-    path: Path, name: str, cfg: LogsConfig, predict: Predictor | None, out_dir: Path
+    path: Path, name: str, cfg: LogsConfig, predict: Predictor | None, episodes_dir: Path
 ) -> tuple[list[Episode], list[dict[str, Any]], dict[str, Any]]:
-    """The episodes of one recording, their records (each written as ``episodes/<id>.json``,
+    """The episodes of one recording, their records (each written as ``episodes_dir/<id>.json``,
     with its figure beside it, as it ends) and what was read of it."""
     stream = EpisodeStream(path, name)
     found, records = [], []
@@ -127,9 +127,9 @@ def replay_recording(
         record = episode.to_json() | {"id": episode_id, "kinematics": check.to_json() if check else None}
         if predict is not None:
             record["reinference"] = reinference(episode, series, predict)
-        write_json_atomic(out_dir / "episodes" / f"{episode_id}.json", record)
+        write_json_atomic(episodes_dir / f"{episode_id}.json", record)
         if cfg.plots:
-            episode_figure(episode, series, out_dir / "episodes" / f"{episode_id}.png")
+            episode_figure(episode, series, episodes_dir / f"{episode_id}.png")
         found.append(episode)
         records.append(record)
     report = stream.report
@@ -217,13 +217,11 @@ def reinference_summary(records: list[dict[str, Any]]) -> dict[str, dict[str, fl
 
 
 # ----------------------------------------------------------------------------- entry points
-def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | None, out_dir: Path) -> dict:
-    """Replay every recording under ``paths`` (named relative to ``root``) into ``out_dir`` (its
-    ``episodes/`` cleared first); returns the summary (the stage's metrics)."""
-    recordings = [r for p in paths for r in find_recordings(p)]
-    if not recordings:
-        raise ValueError(f"no recordings under {', '.join(map(str, paths))}")
-    shutil.rmtree(out_dir / "episodes", ignore_errors=True)
+def _replay_all(
+    recordings: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | None, episodes_dir: Path
+) -> tuple[list[Episode], list[dict[str, Any]], list[dict[str, Any]], list[dict[str, str]]]:
+    """(episodes, their records, what was read of each recording, the recordings not replayed);
+    ValueError when no recording gave an episode."""
     found, records, read, failed = [], [], [], []
     for path in tqdm(recordings, desc="replay", unit="recording", file=sys.stderr, disable=tqdm_disable()):
         name = (
@@ -232,20 +230,41 @@ def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | 
             else str(path)
         )
         try:
-            episodes_of, records_of, report = replay_recording(path, name, cfg, predict, out_dir)
+            episodes_of, records_of, report = replay_recording(path, name, cfg, predict, episodes_dir)
         except (RecordingError, ValueError) as exc:
             failed.append({"recording": name, "error": str(exc)})
             continue
         found += episodes_of
         records += records_of
         read.append(report)
-    write_json_atomic(out_dir / "recordings.json", {"read": read, "failed": failed})
     if not found:
         raise ValueError(
             "no episode in any recording: " + "; ".join(f["error"] for f in failed)
             if failed
             else f"no episode in the {len(recordings)} recordings"
         )
+    return found, records, read, failed
+
+
+def replay(paths: list[Path], root: Path, cfg: LogsConfig, predict: Predictor | None, out_dir: Path) -> dict:
+    """Replay every recording under ``paths`` (named relative to ``root``) into ``out_dir``;
+    returns the summary (the stage's metrics). The episodes are written to a folder beside
+    ``episodes/`` that replaces it only when some recording gave episodes: a refused run leaves
+    the earlier outputs as they were."""
+    recordings = [r for p in paths for r in find_recordings(p)]
+    if not recordings:
+        raise ValueError(f"no recordings under {', '.join(map(str, paths))}")
+    episodes_dir = out_dir / "episodes.partial"
+    shutil.rmtree(episodes_dir, ignore_errors=True)
+    try:
+        found, records, read, failed = _replay_all(recordings, root, cfg, predict, episodes_dir)
+    except BaseException:
+        shutil.rmtree(episodes_dir, ignore_errors=True)
+        raise
+    shutil.rmtree(out_dir / "episodes", ignore_errors=True)
+    episodes_dir.mkdir(parents=True, exist_ok=True)
+    episodes_dir.replace(out_dir / "episodes")
+    write_json_atomic(out_dir / "recordings.json", {"read": read, "failed": failed})
     table = replay_tables(found)
     write_json_atomic(out_dir / "tables.json", table)
     summary = reinference_summary(records)

@@ -1,9 +1,9 @@
-"""The broken-input corpus: every kind of broken input the ``folder`` adapter can meet, made
-here, ingested in ONE run together with good objects.
+"""Broken meshes and archives: every kind of broken object the ``folder`` adapter can meet,
+and good objects (every format and container, the safely repairable ones) to ingest beside
+them.
 
-Each broken object must be rejected with its specific reason, naming its input (the report's
-``file``) and, where one file is at fault, that file in the reason; every good object beside
-them must land in the store; safe repairs are recorded and the object accepted.
+Each ``Broken`` builder writes one object under a source root; its rejection must contain
+``phrase`` and name ``named`` (the reason or the report's ``file``).
 """
 
 from __future__ import annotations
@@ -16,16 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pytest
 import trimesh
 
-from assemlm.assets.ingest import IngestReport, ingest
-from assemlm.assets.store import iter_object_dirs, read_object
-from assemlm.config import PROJECT_ROOT, load_params
 from tests.assets.fixtures_folder import tower, write_mesh, write_parts, zip_folder
-
-# validate.overlap_fraction takes the volume of an empty intersection (trimesh warns 0/0)
-pytestmark = pytest.mark.filterwarnings("ignore:.*encountered in divide:RuntimeWarning")
 
 
 def pair() -> list[trimesh.Trimesh]:
@@ -295,91 +288,3 @@ def good_inputs(root: Path) -> None:
 
 
 GOOD = ["good_glb", "good_obj", "good_ply", "good_stl_off", "good_tar", "good_zip", "latin1_comment", "repairable"]
-
-
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, IngestReport]:
-    """(source root, store, report) of one ingestion of the whole corpus."""
-    base = tmp_path_factory.mktemp("corpus")
-    root = base / "input"
-    root.mkdir()
-    good_inputs(root)
-    for case in BROKEN:
-        case.build(root)
-    params = load_params(
-        PROJECT_ROOT / "params.yaml",
-        overrides={
-            "assets.procedural.categories": [],
-            "assets.sources": [{"adapter": "folder", "path": "input", "source": "corpus"}],
-        },
-    )
-    store = base / "store"
-    return root, store, ingest(params, store, progress=False, workdir=base)
-
-
-def rejection(report: IngestReport, name: str):
-    found = [r for r in report.rejected if r.object_id == name]
-    assert len(found) == 1, f"{name} not rejected exactly once: {[r.object_id for r in report.rejected]}"
-    return found[0]
-
-
-# ----------------------------------------------------------------------------- tests
-def test_corpus_has_at_least_15_kinds() -> None:
-    assert len(BROKEN) >= 15 and len({c.name for c in BROKEN}) == len(BROKEN)
-
-
-@pytest.mark.parametrize("case", BROKEN, ids=lambda c: c.name)
-def test_broken_input_rejected_with_reason_and_file(corpus, case: Broken) -> None:
-    root, _, report = corpus
-    row = rejection(report, case.name)
-    assert case.phrase in row.reason, row.reason
-    named = str(root / case.named)
-    assert named in row.reason or row.file == named, (row.file, row.reason)
-    assert row.source == "corpus" and row.file.startswith(str(root))
-
-
-def test_good_objects_land_beside_the_broken_ones(corpus) -> None:
-    root, store, report = corpus
-    assert sorted(a.id for a in report.accepted) == GOOD
-    assert sorted(r.object_id for r in report.rejected) == sorted(c.name for c in BROKEN)
-    stored = iter_object_dirs(store)
-    assert [d.name for d in stored] == GOOD
-    for obj_dir in stored:
-        record, meshes = read_object(obj_dir)
-        assert len(meshes) == 2 and all(m.is_watertight for m in meshes)
-        lo, hi = (
-            np.concatenate([m.vertices for m in meshes]).min(0),
-            np.concatenate([m.vertices for m in meshes]).max(0),
-        )
-        assert abs((hi - lo).max() - 1) < 1e-9 and abs(lo[2]) < 1e-9
-    assert read_object(store / "corpus" / "good_glb")[0].original_up == "y"
-    assert not (root.parent / "evil.obj").exists()  # nothing escaped the archives
-
-
-def test_report_files_list_every_rejection(corpus) -> None:
-    _, store, report = corpus
-    text = (store / "report.md").read_text()
-    for case in BROKEN:
-        assert f"| corpus | {case.name} |" in text
-    assert report.summary()["objects_rejected"] == len(BROKEN)
-
-
-def test_safe_repairs_recorded_and_object_accepted(corpus) -> None:
-    _, store, report = corpus
-    repairs: dict[str, list[str]] = {}
-    renamed: dict[str, list[str]] = {}
-    for r in report.repairs:  # the parts are named 'a', 'b': the ingestion names them from the geometry
-        (renamed if r.repair.endswith("(from its geometry)") else repairs).setdefault(r.object_id, []).append(r.repair)
-    assert renamed["repairable"] == [
-        "part 0 'a' named 'block_lower' (from its geometry)",
-        "part 1 'b' named 'block_upper' (from its geometry)",
-    ]
-    assert {k: sorted(v) for k, v in repairs.items()} == {
-        "good_stl_off": ["part 'a' (index 0): merged 28 duplicate vertices"],  # STL never shares
-        "repairable": [
-            "part 'b' (index 1): merged 28 duplicate vertices",
-            "part 'b' (index 1): removed 1 degenerate faces",
-        ],
-    }
-    _, meshes = read_object(store / "corpus" / "repairable")
-    assert len(meshes[1].vertices) == 8 and len(meshes[1].faces) == 12 and meshes[1].is_watertight
