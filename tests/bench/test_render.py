@@ -235,7 +235,9 @@ def _rss_mib() -> float:
 def test_rendering_many_objects_does_not_grow_memory():
     """Each object's meshes are freed when the next one is shown. With one long-lived client
     fed Python lists (before), these 30 objects left 635 MiB of Python allocations behind:
-    pybullet keeps a reference to every list passed to ``createVisualShape``."""
+    pybullet keeps a reference to every list passed to ``createVisualShape``. With pybullet's
+    file cache on, resident memory grew 1 MiB per object (every part file is new) for good:
+    over the last 20 objects, after the allocator's first growth, it must stay flat."""
     import tracemalloc
 
     objects = _spheres(31, 5)  # 20,480 faces each
@@ -244,10 +246,13 @@ def test_rendering_many_objects_does_not_grow_memory():
     camera = R.camera_for(objects[0])
     R.render_state(objects[0], [0], None, camera, 32)
     tracemalloc.start()
-    before_py, before_rss = tracemalloc.get_traced_memory()[0], _rss_mib()
-    for obj in objects[1:]:
+    before_py = tracemalloc.get_traced_memory()[0]
+    for obj in objects[1:11]:
         R.render_state(obj, [0], None, camera, 32)
-    grown_py, grown_rss = tracemalloc.get_traced_memory()[0] - before_py, _rss_mib() - before_rss
+    warm_rss = _rss_mib()
+    for obj in objects[11:]:
+        R.render_state(obj, [0], None, camera, 32)
+    grown_py, grown_rss = tracemalloc.get_traced_memory()[0] - before_py, _rss_mib() - warm_rss
     tracemalloc.stop()
     assert grown_py < 2**20, f"Python allocations grew by {grown_py / 2**20:.1f} MiB"
-    assert grown_rss < 60, f"resident memory grew by {grown_rss:.0f} MiB"
+    assert grown_rss < 8, f"resident memory grew by {grown_rss:.0f} MiB over 20 objects"
