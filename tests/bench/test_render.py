@@ -235,9 +235,11 @@ def _rss_mib() -> float:
 def test_rendering_many_objects_does_not_grow_memory():
     """Each object's meshes are freed when the next one is shown. With one long-lived client
     fed Python lists (before), these 30 objects left 635 MiB of Python allocations behind:
-    pybullet keeps a reference to every list passed to ``createVisualShape``. With pybullet's
-    file cache on, resident memory grew 1 MiB per object (every part file is new) for good:
-    over the last 20 objects, after the allocator's first growth, it must stay flat."""
+    pybullet keeps a reference to every list passed to ``createVisualShape``. Resident memory
+    is measured over the last 20 objects, after the allocator's first growth: pybullet's file
+    cache, which outlives ``disconnect``, still keeps about 1.2 MiB per object of this size
+    (25 MiB over the 20; every part file is new). It cannot be turned off here: without it
+    (``enableFileCaching=0``) the tiny renderer draws nothing. The bound allows that much."""
     import tracemalloc
 
     objects = _spheres(31, 5)  # 20,480 faces each
@@ -255,4 +257,4 @@ def test_rendering_many_objects_does_not_grow_memory():
     grown_py, grown_rss = tracemalloc.get_traced_memory()[0] - before_py, _rss_mib() - warm_rss
     tracemalloc.stop()
     assert grown_py < 2**20, f"Python allocations grew by {grown_py / 2**20:.1f} MiB"
-    assert grown_rss < 8, f"resident memory grew by {grown_rss:.0f} MiB over 20 objects"
+    assert grown_rss < 40, f"resident memory grew by {grown_rss:.0f} MiB over 20 objects"

@@ -255,9 +255,7 @@ class _Renderer:
     pybullet 3.2.7 keeps a reference to every Python list passed to ``createVisualShape``
     and, after ``resetSimulation``, the memory of the meshes it loaded, so a long-lived
     client grew by megabytes per object (a shard worker by gigabytes per shard); a
-    disconnect frees the meshes, and files leave no Python objects behind. The client's file
-    cache is off: it is kept past ``disconnect`` and keyed by file name, and every part file
-    here is new, so it grew by the size of every mesh rendered (1 MiB per 20k-face part)."""
+    disconnect frees the meshes, and files leave no Python objects behind."""
 
     def __init__(self) -> None:
         self.client: int | None = None
@@ -276,7 +274,6 @@ class _Renderer:
             return
         self.close()
         self.client = p.connect(p.DIRECT)
-        p.setPhysicsEngineParameter(enableFileCaching=0, physicsClientId=self.client)
         self.key, self.shapes, self.meshes = key, {}, list(meshes)
 
     def close(self) -> None:
