@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import glob
 import io
+import json
 import os
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -14,6 +17,7 @@ import trimesh
 from PIL import Image
 
 from assemlm.bench import render as R
+from assemlm.config import PROJECT_ROOT
 
 
 def _box(extents, centre) -> trimesh.Trimesh:
@@ -231,18 +235,13 @@ def _rss_mib() -> float:
         return next(int(ln.split()[1]) for ln in status if ln.startswith("VmRSS")) / 1024
 
 
-@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
-def test_rendering_many_objects_does_not_grow_memory():
-    """Each object's meshes are freed when the next one is shown. With one long-lived client
-    fed Python lists (before), these 30 objects left 635 MiB of Python allocations behind:
-    pybullet keeps a reference to every list passed to ``createVisualShape``. Resident memory
-    is measured over the last 20 objects, after the allocator's first growth: pybullet's file
-    cache, which outlives ``disconnect``, still keeps about 1.2 MiB per object of this size
-    (25 MiB over the 20; every part file is new). It cannot be turned off here: without it
-    (``enableFileCaching=0``) the tiny renderer draws nothing. The bound allows that much."""
+def render_growth() -> dict[str, float]:
+    """Render 31 spheres of 20,480 faces, one object after another; returns the growth of
+    Python allocations (bytes, tracemalloc, over the last 30) and of resident memory (MiB,
+    over the last 20, after the allocator's first growth)."""
     import tracemalloc
 
-    objects = _spheres(31, 5)  # 20,480 faces each
+    objects = _spheres(31, 5)
     for (mesh,) in objects:
         _ = mesh.face_normals  # trimesh caches these on the mesh: not the renderer's memory
     camera = R.camera_for(objects[0])
@@ -254,7 +253,24 @@ def test_rendering_many_objects_does_not_grow_memory():
     warm_rss = _rss_mib()
     for obj in objects[11:]:
         R.render_state(obj, [0], None, camera, 32)
-    grown_py, grown_rss = tracemalloc.get_traced_memory()[0] - before_py, _rss_mib() - warm_rss
+    grown = {"python_bytes": tracemalloc.get_traced_memory()[0] - before_py, "rss_mib": _rss_mib() - warm_rss}
     tracemalloc.stop()
-    assert grown_py < 2**20, f"Python allocations grew by {grown_py / 2**20:.1f} MiB"
-    assert grown_rss < 40, f"resident memory grew by {grown_rss:.0f} MiB over 20 objects"
+    return grown
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
+def test_rendering_many_objects_does_not_grow_memory():
+    """Each object's meshes are freed when the next one is shown. With one long-lived client
+    fed Python lists (before), 30 objects left 635 MiB of Python allocations behind: pybullet
+    keeps a reference to every list passed to ``createVisualShape``. Measured in a fresh
+    interpreter (in the test session's large heap, resident memory grows by more, and
+    unevenly). pybullet's file cache, which outlives ``disconnect``, still keeps about 1.2 MiB
+    per object of this size (25 MiB over the 20; every part file is new). It cannot be
+    turned off here: without it (``enableFileCaching=0``) the tiny renderer draws nothing.
+    The bound allows that much."""
+    code = "import json; from tests.bench.test_render import render_growth; print(json.dumps(render_growth()))"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    grown = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert grown["python_bytes"] < 2**20, f"Python allocations grew by {grown['python_bytes'] / 2**20:.1f} MiB"
+    assert grown["rss_mib"] < 40, f"resident memory grew by {grown['rss_mib']:.0f} MiB over 20 objects"
