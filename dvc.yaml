@@ -236,6 +236,7 @@ stages:
     - sim.drift_share
     - sim.drift_floor_m
     - sim.max_tilt_deg
+    - sim.joined_macro_categories
     - sim.approach_share
     - sim.insertion_time_s
     - sim.hold_time_s

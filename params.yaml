@@ -150,6 +150,7 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
   drift_share: 0.02         # centre of mass drift while settling
   drift_floor_m: 0.002
   max_tilt_deg: 5.0
+  joined_macro_categories: [furniture, fragment]   # their joints hold them (fasteners, glue): settling measured, not required
   approach_share: 0.1       # approach offset of the insertion test
   insertion_time_s: 0.15    # dragged from the offset to the pose (frictionless), then held
   hold_time_s: 0.05

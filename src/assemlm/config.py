@@ -431,6 +431,11 @@ class SimConfig(_Section):
     drift_share: float = Field(default=0.02, ge=0, le=1)
     drift_floor_m: float = Field(default=0.002, ge=0, le=1)
     max_tilt_deg: float = Field(default=5.0, gt=0, le=180)
+    joined_macro_categories: list[Literal["daily", "furniture", "fragment"]] = Field(
+        default=["furniture", "fragment"],
+        description="Macro categories whose parts their joints hold (fasteners, glue): settling is "
+        "measured, not required.",
+    )
     approach_share: float = Field(default=0.1, gt=0, le=10, description="Approach offset, share of the size.")
     insertion_time_s: float = Field(default=0.15, gt=0, le=60)
     hold_time_s: float = Field(default=0.05, ge=0, le=60)
@@ -474,6 +479,7 @@ VERIFY_SETTINGS = (
     "sim.drift_share",
     "sim.drift_floor_m",
     "sim.max_tilt_deg",
+    "sim.joined_macro_categories",
     "sim.approach_share",
     "sim.insertion_time_s",
     "sim.hold_time_s",

@@ -33,10 +33,11 @@ def cache(tmp_path_factory) -> ConvexCache:
     return ConvexCache(tmp_path_factory.mktemp("convex"), DecompositionConfig())
 
 
-def check(cache, fixed, moving, Q=None, c=(0.0, 0.0, 0.0)):
+def check(cache, fixed, moving, Q=None, c=(0.0, 0.0, 0.0), macro_category="daily"):
     Q = np.eye(3) if Q is None else np.asarray(Q)
+    tol = Tolerances.for_object(CFG, SCALE_M, macro_category)
     with StepScene(fixed, moving, cache, SCALE_M, CFG) as scene:
-        return check_placement(scene, Q, np.asarray(c, dtype=float), Tolerances.for_object(CFG, SCALE_M))
+        return check_placement(scene, Q, np.asarray(c, dtype=float), tol)
 
 
 def test_label_passes_every_check(cache):
@@ -69,6 +70,37 @@ def test_tilted_block_on_an_edge_is_unstable(cache):
     assert "unstable" in result.reasons and result.tilt_deg > 5
 
 
+def test_a_joined_part_is_measured_but_not_required_to_stand_alone(cache):
+    """Furniture and fragments are held by their joints (sim.joined_macro_categories): the
+    block on its edge tips over all the same, and only the resting kind fails for it."""
+    tilt = trimesh.transformations.rotation_matrix(np.radians(30), [1, 0, 0])[:3, :3]
+    c = (0.0, 0.0, 0.2 - (BLOCK.vertices @ tilt.T)[:, 2].min())
+    assert CFG.joined_macro_categories == ["furniture", "fragment"]
+    resting = check(cache, [SLAB], BLOCK, Q=tilt, c=c, macro_category="daily")
+    for kind in CFG.joined_macro_categories:
+        joined = check(cache, [SLAB], BLOCK, Q=tilt, c=c, macro_category=kind)
+        assert "unstable" not in joined.reasons and joined.tilt_deg == resting.tilt_deg > 5
+        assert set(resting.reasons) - set(joined.reasons) == {"unstable"}
+    sunk = check(cache, [SLAB], BLOCK, c=(0.0, 0.0, -0.1), macro_category="furniture")
+    assert "penetration" in sunk.reasons  # the other checks still apply
+
+
+def test_a_coin_dropping_on_through_its_slot_has_gone_in(cache):
+    """A coin in the slot of a raised plate drops on through it onto a ramp and tips as it
+    lands: the drop is not drift and the landing's tilt not instability (DESIGN 12's coin)."""
+    w, z0, z1 = 0.05, 0.3, 0.4  # slot width (the coin's thickness), the plate from z0 to z1
+    bars = [box((1.0, (1 - w) / 2, z1 - z0), (0, s * (w + (1 - w) / 2) / 2, (z0 + z1) / 2)) for s in (-1, 1)]
+    bars += [box(((1 - 0.3) / 2, w, z1 - z0), (s * (0.3 + (1 - 0.3) / 2) / 2, 0, (z0 + z1) / 2)) for s in (-1, 1)]
+    plate = trimesh.util.concatenate(bars)
+    ramp = box((0.6, 0.6, 0.05), (0.0, 0.0, 0.0))
+    ramp.apply_transform(trimesh.transformations.rotation_matrix(np.radians(12), [0, 1, 0]))
+    ramp.apply_translation((0.0, 0.0, 0.1))
+    coin = box((0.3, w, 0.1), (0.0, 0.0, (z0 + z1) / 2))  # in the slot, flush with the plate
+    result = check(cache, [plate, ramp], coin)
+    assert result.dropped_m > 0.02 * SCALE_M and result.tilt_deg > CFG.max_tilt_deg, result  # fell in, tipped
+    assert "unstable" not in result.reasons and "no_contact" not in result.reasons, result
+
+
 def peg_and_hole(hole_width: float):
     """A plate with a square hole (four bars around it) and a 0.2-wide peg standing in it."""
     w, t = hole_width, 0.4
@@ -89,6 +121,19 @@ def test_peg_goes_in_from_above_only_when_it_fits(cache):
     assert "penetration" in result.reasons
 
 
+def test_the_ground_does_not_block_an_approach_from_below(cache):
+    """A peg standing on the ground in a blind hole (a plate with a cap over it) can only have
+    come up from below: the workpiece is lifted off the ground for it, as a chair's seat is
+    held up to screw its legs in (DESIGN 12)."""
+    plate, _ = peg_and_hole(0.2)
+    plate.apply_translation((0.0, 0.0, 0.3))  # the hole from z 0.3 to 0.7
+    cap = box((1.0, 1.0, 0.1), (0.0, 0.0, 0.75))
+    peg = box((0.2, 0.2, 0.7), (0.0, 0.0, 0.35))  # from the ground up to the cap
+    result = check(cache, [plate, cap], peg)
+    assert result.passed, result
+    assert result.approach in ("-z", "outward") and result.insertion == "reached"  # outward: -z here
+
+
 def test_same_input_gives_the_same_numbers(cache):
     a = check(cache, [SLAB], BLOCK, c=(0.05, 0.0, 0.01)).to_dict()
     b = check(cache, [SLAB], BLOCK, c=(0.05, 0.0, 0.01)).to_dict()
@@ -97,7 +142,7 @@ def test_same_input_gives_the_same_numbers(cache):
 
 def test_result_does_not_depend_on_what_ran_before(cache):
     with StepScene([SLAB], BLOCK, cache, SCALE_M, CFG) as scene:
-        tol = Tolerances.for_object(CFG, SCALE_M)
+        tol = Tolerances.for_object(CFG, SCALE_M, "daily")
         first = check_placement(scene, np.eye(3), np.zeros(3), tol).to_dict()
         check_placement(scene, np.eye(3), np.array([0.0, 0.0, 0.3]), tol)
         again = check_placement(scene, np.eye(3), np.zeros(3), tol).to_dict()
@@ -127,3 +172,13 @@ def test_approach_directions_are_unit_and_named_once():
     names = [n for n, _ in APPROACHES]
     assert len(set(names)) == len(names) and names[0] == "+z"
     np.testing.assert_allclose([np.linalg.norm(u) for _, u in APPROACHES], 1.0)
+
+
+def test_joined_macro_categories_are_the_asset_stores():
+    from typing import get_args
+
+    from assemlm.assets.store import MacroCategory
+    from assemlm.config import SimConfig
+
+    field = SimConfig.model_fields["joined_macro_categories"].annotation
+    assert set(get_args(get_args(field)[0])) == set(get_args(MacroCategory))

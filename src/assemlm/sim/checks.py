@@ -8,14 +8,20 @@ thresholded.
 - **approach**: a direction chosen from the placement and the scene alone (never the label):
   the mean normal of the part's contacts when they agree and the part can be moved out along it, else the
   free direction of the 26 of :data:`APPROACHES` (and "outward", from the assembled parts'
-  centre) that is closest to that normal. Free: moved out along it, the part overlaps nothing (checked at
-  every tenth of the approach offset). No free direction fails ``approach_blocked``;
+  centre) that is closest to that normal. Free: moved out along it, the part overlaps no assembled part
+  (checked at every tenth of the approach offset). No free direction fails ``approach_blocked``.
+  The ground blocks neither the approach nor the insertion: the workpiece is lifted off it for
+  them, as an assembler holds a chair's seat up to screw its legs in from below;
 - **settling**: the part released at the pose for ``sim.settle_time_s`` with friction
   ``sim.friction``, with gravity down, and where it slides or tips, with the workpiece turned
   as an assembler or a fixture would (gravity along minus the mean contact normal, then along
   minus the approach direction: the part pressed onto what it rests against): drift of its
-  centre of mass (m) and tilt (degrees) in the steadiest of these; either too large fails
-  ``unstable``;
+  centre of mass (m) and tilt (degrees) in the steadiest of these (a part that drops on along
+  gravity, a coin through its slot, has gone in: that motion is not drift, nor its tilt as it
+  lands); either too large fails
+  ``unstable``, except for the parts of ``sim.joined_macro_categories`` (furniture is fastened,
+  fragments are glued: their joints hold them, so they are measured, not required to stand
+  alone);
 - **insertion**: the part starts at the approach offset and a force-limited fixed constraint
   drags it to the placement over ``sim.insertion_time_s`` and holds it for
   ``sim.hold_time_s``, without friction (the assets have zero clearance: the test is of the
@@ -81,9 +87,10 @@ class Tolerances:
     approach_m: float
     reach_m: float
     reach_deg: float
+    settling_required: bool  # False: the part is held by its joints (settling measured only)
 
     @classmethod
-    def for_object(cls, cfg: SimConfig, scale_m: float) -> Tolerances:
+    def for_object(cls, cfg: SimConfig, scale_m: float, macro_category: str) -> Tolerances:
         def tol(share: float, floor_m: float) -> float:
             return max(share * scale_m, floor_m)
 
@@ -96,6 +103,7 @@ class Tolerances:
             approach_m=cfg.approach_share * scale_m,
             reach_m=tol(cfg.reach_share, cfg.reach_floor_m),
             reach_deg=cfg.reach_deg,
+            settling_required=macro_category not in cfg.joined_macro_categories,
         )
 
 
@@ -106,6 +114,7 @@ class CheckResult:
     penetration_m: float
     gap_m: float
     drift_m: float
+    dropped_m: float  # how far it dropped on along the settling's gravity (not drift)
     tilt_deg: float
     settle_gravity: tuple[float, float, float]  # the gravity direction of the reported settling
     approach: str  # the approach direction's name (the least bad one when blocked; "" when not run)
@@ -137,11 +146,28 @@ def overlap(scene: StepScene, search_m: float) -> tuple[float, float]:
     return max(0.0, -ground, -fixed), fixed
 
 
-def settle(scene: StepScene, position, quaternion, down: np.ndarray, cfg: SimConfig) -> tuple[float, float]:
-    """Release the part at the pose for ``sim.settle_time_s`` with gravity along ``down``:
-    ``(drift m, tilt deg)``. Drift is the centre's motion less what it moved on along
-    ``down`` (a coin dropping on through its slot is inserted, not unstable); NaN when the
-    simulation diverged."""
+@dataclass(frozen=True)
+class Settling:
+    """The part released under gravity along ``down``: drift of its centre (m, less what it
+    moved on along ``down``: a coin dropping on through its slot is inserted, not unstable),
+    how far it dropped on along ``down`` (m) and its tilt (degrees); NaN when the simulation
+    diverged."""
+
+    drift_m: float
+    dropped_m: float
+    tilt_deg: float
+    down: np.ndarray
+
+    def steady(self, tol: Tolerances) -> bool:
+        """Drift and tilt within the tolerances (False for NaN). A part that dropped on by more
+        than the drift tolerance has gone in, and its tilt as it lands (the coin on the box's
+        floor) is not counted."""
+        dropped_in = self.dropped_m > tol.drift_m
+        return bool(self.drift_m <= tol.drift_m and (dropped_in or self.tilt_deg <= tol.tilt_deg))
+
+
+def settle(scene: StepScene, position, quaternion, down: np.ndarray, cfg: SimConfig) -> Settling:
+    """Release the part at the pose for ``sim.settle_time_s`` with gravity along ``down``."""
     scene.reset()
     scene.set_gravity(down)
     scene.put(position, quaternion)
@@ -149,30 +175,27 @@ def settle(scene: StepScene, position, quaternion, down: np.ndarray, cfg: SimCon
     end_position, end_quaternion = scene.pose()
     scene.set_gravity(DOWN)
     moved = end_position - np.asarray(position)
-    moved = moved - max(0.0, float(moved @ down)) * np.asarray(down)
-    return float(np.linalg.norm(moved)), _angle_deg(quaternion, end_quaternion)
-
-
-def _steady(drift: float, tilt: float, tol: Tolerances) -> bool:
-    return bool(drift <= tol.drift_m and tilt <= tol.tilt_deg)  # False for NaN
+    dropped = max(0.0, float(moved @ down))
+    drift = float(np.linalg.norm(moved - dropped * np.asarray(down)))
+    return Settling(drift, dropped, _angle_deg(quaternion, end_quaternion), np.asarray(down, dtype=np.float64))
 
 
 def steadiest(
     scene: StepScene, position, quaternion, downs: list[np.ndarray], tol: Tolerances, cfg: SimConfig
-) -> tuple[float, float, np.ndarray]:
+) -> Settling:
     """Settle under each gravity direction of ``downs`` (in order, distinct ones only) until
-    the part stays: ``(drift, tilt, down)`` of the first that passes, else of the least drift."""
+    the part stays: the first settling that is steady, else the one of least drift."""
     best = None
     tried: list[np.ndarray] = []
     for down in downs:
         if any(float(down @ d) > 0.999 for d in tried):
             continue
         tried.append(down)
-        drift, tilt = settle(scene, position, quaternion, down, cfg)
-        if _steady(drift, tilt, tol):
-            return drift, tilt, down
-        if best is None or not drift >= best[0]:  # NaN (diverged) only when nothing else
-            best = (drift, tilt, down)
+        settling = settle(scene, position, quaternion, down, cfg)
+        if settling.steady(tol):
+            return settling
+        if best is None or not settling.drift_m >= best.drift_m:  # NaN (diverged) only when nothing else
+            best = settling
     return best
 
 
@@ -184,11 +207,12 @@ def outward(scene: StepScene, position: np.ndarray) -> np.ndarray | None:
 
 
 def _sweep_overlap(scene: StepScene, position, quaternion, u: np.ndarray, tol: Tolerances, free_m: float) -> float:
-    """The largest overlap (m) of the part moved out along ``u`` (stops above ``free_m``)."""
+    """The largest overlap (m) with the assembled parts of the part moved out along ``u``
+    (stops above ``free_m``; the ground does not count)."""
     worst = 0.0
     for share in SWEEP:
         scene.put(np.asarray(position) + share * tol.approach_m * u, quaternion)
-        worst = max(worst, overlap(scene, free_m)[0])
+        worst = max(worst, -scene.distances(free_m)[1])
         if worst > free_m:
             break
     return worst
@@ -200,9 +224,12 @@ def approach(
     """The approach direction: ``(name, unit vector, worst overlap along it, free)``; when
     none is free, the least bad one with ``free`` False. ``penetration`` and ``normal`` are
     the pose's own overlap and mean contact normal. A path is free when it overlaps nothing
-    more than the pose itself does (or the penetration floor): a path the drive would have to
-    force is not free."""
-    free_m = min(max(penetration, tol.penetration_floor_m), tol.penetration_m)
+    more than the pose itself does (or the penetration floor) by more than the solver's
+    contact slop (``sim.contact_slop_m``: overlap it leaves unresolved, so within it a deeper
+    contact along the path is the hulls' facets, not an obstacle), and never more than the
+    penetration tolerance: a path the drive would have to force is not free."""
+    slop = scene.cfg.contact_slop_m
+    free_m = min(max(penetration + slop, tol.penetration_floor_m), tol.penetration_m)
     candidates = list(APPROACHES)
     out = outward(scene, np.asarray(position))
     if out is not None:
@@ -225,12 +252,13 @@ def insert(
 ) -> tuple[float, float, tuple[int, ...]]:
     """Drag the part from ``position + offset * u`` to the pose by a force-limited fixed
     constraint, frictionless, gravity along ``-u``: ``(position error m, angle error deg,
-    parts touched)`` at the end."""
+    parts touched)`` at the end. The ground is lifted away (no collision with it)."""
     target = np.asarray(position, dtype=np.float64)
     start = target + tol.approach_m * u
     scene.reset()
     scene.set_gravity(-u)
     scene.set_friction(0.0)
+    scene.collide_with_ground(False)
     scene.put(start, quaternion)
     max_force = max(cfg.insertion_force_n, cfg.insertion_force_weights * scene.mass * GRAVITY)
     constraint = scene.call(
@@ -262,6 +290,7 @@ def insert(
         touched = tuple(scene.touching())
     finally:
         scene.call(pb.removeConstraint, constraint)
+        scene.collide_with_ground(True)
         scene.set_friction(cfg.friction)
         scene.set_gravity(DOWN)
     return float(np.linalg.norm(end_position - target)), _angle_deg(quaternion, end_quaternion), touched
@@ -285,6 +314,7 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
             penetration_m=float(penetration),
             gap_m=float(gap),
             drift_m=nan,
+            dropped_m=nan,
             tilt_deg=nan,
             settle_gravity=(nan,) * 3,
             approach="",
@@ -298,7 +328,7 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
     normal = scene.contact_normal(tol.contact_m)
     name, u, worst, free = approach(scene, position, quaternion, tol, penetration, normal)
     downs = [DOWN] + ([-normal] if normal is not None else []) + [-u]
-    drift, tilt, down = steadiest(scene, position, quaternion, downs, tol, cfg)
+    settling = steadiest(scene, position, quaternion, downs, tol, cfg)
     if free:
         error_m, error_deg, touched = insert(scene, position, quaternion, u, tol, cfg)
         reached = error_m <= tol.reach_m and error_deg <= tol.reach_deg
@@ -308,7 +338,7 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
     reasons = [
         reason
         for reason, failed in (
-            ("unstable", not _steady(drift, tilt, tol)),
+            ("unstable", tol.settling_required and not settling.steady(tol)),
             ("approach_blocked", insertion == "blocked"),
             ("insertion_jammed", insertion == "jammed"),
         )
@@ -317,9 +347,10 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
     return CheckResult(
         penetration_m=float(penetration),
         gap_m=float(gap),
-        drift_m=drift,
-        tilt_deg=tilt,
-        settle_gravity=tuple(float(x) for x in down),
+        drift_m=settling.drift_m,
+        dropped_m=settling.dropped_m,
+        tilt_deg=settling.tilt_deg,
+        settle_gravity=tuple(float(x) for x in settling.down),
         approach=name,
         approach_overlap_m=float(worst),
         insertion=insertion,

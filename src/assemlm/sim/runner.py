@@ -54,7 +54,7 @@ def verify_object(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_di
     """Check every placement of the steps of one object; one result row per placement."""
     record, meshes = read_object(object_dir(asset_dir, jobs[0].source, jobs[0].object_id))
     scale = object_scale(record.scale_m, cfg)
-    tol = Tolerances.for_object(cfg, scale)
+    tol = Tolerances.for_object(cfg, scale, jobs[0].macro_category)
     cache = ConvexCache(cache_dir, cfg.decomposition)
     rows = []
     for job in jobs:

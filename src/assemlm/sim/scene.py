@@ -216,6 +216,10 @@ class StepScene(PybulletWorld):
         """Gravity of 9.81 m/s² along the unit vector ``direction``."""
         self.call(pb.setGravity, *(9.81 * np.asarray(direction, dtype=np.float64)).tolist())
 
+    def collide_with_ground(self, enabled: bool) -> None:
+        """Whether the moving part collides with the ground plane."""
+        self.call(pb.setCollisionFilterPair, self.moving, self.ground, -1, -1, int(enabled))
+
     def set_friction(self, friction: float) -> None:
         for body in (self.ground, *self.static, self.moving):
             self.call(pb.changeDynamics, body, -1, lateralFriction=friction)
