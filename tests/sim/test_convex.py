@@ -9,7 +9,15 @@ import trimesh
 from scipy.spatial import Delaunay
 
 from assemlm.config import DecompositionConfig
-from assemlm.sim.convex import ConvexCache, decomposer, mesh_key, read_obj_hulls, vtk_faces
+from assemlm.sim.convex import (
+    ConvexCache,
+    decomposer,
+    hull_mass_properties,
+    mesh_key,
+    read_obj,
+    read_obj_hulls,
+    vtk_faces,
+)
 
 
 def l_shape() -> trimesh.Trimesh:
@@ -64,6 +72,35 @@ def test_cache_is_reused_and_keyed_by_content(tmp_path):
 def test_obj_round_trip(tmp_path):
     got = ConvexCache(tmp_path, DecompositionConfig()).get(l_shape())
     assert all(np.array_equal(a, b) for a, b in zip(read_obj_hulls(got.path), got.hulls))
+    for vertices, faces in zip(*read_obj(got.path)):  # each hull's own triangles, indexed from 0
+        hull = trimesh.Trimesh(vertices, faces, process=False)
+        assert faces.min() == 0 and faces.max() == len(vertices) - 1 and hull.is_watertight
+
+
+def test_hull_mass_properties_by_hand():
+    """A right tetrahedron of legs 1, 2, 3: volume 1 and centroid (1/4, 2/4, 3/4), whatever
+    the triangles' winding; a flat hull has none."""
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 2, 0], [0, 0, 3]])
+    outward = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    for faces in (outward, outward[:, ::-1], np.array([outward[0], outward[1][::-1], *outward[2:]])):
+        volume, centroid = hull_mass_properties(vertices, faces)
+        assert volume == pytest.approx(1.0, rel=1e-12)
+        np.testing.assert_allclose(centroid, [0.25, 0.5, 0.75], atol=1e-12)
+    box = trimesh.creation.box((0.3, 0.2, 0.1), trimesh.transformations.translation_matrix((1.0, 2.0, 3.0)))
+    volume, centroid = hull_mass_properties(box.vertices, box.faces)
+    assert volume == pytest.approx(0.006, rel=1e-12)
+    np.testing.assert_allclose(centroid, [1.0, 2.0, 3.0], atol=1e-12)
+    assert hull_mass_properties(vertices[:3], np.array([[0, 1, 2], [0, 2, 1]])) == (0.0, pytest.approx(np.zeros(3)))
+
+
+def test_a_cache_rereads_nothing_it_has_read(tmp_path):
+    cache = ConvexCache(tmp_path, DecompositionConfig())
+    mesh = l_shape()
+    first = cache.get(mesh)
+    first.path.write_text("not an OBJ")  # a second read of the file would fail
+    again = cache.get(mesh)
+    assert again.cached and again.seconds == 0.0 and again.volume == first.volume
+    assert all(np.array_equal(a, b) for a, b in zip(first.hulls, again.hulls))
 
 
 def test_auto_takes_coacd_for_small_parts_and_vhacd_for_large_ones():

@@ -18,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,11 +36,12 @@ ALGORITHM_VERSION = 5
 
 @dataclass(frozen=True)
 class Decomposition:
-    """A part's hulls: ``hulls[k]`` is a (V_k, 3) float64 vertex array in canonical units;
-    ``volume`` (canonical units cubed; 0 for a flat part) and ``centroid`` (3,) (the body's
+    """A part's hulls: ``hulls[k]`` is a (V_k, 3) float64 vertex array in canonical units and
+    ``faces[k]`` its (F_k, 3) hull triangles; ``volume`` (canonical units cubed; 0 for a flat part) and ``centroid`` (3,) (the body's
     centre of mass: volume-weighted over the hulls, the mean vertex of a flat part)."""
 
     hulls: tuple[np.ndarray, ...]
+    faces: tuple[np.ndarray, ...]
     path: Path  # the cached OBJ
     cached: bool  # read from the cache (no decomposition ran)
     seconds: float  # time spent decomposing (0 when cached)
@@ -48,11 +49,8 @@ class Decomposition:
     centroid: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        meshes = [_hull(h) for h in self.hulls]
-        with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of flat hulls
-            volumes = np.array([m.volume for m in meshes])
-            solid = volumes > 1e-12
-            centroids = np.array([m.center_mass if v else np.zeros(3) for m, v in zip(meshes, solid)])
+        volumes, centroids = (np.array(v) for v in zip(*map(hull_mass_properties, self.hulls, self.faces)))
+        solid = volumes > 1e-12
         if solid.any():
             centroid = (volumes[solid, None] * centroids[solid]).sum(0) / volumes[solid].sum()
         else:
@@ -63,6 +61,24 @@ class Decomposition:
 
 def _hull(vertices: np.ndarray) -> trimesh.Trimesh:
     return trimesh.convex.convex_hull(np.asarray(vertices, dtype=np.float64))
+
+
+def hull_mass_properties(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(volume, centroid (3,))`` of a convex hull given as its vertices (V, 3) and triangles
+    (F, 3): a fan of tetrahedra from an inside point (exact for a convex solid whatever the
+    triangles' winding, and without rebuilding the hull); ``(0, zeros)`` for a flat one."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        return 0.0, np.zeros(3)
+    apex = vertices.mean(axis=0)
+    triangles = vertices[faces] - apex  # (F, 3, 3)
+    volumes = np.abs(np.linalg.det(triangles)) / 6.0
+    total = float(volumes.sum())
+    if total <= 0.0:
+        return 0.0, np.zeros(3)
+    centroids = apex + triangles.sum(axis=1) / 4.0
+    return total, (volumes[:, None] * centroids).sum(axis=0) / total
 
 
 def mesh_key(mesh: trimesh.Trimesh, settings: DecompositionConfig) -> str:
@@ -165,38 +181,60 @@ def obj_text(hulls: list[np.ndarray]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_obj(path: Path) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """``(vertices, faces)`` of each hull of an OBJ written by :func:`obj_text`: (V_k, 3)
+    float64 vertex arrays and (F_k, 3) triangles indexing them."""
+    groups: list[tuple[list[str], list[str]]] = []
+    for line in Path(path).read_text().splitlines():
+        kind = line[:2]
+        if kind == "o ":
+            groups.append(([], []))
+        elif kind in ("v ", "f "):
+            if not groups:
+                raise ValueError(f"{path}: {kind.strip()!r} line before the first 'o' group")
+            groups[-1][kind == "f "].append(line[2:])
+    if not groups:
+        raise ValueError(f"{path}: no hulls")
+    hulls, faces, offset = [], [], 0
+    for v_lines, f_lines in groups:
+        hulls.append(np.array(" ".join(v_lines).split(), dtype=np.float64).reshape(-1, 3))
+        faces.append(np.array(" ".join(f_lines).split(), dtype=np.int64).reshape(-1, 3) - 1 - offset)
+        offset += len(hulls[-1])
+    return tuple(hulls), tuple(faces)
+
+
 def read_obj_hulls(path: Path) -> tuple[np.ndarray, ...]:
     """The hull vertex arrays of an OBJ written by :func:`obj_text`."""
-    hulls: list[list[list[float]]] = []
-    for line in Path(path).read_text().splitlines():
-        if line.startswith("o "):
-            hulls.append([])
-        elif line.startswith("v "):
-            if not hulls:
-                raise ValueError(f"{path}: vertex before the first 'o' group")
-            hulls[-1].append([float(v) for v in line.split()[1:4]])
-    if not hulls:
-        raise ValueError(f"{path}: no hulls")
-    return tuple(np.array(h, dtype=np.float64) for h in hulls)
+    return read_obj(path)[0]
 
 
 class ConvexCache:
     """Decompositions stored as ``<root>/<key[:2]>/<key>.obj`` (written atomically, so pool
-    workers may share one cache). ``seconds``: the time it has spent decomposing."""
+    workers may share one cache; each instance also keeps what it has read, since an
+    object's assembled parts come back at every step). ``seconds``: the time it has spent
+    decomposing."""
 
     def __init__(self, root: Path, settings: DecompositionConfig):
         self.root = Path(root)
         self.settings = settings
         self.seconds = 0.0
+        self._read: dict[str, Decomposition] = {}
 
     def path(self, key: str) -> Path:
         return self.root / key[:2] / f"{key}.obj"
 
     def get(self, mesh: trimesh.Trimesh) -> Decomposition:
         """The part's decomposition: from the cache, or computed and stored."""
-        path = self.path(mesh_key(mesh, self.settings))
+        key = mesh_key(mesh, self.settings)
+        if key in self._read:
+            return replace(self._read[key], cached=True, seconds=0.0)
+        self._read[key] = self._get(key, mesh)
+        return self._read[key]
+
+    def _get(self, key: str, mesh: trimesh.Trimesh) -> Decomposition:
+        path = self.path(key)
         if path.is_file():
-            return Decomposition(read_obj_hulls(path), path, cached=True, seconds=0.0)
+            return Decomposition(*read_obj(path), path, cached=True, seconds=0.0)
         start = time.perf_counter()
         hulls = split_convex(mesh, self.settings)
         seconds = time.perf_counter() - start
@@ -205,4 +243,4 @@ class ConvexCache:
         tmp = temporary_sibling(path)
         tmp.write_text(obj_text(hulls))
         tmp.replace(path)
-        return Decomposition(read_obj_hulls(path), path, cached=False, seconds=seconds)
+        return Decomposition(*read_obj(path), path, cached=False, seconds=seconds)
