@@ -18,7 +18,8 @@ method's predictions do). Rows:
   concave triangle meshes (``sim.static_shapes: mesh``);
 - ``verify, cold cache``: the same steps with an empty cache (decomposition included);
 - ``verify, 2 workers``: the stage's process pool over objects (``sim.workers: 2``), warm cache,
-  placements/s per core = total / 2.
+  placements/s per core = total / 2, over the steps repeated ``--pool-repeat`` times (default
+  4) so that the workers' start-up is shared by more checks.
 
 Ratios printed below the table come from this one run (the machine is shared: compare them,
 not absolute figures). Target: at least 20 placements/s/core with the cache warm. The pool's
@@ -133,6 +134,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument("--placements", type=int, default=4, choices=range(1, 5))
+    parser.add_argument("--pool-repeat", type=int, default=4, help="the 2-worker row checks the steps this many times")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json")
     args = parser.parse_args()
@@ -148,7 +150,8 @@ def main() -> None:
             jobs, one.model_copy(update={"static_shapes": "mesh"}), warm_dir
         )
         results["verify, cold cache"] = timed(jobs, one, cold_dir)
-        results["verify, 2 workers"] = timed(jobs, one.model_copy(update={"workers": 2}), warm_dir)
+        two = one.model_copy(update={"workers": 2})
+        results["verify, 2 workers"] = timed(jobs * args.pool_repeat, two, warm_dir)
     d = results["decompose (cold)"]
     print(f"{len(jobs)} steps x {args.placements} placements (tiny profile test split)\n")
     print(
