@@ -128,3 +128,10 @@ def test_open_surface_is_its_hull_and_a_flat_part_has_a_centre(tmp_path):
     got = cache.get(flat)
     assert got.volume == 0.0
     np.testing.assert_allclose(got.centroid, [0.5, 0.5, 0.0])
+
+
+def test_a_damaged_cache_file_is_named(tmp_path):
+    path = tmp_path / "bad.obj"
+    path.write_text("o hull_0\nv 0 0 0\nv 1 0\nf 1 2 3\n")
+    with pytest.raises(ValueError, match=r"bad\.obj: hull 0 is not three numbers"):
+        read_obj(path)

@@ -18,10 +18,9 @@ thresholded.
   minus the approach direction: the part pressed onto what it rests against): drift of its
   centre of mass (m) and tilt (degrees) in the steadiest of these (a part that drops on along
   gravity, a coin through its slot, has gone in: that motion is not drift, nor its tilt as it
-  lands); either too large fails
-  ``unstable``, except for the parts of ``sim.joined_macro_categories`` (furniture is fastened,
-  fragments are glued: their joints hold them, so they are measured, not required to stand
-  alone);
+  lands); either too large fails ``unstable``, except for the parts of
+  ``sim.joined_macro_categories`` (furniture is fastened, fragments are glued: their joints
+  hold them, so they are measured, not required to stand alone);
 - **insertion**: the part starts at the approach offset and a force-limited fixed constraint
   drags it to the placement over ``sim.insertion_time_s`` and holds it for
   ``sim.hold_time_s``, without friction (the assets have zero clearance: the test is of the
@@ -223,11 +222,12 @@ def approach(
 ) -> tuple[str, np.ndarray, float, bool]:
     """The approach direction: ``(name, unit vector, worst overlap along it, free)``; when
     none is free, the least bad one with ``free`` False. ``penetration`` and ``normal`` are
-    the pose's own overlap and mean contact normal. A path is free when it overlaps nothing
-    more than the pose itself does (or the penetration floor) by more than the solver's
-    contact slop (``sim.contact_slop_m``: overlap it leaves unresolved, so within it a deeper
-    contact along the path is the hulls' facets, not an obstacle), and never more than the
-    penetration tolerance: a path the drive would have to force is not free."""
+    the pose's own overlap and mean contact normal. A path is free when its overlap with the
+    assembled parts exceeds neither the pose's own overlap plus the solver's contact slop
+    (``sim.contact_slop_m``, the overlap it leaves unresolved: within it, a deeper contact
+    along the path is the hulls' facets, not an obstacle) or the penetration floor,
+    whichever is larger, nor the penetration tolerance: a path the drive would have to force
+    is not free."""
     slop = scene.cfg.contact_slop_m
     free_m = min(max(penetration + slop, tol.penetration_floor_m), tol.penetration_m)
     candidates = list(APPROACHES)

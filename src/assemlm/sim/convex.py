@@ -37,8 +37,9 @@ ALGORITHM_VERSION = 5
 @dataclass(frozen=True)
 class Decomposition:
     """A part's hulls: ``hulls[k]`` is a (V_k, 3) float64 vertex array in canonical units and
-    ``faces[k]`` its (F_k, 3) hull triangles; ``volume`` (canonical units cubed; 0 for a flat part) and ``centroid`` (3,) (the body's
-    centre of mass: volume-weighted over the hulls, the mean vertex of a flat part)."""
+    ``faces[k]`` its (F_k, 3) hull triangles; ``volume`` (canonical units cubed; 0 for a flat
+    part) and ``centroid`` (3,) (the body's centre of mass: volume-weighted over the hulls,
+    the mean vertex of a flat part)."""
 
     hulls: tuple[np.ndarray, ...]
     faces: tuple[np.ndarray, ...]
@@ -196,9 +197,12 @@ def read_obj(path: Path) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]
     if not groups:
         raise ValueError(f"{path}: no hulls")
     hulls, faces, offset = [], [], 0
-    for v_lines, f_lines in groups:
-        hulls.append(np.array(" ".join(v_lines).split(), dtype=np.float64).reshape(-1, 3))
-        faces.append(np.array(" ".join(f_lines).split(), dtype=np.int64).reshape(-1, 3) - 1 - offset)
+    for k, (v_lines, f_lines) in enumerate(groups):
+        try:
+            hulls.append(np.array(" ".join(v_lines).split(), dtype=np.float64).reshape(-1, 3))
+            faces.append(np.array(" ".join(f_lines).split(), dtype=np.int64).reshape(-1, 3) - 1 - offset)
+        except ValueError as exc:
+            raise ValueError(f"{path}: hull {k} is not three numbers per 'v' and 'f' line ({exc})") from None
         offset += len(hulls[-1])
     return tuple(hulls), tuple(faces)
 
