@@ -15,7 +15,6 @@ from assemlm.sim.convex import (
     hull_mass_properties,
     mesh_key,
     read_obj,
-    read_obj_hulls,
     vtk_faces,
 )
 
@@ -71,7 +70,7 @@ def test_cache_is_reused_and_keyed_by_content(tmp_path):
 
 def test_obj_round_trip(tmp_path):
     got = ConvexCache(tmp_path, DecompositionConfig()).get(l_shape())
-    assert all(np.array_equal(a, b) for a, b in zip(read_obj_hulls(got.path), got.hulls))
+    assert all(np.array_equal(a, b) for a, b in zip(read_obj(got.path)[0], got.hulls))
     for vertices, faces in zip(*read_obj(got.path)):  # each hull's own triangles, indexed from 0
         hull = trimesh.Trimesh(vertices, faces, process=False)
         assert faces.min() == 0 and faces.max() == len(vertices) - 1 and hull.is_watertight

@@ -211,7 +211,7 @@ def _sweep_overlap(scene: StepScene, position, quaternion, u: np.ndarray, tol: T
     worst = 0.0
     for share in SWEEP:
         scene.put(np.asarray(position) + share * tol.approach_m * u, quaternion)
-        worst = max(worst, -scene.distances(free_m)[1])
+        worst = max(worst, -scene.fixed_distance(free_m))
         if worst > free_m:
             break
     return worst

@@ -18,7 +18,8 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -46,18 +47,23 @@ class Decomposition:
     path: Path  # the cached OBJ
     cached: bool  # read from the cache (no decomposition ran)
     seconds: float  # time spent decomposing (0 when cached)
-    volume: float = field(init=False)
-    centroid: np.ndarray = field(init=False)
 
-    def __post_init__(self) -> None:
+    @cached_property
+    def _mass(self) -> tuple[float, np.ndarray]:
+        """Computed once, and only for a part that needs it (a dynamic body, not a static one)."""
         volumes, centroids = (np.array(v) for v in zip(*map(hull_mass_properties, self.hulls, self.faces)))
         solid = volumes > 1e-12
-        if solid.any():
-            centroid = (volumes[solid, None] * centroids[solid]).sum(0) / volumes[solid].sum()
-        else:
-            centroid = np.concatenate(self.hulls).mean(axis=0)
-        object.__setattr__(self, "volume", float(volumes[solid].sum()))
-        object.__setattr__(self, "centroid", centroid)
+        if not solid.any():
+            return 0.0, np.concatenate(self.hulls).mean(axis=0)
+        return float(volumes[solid].sum()), (volumes[solid, None] * centroids[solid]).sum(0) / volumes[solid].sum()
+
+    @property
+    def volume(self) -> float:
+        return self._mass[0]
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self._mass[1]
 
 
 def _hull(vertices: np.ndarray) -> trimesh.Trimesh:
@@ -205,11 +211,6 @@ def read_obj(path: Path) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]
             raise ValueError(f"{path}: hull {k} is not three numbers per 'v' and 'f' line ({exc})") from None
         offset += len(hulls[-1])
     return tuple(hulls), tuple(faces)
-
-
-def read_obj_hulls(path: Path) -> tuple[np.ndarray, ...]:
-    """The hull vertex arrays of an OBJ written by :func:`obj_text`."""
-    return read_obj(path)[0]
 
 
 class ConvexCache:

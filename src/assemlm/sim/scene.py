@@ -190,10 +190,15 @@ class StepScene(PybulletWorld):
         moving part to the ground and to any assembled part, each ``inf`` when nothing is
         within ``search_m``."""
 
-        def nearest(body: int) -> float:
-            return min((p[8] for p in self.call(pb.getClosestPoints, self.moving, body, search_m)), default=np.inf)
+        return self._nearest(self.ground, search_m), self.fixed_distance(search_m)
 
-        return nearest(self.ground), min(map(nearest, self.static), default=np.inf)
+    def fixed_distance(self, search_m: float) -> float:
+        """The smallest signed distance (m) from the moving part to any assembled part (``inf``
+        when none is within ``search_m``)."""
+        return min((self._nearest(body, search_m) for body in self.static), default=np.inf)
+
+    def _nearest(self, body: int, search_m: float) -> float:
+        return min((p[8] for p in self.call(pb.getClosestPoints, self.moving, body, search_m)), default=np.inf)
 
     def closest(self, body: int, search_m: float) -> list[tuple[float, np.ndarray]]:
         """``(distance m, normal)`` of each closest point pair between the moving part and
