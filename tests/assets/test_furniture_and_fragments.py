@@ -289,6 +289,26 @@ def test_furniture_parts_touch_face_to_face_without_overlap(name: str, seed: int
         assert not missing, f"{part} does not touch {sorted(missing)}"
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_storage_cabinet_is_built_in_its_explicit_order(seed: int) -> None:
+    """Each part touches one fitted before it; the top goes in between the sides before the
+    back and the doors close its pocket; handles follow their doors or drawers; the base is
+    last."""
+    obj = generated("storage_cabinet", seed)
+    adjacency = assert_touching_without_overlap(obj.names, [to_manifold(m) for m in obj.meshes])
+    order = obj.order
+    assert sorted(order) == list(range(len(obj.names)))
+    for k, i in enumerate(order[1:], start=1):
+        assert adjacency[i, order[:k]].any(), f"{obj.names[i]} touches no part fitted before it"
+    at = {obj.names[i]: k for k, i in enumerate(order)}
+    assert at["top"] < at["back"] and all(at["top"] < k for n, k in at.items() if n.startswith("door"))
+    for name, k in at.items():
+        if name.startswith("handle"):
+            assert all(k > at[n] for n in at if n.startswith(("door", "drawer")))
+        if name == "plinth" or name.startswith("leg_"):
+            assert all(k > at[n] for n in at if not (n == "plinth" or n.startswith("leg_")))
+
+
 def test_furniture_part_counts_vary() -> None:
     for name in FURNITURE:
         counts = {len(GENERATORS[name].generate(np.random.default_rng(s)).parts) for s in range(12)}

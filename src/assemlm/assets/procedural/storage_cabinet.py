@@ -13,6 +13,11 @@ above the drawer below). Doors and drawers may carry ``handle_*`` knobs (radius 
 
 Parts: the five carcass panels, then shelves and doors (with handles) or drawers (with
 handles), then the base: 6 to 19 parts.
+
+Assembly order (explicit, :func:`assembly_order`): as a cabinet is built, the bottom, the sides,
+the top, the back, then shelves or drawers, doors, handles, and the base under it. The contact rule of DESIGN
+3.3 would put the top last, into a zero-clearance pocket closed by the sides, the back and the
+doors, where no straight path enters it.
 """
 
 from __future__ import annotations
@@ -120,6 +125,17 @@ def _drawers(rng: np.random.Generator, x_in: float, front: float, back: float, z
     return parts
 
 
+#: Assembly rank of each part name's stem (the name before its first ``_``); the base
+#: (``plinth``, ``leg_*``) comes last. Parts of one rank keep their part order.
+ASSEMBLY_RANKS = {"bottom": 0, "side": 1, "top": 2, "back": 3, "shelf": 4, "drawer": 4, "door": 5, "handle": 6}
+
+
+def assembly_order(names: list[str]) -> list[int]:
+    """Part indices in the order a cabinet is built (see the module docstring)."""
+    ranks = [ASSEMBLY_RANKS.get(name.split("_")[0], len(ASSEMBLY_RANKS)) for name in names]
+    return sorted(range(len(names)), key=lambda i: (ranks[i], i))
+
+
 def build(rng: np.random.Generator) -> list[Part]:
     """A cabinet in metres (see the module docstring for dimensions and part names)."""
     with_drawers = rng.random() < 0.4
@@ -148,4 +164,4 @@ def build(rng: np.random.Generator) -> list[Part]:
     return carcass + parts
 
 
-GENERATOR = ProceduralGenerator(name="storage_cabinet", macro_category="furniture", build=build)
+GENERATOR = ProceduralGenerator(name="storage_cabinet", macro_category="furniture", build=build, order=assembly_order)
