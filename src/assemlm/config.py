@@ -188,8 +188,11 @@ class TrainingLoopConfig(_Section):
     num_workers: int = Field(default=0, ge=0, le=64, description="DataLoader worker processes.")
 
 
-class WarmupConfig(TrainingLoopConfig):
-    """The geometry warm-up stage (DESIGN 5, stage 1): encoder + pose head, pose loss."""
+class PoseHeadSettings(_Section):
+    """The warm-up model's pose head (:mod:`assemlm.model.heads`), declared once: ``params.warmup``
+    has these fields, and so has the saved model's config
+    (:class:`assemlm.model.warmup.WarmupPoseConfig`), which takes them from the params as they are.
+    The head's name is checked against the registry where the model is built."""
 
     head: str = Field(
         default="mlp",
@@ -198,14 +201,16 @@ class WarmupConfig(TrainingLoopConfig):
     )
     hidden: int = Field(default=256, ge=8, le=16_384, description="MLP head hidden width.")
     vectors: int = Field(
-        default=16, ge=3, le=1024, description="Matched vectors (kabsch head) or anchors (points head)."
+        default=16, ge=3, le=1024, description="K matched vectors (kabsch head) or anchors (points head)."
     )
-    point_descriptors: int = Field(default=8, ge=1, le=64, description="VN combinations per point (points head).")
+    point_descriptors: int = Field(
+        default=8, ge=1, le=64, description="d VN combinations per point (points head): d^2 + d + 1 invariants."
+    )
     global_axes: bool = Field(
         default=False,
         description="Points head: also each point's projections on its cloud's mean VN combinations "
-        "(global axes the encoder learns) and their Gram matrix, so a point's descriptor says where "
-        "it lies in the whole part, not only around it.",
+        "(global axes the encoder learns) and their Gram matrix (d + d^2 invariants), so a point's "
+        "descriptor says where it lies in the whole part, not only around it.",
     )
     cross_attention: int = Field(
         default=0,
@@ -225,6 +230,11 @@ class WarmupConfig(TrainingLoopConfig):
         description="The head also sees the input clouds' centroid offset and corrects it (for the "
         "`local` policy, where both clouds share a frame; not exactly equivariant).",
     )
+
+
+class WarmupConfig(PoseHeadSettings, TrainingLoopConfig):
+    """The geometry warm-up stage (DESIGN 5, stage 1): encoder + pose head, pose loss."""
+
     init_from: str | None = Field(
         default=None,
         description="A warm-up model directory (`models/warmup/model` of an earlier run, relative to "

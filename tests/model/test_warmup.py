@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from assemlm.config import Params, PoseHeadSettings
 from assemlm.geometry.losses import pose_loss
 from assemlm.geometry.pose import rt_from_pose9
 from assemlm.geometry.rotations import kabsch, random_rotations
@@ -217,6 +218,28 @@ def test_contact_needs_the_points_head_and_return_contacts_needs_contact():
     model = WarmupPoseModel(WarmupPoseConfig(encoder=TINY, head="points", vectors=4, hidden=32))
     with pytest.raises(ValueError, match="return_contacts needs a model built with contact=True"):
         model(*(c.float() for c in _clouds()), return_contacts=True)
+
+
+def test_the_head_settings_come_from_the_params_as_they_are():
+    """One declaration (``config.PoseHeadSettings``): every head field of ``params.warmup``
+    reaches the model's config unchanged, non-default values included."""
+    settings = {
+        "head": "points",
+        "hidden": 48,
+        "vectors": 5,
+        "point_descriptors": 3,
+        "global_axes": True,
+        "cross_attention": 2,
+        "vector_offsets": True,
+        "relative_position": True,
+    }
+    assert set(settings) == set(PoseHeadSettings.model_fields)
+    params = Params.model_validate({"warmup": settings | {"contact_loss_weight": 0.5}})
+    config = WarmupPoseConfig.from_params(params)
+    assert {name: getattr(config, name) for name in settings} == settings and config.contact
+    assert config.encoder == EncoderConfig.from_params(params)
+    with pytest.raises(ValueError, match="unknown head 'nope'"):
+        WarmupPoseConfig.from_params(Params.model_validate({"warmup": {"head": "nope"}}))
 
 
 def test_bad_checkpoints_are_clear_errors(tmp_path):

@@ -65,9 +65,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 from torch import nn
 
+from assemlm.config import PoseHeadSettings
 from assemlm.geometry.pose import pose9_from_rt, rt_from_pose9
 from assemlm.model.encoders import EncoderConfig, build_encoder
 from assemlm.model.heads import HEADS
@@ -77,49 +78,16 @@ from assemlm.model.pretrained import load_config, load_weights, save_pretrained
 REMOVED_OPTIONS = {"chiral": False, "self_attention": 0}
 
 
-class WarmupPoseConfig(BaseModel):
-    """The warm-up model: its encoder and its pose head."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class WarmupPoseConfig(PoseHeadSettings):
+    """The warm-up model: its pose head (the fields of :class:`~assemlm.config.PoseHeadSettings`,
+    as ``params.warmup`` has them), its encoder, and whether the head predicts contacts."""
 
     encoder: EncoderConfig = EncoderConfig()
-    head: str = Field(default="mlp", description="A registered pose head (:data:`assemlm.model.heads.HEADS`).")
-    vectors: int = Field(
-        default=16, ge=3, le=1024, description="K matched vectors (kabsch head) or anchors (points head)."
-    )
-    point_descriptors: int = Field(
-        default=8, ge=1, le=64, description="d VN combinations per point (points head): d^2 + d + 1 invariants."
-    )
-    hidden: int = Field(default=256, ge=8, le=16384, description="MLP head hidden width.")
-    global_axes: bool = Field(
-        default=False,
-        description="Points head: add each point's projections <Ubar_i, p> on the cloud's mean VN "
-        "combinations and their Gram matrix <Ubar_i, Ubar_j> (d + d^2 invariants).",
-    )
-    cross_attention: int = Field(
-        default=0,
-        ge=0,
-        le=64,
-        description="Points head: heads of an attention by which each fixed point reads the moving "
-        "cloud's point descriptors (invariant); 0: off.",
-    )
     contact: bool = Field(
         default=False,
         description="Points head: a contact logit per point of each cloud (invariant), returned by "
         "forward(..., return_contacts=True) for the contact loss; the fixed points' logits also "
         "feed the translation weights.",
-    )
-    vector_offsets: bool = Field(
-        default=False,
-        description="Points head: each anchor also moves along a learned combination of the d "
-        "vectors U of the fixed points it weights (equivariant; local directions such as a surface "
-        "normal), the coefficients from both clouds' contexts.",
-    )
-    relative_position: bool = Field(
-        default=False,
-        description="The head also sees d = c_m - c_f (the input clouds' centroid offset) and predicts "
-        "v = d + a correction. Meaningful when both clouds share a frame (the `local` policy); breaks "
-        "the exact equivariance to independent motions of the two clouds.",
     )
 
     @model_validator(mode="before")
@@ -158,18 +126,8 @@ class WarmupPoseConfig(BaseModel):
         if encoder_kind is not None:
             encoder = encoder.model_copy(update={"kind": encoder_kind})
         w = params.warmup
-        return cls(
-            encoder=encoder,
-            head=w.head,
-            vectors=w.vectors,
-            hidden=w.hidden,
-            point_descriptors=w.point_descriptors,
-            global_axes=w.global_axes,
-            cross_attention=w.cross_attention,
-            contact=w.contact_loss_weight > 0,
-            vector_offsets=w.vector_offsets,
-            relative_position=w.relative_position,
-        )
+        head = w.model_dump(include=set(PoseHeadSettings.model_fields))
+        return cls(encoder=encoder, contact=w.contact_loss_weight > 0, **head)
 
 
 class WarmupPoseModel(nn.Module):
