@@ -47,8 +47,11 @@ run: setup
 	dvc repro
 	@echo; cat reports/eval/tables.md; echo; cat reports/verify/tables.md; echo; cat reports/sim/tables.md
 
+# Two workers, each test file on one (its module fixtures are built once), torch and BLAS on
+# one thread per worker (two threads each would oversubscribe the two cores).
+TEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest -q
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # ruff (settings in pyproject.toml): the whole tree lint-clean and formatted.
 lint: setup
