@@ -15,9 +15,9 @@ Parts: the five carcass panels, then shelves and doors (with handles) or drawers
 handles), then the base: 6 to 19 parts.
 
 Assembly order (explicit, :func:`assembly_order`): as a cabinet is built, the bottom, the sides,
-the top, the back, then shelves or drawers, doors, handles, and the base under it. The contact rule of DESIGN
-3.3 would put the top last, into a zero-clearance pocket closed by the sides, the back and the
-doors, where no straight path enters it.
+the top, the back, then shelves or drawers, doors, handles, and the base under it. The contact
+rule of DESIGN 3.3 would put the top last, into a zero-clearance pocket closed by the sides, the
+back and the doors, where no straight path enters it.
 """
 
 from __future__ import annotations
