@@ -90,7 +90,8 @@ def test_sft_memorises_the_answers_of_sixteen_steps(tiny_assemlm):
         )
         for _ in range(16)
     ]
-    result = overfit_sft(model, processor, steps, steps=250, lr=5e-3)
+    # 400 steps: memorised on one thread or two (250 gave 100% on two threads, 62% on one)
+    result = overfit_sft(model, processor, steps, steps=400, lr=5e-3)
     assert result.metrics["exact"] >= 0.95, result
 
 
@@ -111,5 +112,6 @@ def test_sft_reads_the_manual_when_nothing_else_tells_the_steps_apart(tiny_assem
     )
     for key in ("input_ids", "attention_mask", "fixed_cloud", "moving_cloud"):
         assert all(torch.equal(prompts[key][0], row) for row in prompts[key]), key
-    result = overfit_sft(model, processor, steps, steps=300, lr=5e-3)
+    # 450 steps: memorised on one thread or two (300 gave 94% on one, with other clouds)
+    result = overfit_sft(model, processor, steps, steps=450, lr=5e-3)
     assert result.metrics["exact"] >= 0.95, result
