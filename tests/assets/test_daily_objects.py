@@ -25,6 +25,7 @@ from assemlm.assets.procedural import GENERATORS
 from assemlm.assets.procedural._daily import Design, radial_offset, slab
 from assemlm.assets.validate import repair_part
 from assemlm.config import validate
+from assemlm.sim.prisms import layer_axis, layered_prisms
 
 #: Part names of every daily category (fixed part first).
 NAMES: dict[str, list[str]] = {
@@ -227,6 +228,16 @@ def test_cap_top_sits_on_the_lip_and_skirt_surrounds_the_neck(seed: int) -> None
     skirt = cap.vertices[cap.vertices[:, 2] < lip - TOL]
     neck = bottle.vertices[bottle.vertices[:, 2] >= skirt[:, 2].min()]
     assert radius(skirt).min() > radius(neck).max()
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_cap_is_cut_exactly_into_prisms(seed: int) -> None:
+    """Every face of the cap is horizontal or vertical, so verification cuts it exactly into
+    prisms (DESIGN 12) and no approximate decomposition narrows its 0.3-0.7 mm clearance."""
+    cap = dict(design("bottle_cap", seed).parts)["cap"]
+    pieces = layered_prisms(cap)
+    assert layer_axis(cap) == 2 and pieces is not None
+    assert sum(trimesh.convex.convex_hull(p).volume for p in pieces) == pytest.approx(cap.volume, rel=1e-6)
 
 
 @pytest.mark.parametrize("seed", SEEDS)

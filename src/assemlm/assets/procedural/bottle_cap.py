@@ -3,7 +3,10 @@
 The bottle is a hollow body of revolution (flat base, straight side, curved shoulder) with a
 neck carrying a support ring and a thread approximated by stacked rings. The cap is a ribbed
 cup whose inner top face rests on the neck's lip; its skirt clears the thread crests by the
-clearance and ends above the support ring.
+clearance and ends above the support ring. Every face of the cap is horizontal or vertical
+(a square top edge, no chamfer), so that physical verification cuts it exactly into prisms
+(:mod:`assemlm.sim.prisms`): a 0.8 mm chamfer left it to CoACD, whose pieces narrowed the
+clearance and jammed 4 of 30 caps (seeds 0-29) in the insertion test.
 
 Dimensions (metres, drawn uniformly): bottle radius 0.025-0.045, height 0.15-0.30, wall
 0.0015-0.003, shoulder 0.6-1.5 x (radius - neck radius) tall; neck (thread root) radius
@@ -97,8 +100,7 @@ def design(rng: np.random.Generator) -> Design:
         [
             (skirt_in, z_skirt),
             (skirt_out, z_skirt),
-            (skirt_out, z_top - 0.0008),
-            (skirt_out - 0.0008, z_top),
+            (skirt_out, z_top),
             (0.0, z_top),
             (0.0, z_lip),
             (skirt_in, z_lip),
