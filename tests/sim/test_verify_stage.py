@@ -5,13 +5,20 @@ decomposition cache warm, and the reports, plots and pictures are written."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import threading
+import time
 
 import numpy as np
+import psutil
 import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
 from assemlm.eval.evaluate import PREDICTIONS_FILE, evaluate
+from assemlm.sim.convex import CACHE_DIR
+from assemlm.sim.runner import WorkerDied, run_checks
 from assemlm.sim.scene import canonical_placement
 from assemlm.sim.verify import PLOTS_DIR, REPORT_DIR, RESULTS_FILE, run_stage, step_jobs
 from tests.bench.small import small_params
@@ -120,3 +127,48 @@ def test_rerun_repeats_the_numbers_from_the_warm_cache(verified, workdir):
 def test_missing_predictions_name_the_stage_to_run(tmp_path):
     with pytest.raises(FileNotFoundError, match="run `assemlm evaluate`"):
         step_jobs(params().sim, tmp_path, tmp_path)
+
+
+def pool_workers() -> list[psutil.Process]:
+    """This process's spawned multiprocessing workers (not its resource tracker)."""
+    children = psutil.Process(os.getpid()).children(recursive=True)
+    return [p for p in children if "spawn_main" in " ".join(p.cmdline())]
+
+
+def kill_a_worker_once_it_runs(timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not (workers := pool_workers()):
+        time.sleep(0.05)
+    time.sleep(0.5)
+    workers[0].send_signal(signal.SIGKILL)  # as a segmentation fault inside pybullet ends it
+
+
+def test_a_worker_that_dies_stops_the_run_naming_its_objects(workdir):
+    """A worker killed mid-run (as a crash inside pybullet kills it) stops the run with an
+    error that names the objects in flight, and leaves no process behind; a
+    ``multiprocessing.Pool`` replaced the worker and waited for its lost task forever."""
+    cfg = params(**{"sim.workers": 2}).sim
+    jobs = step_jobs(cfg, workdir / "data" / "bench", workdir / "reports" / "eval")
+    objects = {f"{j.source}/{j.object_id}" for j in jobs}
+    outcome: dict[str, Exception] = {}
+
+    def check_everything():
+        try:
+            run_checks(jobs * 20, cfg, workdir / "data" / "assets", workdir / CACHE_DIR)
+        except Exception as exc:
+            outcome["error"] = exc
+
+    killer = threading.Thread(target=kill_a_worker_once_it_runs, daemon=True)
+    run = threading.Thread(target=check_everything, daemon=True)
+    killer.start()
+    run.start()
+    run.join(120)
+    assert not run.is_alive(), "the run still waits for the dead worker's objects"
+    error = outcome.get("error")
+    assert isinstance(error, WorkerDied) and "while checking one of: " in str(error), error
+    named = str(error).rsplit(": ", 1)[1].split(", ")
+    assert 1 <= len(named) <= 2 and set(named) <= objects
+    deadline = time.monotonic() + 10
+    while pool_workers() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not pool_workers()

@@ -4,11 +4,14 @@ the evaluation's models."""
 
 from __future__ import annotations
 
-import contextlib
+import itertools
 import multiprocessing
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -94,6 +97,39 @@ def _verify_group(args) -> list[dict[str, Any]]:
     return verify_object(*args)
 
 
+class WorkerDied(RuntimeError):
+    """A verification worker process ended abruptly (a crash inside pybullet)."""
+
+
+def _task_name(task) -> str:
+    job = task[0][0]
+    return f"{job.source}/{job.object_id}"
+
+
+def _pooled_rows(tasks: list, workers: int) -> Iterator[tuple[Any, list[dict[str, Any]]]]:
+    """``(task, rows)`` as tasks finish, from ``workers`` spawned processes with one task per
+    worker in flight, so that a worker that dies raises :class:`WorkerDied` naming the objects
+    it may have been checking (a ``multiprocessing.Pool`` replaces a dead worker, loses its
+    task and waits for it forever)."""
+    queued = iter(tasks)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        running = {pool.submit(_verify_group, task): task for task in itertools.islice(queued, workers)}
+        while running:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                task = running.pop(future)
+                try:
+                    rows = future.result()
+                except BrokenProcessPool:
+                    names = ", ".join(sorted({_task_name(t) for t in (task, *running.values())}))
+                    raise WorkerDied(
+                        f"a verify worker process died (a crash inside pybullet?) while checking one of: {names}"
+                    ) from None
+                yield task, rows
+                if (following := next(queued, None)) is not None:
+                    running[pool.submit(_verify_group, following)] = following
+
+
 def run_checks(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_dir: Path) -> list[dict[str, Any]]:
     """Every job's rows, objects spread over ``sim.workers`` processes; rows in job order."""
     groups: dict[tuple[str, str], list[StepJob]] = defaultdict(list)
@@ -102,15 +138,13 @@ def run_checks(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_dir: 
     tasks = [(group, cfg, asset_dir, cache_dir) for group in groups.values()]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="verify", unit="step", file=sys.stderr, disable=tqdm_disable())
-    with contextlib.ExitStack() as stack:
-        if cfg.workers > 1 and len(tasks) > 1:
-            pool = stack.enter_context(multiprocessing.get_context("spawn").Pool(min(cfg.workers, len(tasks))))
-            results = pool.imap(_verify_group, tasks)
-        else:
-            results = map(_verify_group, tasks)
-        for task, result in zip(tasks, results):
-            rows += result
-            bar.update(len(task[0]))
+    if cfg.workers > 1 and len(tasks) > 1:
+        results = _pooled_rows(tasks, min(cfg.workers, len(tasks)))
+    else:
+        results = ((task, _verify_group(task)) for task in tasks)
+    for task, result in results:
+        rows += result
+        bar.update(len(task[0]))
     bar.close()
     order = {(j.split, j.sample_id): k for k, j in enumerate(jobs)}
     return sorted(rows, key=lambda r: order[(r["split"], r["sample_id"])])

@@ -30,6 +30,8 @@ GREY = (0.62, 0.62, 0.62, 1.0)
 BLUE = (0.2, 0.5, 0.9, 1.0)
 #: The mean contact normal names a direction only when at least this long (unit normals).
 CONSISTENT_NORMALS = 0.3
+#: First radius (m) of a nearest-distance query, which grows fourfold up to its search radius.
+NEAREST_START_M = 1e-4
 
 
 def canonical_placement(
@@ -198,7 +200,19 @@ class StepScene(PybulletWorld):
         return min((self._nearest(body, search_m) for body in self.static), default=np.inf)
 
     def _nearest(self, body: int, search_m: float) -> float:
-        return min((p[8] for p in self.call(pb.getClosestPoints, self.moving, body, search_m)), default=np.inf)
+        """The smallest signed distance (m) to ``body`` within ``search_m`` (``inf`` beyond).
+
+        pybullet returns every pair of child shapes (hulls, triangles) within the query
+        radius: a cap of 250 prisms on a bottle's triangle mesh gives 15,000 pairs within
+        3 mm, and within 10 mm enough to crash pybullet. So the radius starts at
+        :data:`NEAREST_START_M` and grows fourfold; the first radius that holds any pair holds
+        the nearest one, so the distance is the one the full radius gives."""
+        radius = min(NEAREST_START_M, search_m)
+        while True:
+            points = self.call(pb.getClosestPoints, self.moving, body, radius)
+            if points or radius >= search_m:
+                return min((p[8] for p in points), default=np.inf)
+            radius = min(4 * radius, search_m)
 
     def closest(self, body: int, search_m: float) -> list[tuple[float, np.ndarray]]:
         """``(distance m, normal)`` of each closest point pair between the moving part and
