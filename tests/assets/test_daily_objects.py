@@ -233,7 +233,7 @@ def test_cap_top_sits_on_the_lip_and_skirt_surrounds_the_neck(seed: int) -> None
 @pytest.mark.parametrize("seed", SEEDS)
 def test_cap_is_cut_exactly_into_prisms(seed: int) -> None:
     """Every face of the cap is horizontal or vertical, so verification cuts it exactly into
-    prisms (DESIGN 12) and no approximate decomposition narrows its 0.3-0.7 mm clearance."""
+    prisms (DESIGN 9) and no approximate decomposition narrows its 0.3-0.7 mm clearance."""
     cap = dict(design("bottle_cap", seed).parts)["cap"]
     pieces = layered_prisms(cap)
     assert layer_axis(cap) == 2 and pieces is not None
