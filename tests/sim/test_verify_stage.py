@@ -4,6 +4,7 @@ decomposition cache warm, and the reports, plots and pictures are written."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -129,15 +130,20 @@ def test_missing_predictions_name_the_stage_to_run(tmp_path):
         step_jobs(params().sim, tmp_path, tmp_path)
 
 
-def pool_workers() -> list[psutil.Process]:
-    """This process's spawned multiprocessing workers (not its resource tracker)."""
-    children = psutil.Process(os.getpid()).children(recursive=True)
-    return [p for p in children if "spawn_main" in " ".join(p.cmdline())]
+def pool_workers(before: frozenset[int] = frozenset()) -> list[psutil.Process]:
+    """This process's spawned multiprocessing workers (not its resource tracker) that were
+    not among ``before`` (pids): another test's process left in this worker is not one."""
+    workers = []
+    for child in psutil.Process(os.getpid()).children(recursive=True):
+        with contextlib.suppress(psutil.Error):  # gone meanwhile
+            if child.pid not in before and "spawn_main" in " ".join(child.cmdline()):
+                workers.append(child)
+    return workers
 
 
-def kill_a_worker_once_it_runs(timeout_s: float = 120.0) -> None:
+def kill_a_worker_once_it_runs(before: frozenset[int], timeout_s: float = 120.0) -> None:
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not (workers := pool_workers()):
+    while time.monotonic() < deadline and not (workers := pool_workers(before)):
         time.sleep(0.05)
     time.sleep(0.5)
     workers[0].send_signal(signal.SIGKILL)  # as a segmentation fault inside pybullet ends it
@@ -158,7 +164,8 @@ def test_a_worker_that_dies_stops_the_run_naming_its_objects(workdir):
         except Exception as exc:
             outcome["error"] = exc
 
-    killer = threading.Thread(target=kill_a_worker_once_it_runs, daemon=True)
+    before = frozenset(p.pid for p in psutil.Process(os.getpid()).children(recursive=True))
+    killer = threading.Thread(target=kill_a_worker_once_it_runs, args=(before,), daemon=True)
     run = threading.Thread(target=check_everything, daemon=True)
     killer.start()
     run.start()
@@ -169,6 +176,6 @@ def test_a_worker_that_dies_stops_the_run_naming_its_objects(workdir):
     named = str(error).rsplit(": ", 1)[1].split(", ")
     assert 1 <= len(named) <= 2 and set(named) <= objects
     deadline = time.monotonic() + 10
-    while pool_workers() and time.monotonic() < deadline:
+    while pool_workers(before) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not pool_workers()
+    assert not pool_workers(before)
