@@ -19,7 +19,12 @@ method's predictions do). Rows:
 - ``verify, cold cache``: the same steps with an empty cache (decomposition included);
 - ``verify, 2 workers``: the stage's process pool over objects (``sim.workers: 2``), warm cache,
   placements/s per core = total / 2, over the steps repeated ``--pool-repeat`` times (default
-  4) so that the workers' start-up is shared by more checks.
+  4) so that the workers' start-up is shared by more checks;
+- ``verify, 2 workers, twice the steps``: the same over twice the repeats;
+- ``2 workers, start-up excluded``: what the second run added over the first (its extra
+  placements over its extra seconds, / 2 per core): the pool's rate once its workers run, and
+  the start-up (the first run's seconds less its placements at that rate), which a run of the
+  stage pays once.
 
 Ratios printed below the table come from this one run (the machine is shared: compare them,
 not absolute figures). Target: at least 20 placements/s/core with the cache warm. The pool's
@@ -130,6 +135,20 @@ def timed(jobs, cfg, cache_dir: Path) -> dict:
     }
 
 
+def steady_state(short: dict, long: dict, workers: int) -> dict:
+    """The pool's rate once its workers run (what ``long`` added over ``short``) and its
+    start-up seconds (``short``'s seconds less its placements at that rate)."""
+    rate = (long["placements"] - short["placements"]) / (long["seconds"] - short["seconds"])
+    return {
+        "placements": long["placements"] - short["placements"],
+        "seconds": long["seconds"] - short["seconds"],
+        "per_s": rate,
+        "per_s_core": rate / workers,
+        "label_pass": long["label_pass"],
+        "start_up_s": short["seconds"] - short["placements"] / rate,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=40)
@@ -152,6 +171,10 @@ def main() -> None:
         results["verify, cold cache"] = timed(jobs, one, cold_dir)
         two = one.model_copy(update={"workers": 2})
         results["verify, 2 workers"] = timed(jobs * args.pool_repeat, two, warm_dir)
+        results["verify, 2 workers, twice the steps"] = timed(jobs * 2 * args.pool_repeat, two, warm_dir)
+    results["2 workers, start-up excluded"] = steady_state(
+        results["verify, 2 workers"], results["verify, 2 workers, twice the steps"], workers=2
+    )
     d = results["decompose (cold)"]
     print(f"{len(jobs)} steps x {args.placements} placements (tiny profile test split)\n")
     print(
@@ -166,7 +189,12 @@ def main() -> None:
     print(f"\nwarm convex / mesh statics: {warm['per_s'] / results['verify, warm cache, mesh statics']['per_s']:.1f}x")
     print(f"warm / cold cache: {warm['per_s'] / results['verify, cold cache']['per_s']:.1f}x")
     print(f"2 workers / 1 worker (total): {results['verify, 2 workers']['per_s'] / warm['per_s']:.2f}x")
-    for name in ("verify, warm cache, convex statics", "verify, 2 workers"):
+    steady = results["2 workers, start-up excluded"]
+    print(
+        f"2 workers, start-up excluded / 1 worker (total): {steady['per_s'] / warm['per_s']:.2f}x; "
+        f"the pool's start-up: {steady['start_up_s']:.1f} s"
+    )
+    for name in ("verify, warm cache, convex statics", "verify, 2 workers", "2 workers, start-up excluded"):
         rate = results[name]["per_s_core"]
         print(f"target >= 20 placements/s/core, {name}: {rate:.1f} -> {'met' if rate >= 20 else 'NOT met'}")
     if args.json:
