@@ -12,6 +12,9 @@ import pytest
 
 from assemlm.config import PROJECT_ROOT, write_overrides
 
+#: Ends a test that pytest-timeout cannot stop, naming it (tests/watchdog.py).
+pytest_plugins = ["tests.watchdog"]
+
 SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
 #: Settings that make the end-to-end workspace fast but keep every stage real.
 FAST_SETTINGS = {

@@ -1,4 +1,4 @@
-"""A watchdog for the hangs that pytest-timeout cannot end (loaded by ``-p tests.watchdog``).
+"""A watchdog for the hangs that pytest-timeout cannot end (``pytest_plugins`` of tests/conftest.py).
 
 pytest-timeout ends a test by SIGALRM's handler, which needs the main thread back in the
 interpreter. A call into C that never returns while it holds the GIL (a pybullet or torch
@@ -18,7 +18,7 @@ import pytest
 
 #: Seconds beyond pytest-timeout's ``timeout`` that the watchdog waits: the plugin stops
 #: what it can first.
-WATCHDOG_GRACE_S = 300.0
+WATCHDOG_GRACE_S = 60.0
 #: Seconds to use instead (the watchdog's own test sets it).
 WATCHDOG_ENV = "ASSEMLM_TEST_WATCHDOG_S"
 
