@@ -130,7 +130,7 @@ def test_missing_predictions_name_the_stage_to_run(tmp_path):
         step_jobs(params().sim, tmp_path, tmp_path)
 
 
-def pool_workers(before: frozenset[int] = frozenset()) -> list[psutil.Process]:
+def pool_workers(before: frozenset[int]) -> list[psutil.Process]:
     """This process's spawned multiprocessing workers (not its resource tracker) that were
     not among ``before`` (pids): another test's process left in this worker is not one."""
     workers = []
