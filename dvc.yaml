@@ -245,6 +245,9 @@ stages:
     - sim.reach_share
     - sim.reach_floor_m
     - sim.reach_deg
+    - sim.screw_isolation
+    - sim.screw_max_turns
+    - sim.screw_step_deg
     - sim.pictures
     - sim.workers
     deps:

@@ -159,6 +159,9 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
   reach_share: 0.01         # the insertion must end this close (and within reach_deg)
   reach_floor_m: 0.001
   reach_deg: 3.0
+  screw_isolation: 0.3      # a threaded joint is screwed: its contact's one sliding motion (singular value below this share of the next)
+  screw_max_turns: 10.0     # at most this many turns over the approach offset
+  screw_step_deg: 4.0       # the screwed insertion turns at most this per time step
   decomposition:            # moving parts: their hull if convex, else convex pieces (cached in data/sim)
     method: auto            # auto: exact prisms for axis-layered solids, else coacd up to coacd_max_faces triangles, vhacd above | coacd | vhacd
     threshold: 0.05         # CoACD concavity threshold

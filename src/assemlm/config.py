@@ -456,6 +456,17 @@ class SimConfig(_Section):
     reach_share: float = Field(default=0.01, ge=0, le=1)
     reach_floor_m: float = Field(default=0.001, ge=0, le=1)
     reach_deg: float = Field(default=3.0, gt=0, le=180)
+    screw_isolation: float = Field(
+        default=0.3,
+        gt=0,
+        le=1,
+        description="A contact names a thread (its one sliding motion a screw) when its smallest "
+        "singular value is below this share of the next.",
+    )
+    screw_max_turns: float = Field(
+        default=10.0, gt=0, le=1000, description="Most turns screwed over the approach offset."
+    )
+    screw_step_deg: float = Field(default=4.0, gt=0, le=90, description="Most a screw insertion turns per time step.")
     decomposition: DecompositionConfig = DecompositionConfig()
     twin: TwinConfig = TwinConfig()
     finetune: FinetuneConfig = FinetuneConfig()
@@ -498,6 +509,9 @@ VERIFY_SETTINGS = (
     "sim.reach_share",
     "sim.reach_floor_m",
     "sim.reach_deg",
+    "sim.screw_isolation",
+    "sim.screw_max_turns",
+    "sim.screw_step_deg",
     "sim.pictures",
     "sim.workers",
 )

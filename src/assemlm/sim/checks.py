@@ -25,7 +25,12 @@ thresholded.
   drags it to the placement over ``sim.insertion_time_s`` and holds it for
   ``sim.hold_time_s``, without friction (the assets have zero clearance: the test is of the
   path's geometry, not of the fit's tightness); ending farther than the reach tolerance fails
-  ``insertion_jammed`` (with the parts it is stuck against).
+  ``insertion_jammed`` (with the parts it is stuck against);
+- **screwing**: a part that the straight path does not take in (blocked or jammed) is
+  screwed in when its contact is a thread (:mod:`assemlm.sim.screw`: the contact surface
+  admits one sliding motion, a screw with a real lead): swept out along the helix both ways,
+  and driven in along the free one, turning at most ``sim.screw_step_deg`` per time step.
+  Its approach is then ``screw`` and its lead is stored.
 
 The dynamic checks (approach, settling, insertion) run only for a placement that passes the
 static ones: a part that penetrates or floats is not simulated (the solver would only push it
@@ -37,19 +42,25 @@ floor in metres (:class:`Tolerances`).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from assemlm.bullet import pb
 from assemlm.config import SimConfig
-from assemlm.sim.scene import StepScene, rotation_matrix
+from assemlm.sim.scene import StepScene, quaternion_xyzw, rotation_matrix
+from assemlm.sim.screw import fit_screw, screw_path
 
 REASONS = ("penetration", "no_contact", "unstable", "approach_blocked", "insertion_jammed")
 GRAVITY = 9.81
 DOWN = np.array([0.0, 0.0, -1.0])
 #: Shares of the approach offset at which the approach path is checked.
 SWEEP = tuple(k / 10 for k in range(1, 11))
+#: A path out of the pose: ``share -> (position m, quaternion)``, the pose at 0, the approach
+#: offset at 1.
+Path = Callable[[float], tuple[np.ndarray, list[float]]]
 
 
 def _unit(v) -> np.ndarray:
@@ -118,6 +129,7 @@ class CheckResult:
     settle_gravity: tuple[float, float, float]  # the gravity direction of the reported settling
     approach: str  # the approach direction's name (the least bad one when blocked; "" when not run)
     approach_overlap_m: float  # the largest overlap along the chosen (or least bad) approach
+    screw_lead_m: float  # the thread's lead (m per turn; negative: left-handed) when screwed, else NaN
     insertion: str  # reached | jammed | blocked | not_run
     insertion_error_m: float  # distance from the placement at the end (NaN when blocked or not run)
     insertion_error_deg: float
@@ -205,31 +217,41 @@ def outward(scene: StepScene, position: np.ndarray) -> np.ndarray | None:
     return v / np.linalg.norm(v) if np.linalg.norm(v) > 1e-9 else None
 
 
-def _sweep_overlap(scene: StepScene, position, quaternion, u: np.ndarray, tol: Tolerances, free_m: float) -> float:
-    """The largest overlap (m) with the assembled parts of the part moved out along ``u``
+def straight_path(position, quaternion, u: np.ndarray, offset_m: float) -> Path:
+    """Out along the unit vector ``u``, not turning."""
+    position = np.asarray(position, dtype=np.float64)
+    return lambda share: (position + share * offset_m * u, list(quaternion))
+
+
+def _sweep_overlap(scene: StepScene, path: Path, free_m: float) -> float:
+    """The largest overlap (m) with the assembled parts of the part moved out along ``path``
     (stops above ``free_m``; the ground does not count)."""
     worst = 0.0
     for share in SWEEP:
-        scene.put(np.asarray(position) + share * tol.approach_m * u, quaternion)
+        scene.put(*path(share))
         worst = max(worst, -scene.fixed_distance(free_m))
         if worst > free_m:
             break
     return worst
 
 
+def free_overlap(scene: StepScene, tol: Tolerances, penetration: float) -> float:
+    """The most a free path may overlap the assembled parts (m): the pose's own overlap plus
+    the solver's contact slop (``sim.contact_slop_m``, the overlap it leaves unresolved:
+    within it, a deeper contact along the path is the hulls' facets, not an obstacle) or the
+    penetration floor, whichever is larger, capped at the penetration tolerance: a path the
+    drive would have to force is not free."""
+    return min(max(penetration + scene.cfg.contact_slop_m, tol.penetration_floor_m), tol.penetration_m)
+
+
 def approach(
     scene: StepScene, position, quaternion, tol: Tolerances, penetration: float, normal: np.ndarray | None
 ) -> tuple[str, np.ndarray, float, bool]:
-    """The approach direction: ``(name, unit vector, worst overlap along it, free)``; when
-    none is free, the least bad one with ``free`` False. ``penetration`` and ``normal`` are
-    the pose's own overlap and mean contact normal. A path is free when its overlap with the
-    assembled parts exceeds neither the pose's own overlap plus the solver's contact slop
-    (``sim.contact_slop_m``, the overlap it leaves unresolved: within it, a deeper contact
-    along the path is the hulls' facets, not an obstacle) or the penetration floor,
-    whichever is larger, nor the penetration tolerance: a path the drive would have to force
-    is not free."""
-    slop = scene.cfg.contact_slop_m
-    free_m = min(max(penetration + slop, tol.penetration_floor_m), tol.penetration_m)
+    """The straight approach direction: ``(name, unit vector, worst overlap along it, free)``;
+    when none is free, the least bad one with ``free`` False. ``penetration`` and ``normal``
+    are the pose's own overlap and mean contact normal; a path is free when its overlap stays
+    within :func:`free_overlap`."""
+    free_m = free_overlap(scene, tol, penetration)
     candidates = list(APPROACHES)
     out = outward(scene, np.asarray(position))
     if out is not None:
@@ -239,7 +261,7 @@ def approach(
         candidates.insert(0, ("contact", normal))
     best = ("", candidates[0][1], np.inf)
     for name, u in candidates:
-        worst = _sweep_overlap(scene, position, quaternion, u, tol, free_m)
+        worst = _sweep_overlap(scene, straight_path(position, quaternion, u, tol.approach_m), free_m)
         if worst <= free_m:
             return name, u, worst, True
         if worst < best[2]:
@@ -248,18 +270,19 @@ def approach(
 
 
 def insert(
-    scene: StepScene, position, quaternion, u: np.ndarray, tol: Tolerances, cfg: SimConfig
+    scene: StepScene, path: Path, u: np.ndarray, drive_steps: int, cfg: SimConfig
 ) -> tuple[float, float, tuple[int, ...]]:
-    """Drag the part from ``position + offset * u`` to the pose by a force-limited fixed
-    constraint, frictionless, gravity along ``-u``: ``(position error m, angle error deg,
-    parts touched)`` at the end. The ground is lifted away (no collision with it)."""
-    target = np.asarray(position, dtype=np.float64)
-    start = target + tol.approach_m * u
+    """Drag the part along ``path`` from the approach offset (share 1) to the pose (share 0)
+    over ``drive_steps`` time steps by a force-limited fixed constraint, frictionless, gravity
+    along ``-u`` (the way in), then hold it for ``sim.hold_time_s``: ``(position error m, angle
+    error deg, parts touched)`` at the end. The ground is lifted away (no collision with it)."""
+    target, target_quaternion = path(0.0)
+    start, start_quaternion = path(1.0)
     scene.reset()
     scene.set_gravity(-u)
     scene.set_friction(0.0)
     scene.collide_with_ground(False)
-    scene.put(start, quaternion)
+    scene.put(start, start_quaternion)
     max_force = max(cfg.insertion_force_n, cfg.insertion_force_weights * scene.mass * GRAVITY)
     constraint = scene.call(
         pb.createConstraint,
@@ -270,19 +293,18 @@ def insert(
         pb.JOINT_FIXED,
         [0, 0, 0],
         [0, 0, 0],
-        start.tolist(),
-        childFrameOrientation=quaternion,
+        np.asarray(start).tolist(),
+        childFrameOrientation=start_quaternion,
     )
-    drive = max(1, round(cfg.insertion_time_s / cfg.time_step_s))
     hold = round(cfg.hold_time_s / cfg.time_step_s)
     try:
-        for k in range(1, drive + hold + 1):
-            pivot = start + (target - start) * min(1.0, k / drive)
+        for k in range(1, drive_steps + hold + 1):
+            pivot, orientation = path(1.0 - min(1.0, k / drive_steps))
             scene.call(
                 pb.changeConstraint,
                 constraint,
-                jointChildPivot=pivot.tolist(),
-                jointChildFrameOrientation=quaternion,
+                jointChildPivot=np.asarray(pivot).tolist(),
+                jointChildFrameOrientation=orientation,
                 maxForce=max_force,
             )
             scene.step(1)
@@ -293,7 +315,74 @@ def insert(
         scene.collide_with_ground(True)
         scene.set_friction(cfg.friction)
         scene.set_gravity(DOWN)
-    return float(np.linalg.norm(end_position - target)), _angle_deg(quaternion, end_quaternion), touched
+    error_m = float(np.linalg.norm(end_position - np.asarray(target)))
+    return error_m, _angle_deg(target_quaternion, end_quaternion), touched
+
+
+def drive_steps(cfg: SimConfig) -> int:
+    """Time steps of a straight insertion's drive (``sim.insertion_time_s``)."""
+    return max(1, round(cfg.insertion_time_s / cfg.time_step_s))
+
+
+@dataclass(frozen=True)
+class Insertion:
+    """How the part went in: the approach's name, its way out (unit), the largest overlap on
+    it (m), the outcome (reached | jammed | blocked), the end's errors (m, degrees; NaN when
+    blocked), the parts touched at the end, and the thread's lead (m) when screwed."""
+
+    approach: str
+    u: np.ndarray
+    overlap_m: float
+    outcome: str
+    error_m: float
+    error_deg: float
+    touched: tuple[int, ...]
+    screw_lead_m: float = float("nan")
+
+
+def insert_straight(scene: StepScene, position, quaternion, tol: Tolerances, name, u, worst, free) -> Insertion:
+    """The straight drive along :func:`approach`'s ``(name, u, worst, free)``: blocked when
+    that way out is not free."""
+    if not free:
+        return Insertion(name, u, worst, "blocked", float("nan"), float("nan"), ())
+    path = straight_path(position, quaternion, u, tol.approach_m)
+    error_m, error_deg, touched = insert(scene, path, u, drive_steps(scene.cfg), scene.cfg)
+    return Insertion(name, u, worst, _outcome(error_m, error_deg, tol), error_m, error_deg, touched)
+
+
+def _outcome(error_m: float, error_deg: float, tol: Tolerances) -> str:
+    return "reached" if error_m <= tol.reach_m and error_deg <= tol.reach_deg else "jammed"
+
+
+def screw_in(scene: StepScene, Q, c, position, quaternion, tol: Tolerances, penetration: float) -> Insertion | None:
+    """The threaded part screwed in, or None when its contact names no thread (:func:`fit_screw`
+    on the exact meshes' contact surface), the thread would take more than ``sim.screw_max_turns``
+    over the approach offset, or neither way out along it is free. The drive turns at most
+    ``sim.screw_step_deg`` per time step (never faster than the straight drive)."""
+    cfg = scene.cfg
+    screw = fit_screw(*scene.contact_surface(Q, c, tol.contact_m), cfg.screw_isolation)
+    if screw is None:
+        return None
+    turn_deg = abs(screw.turn_deg(tol.approach_m))
+    if turn_deg > 360.0 * cfg.screw_max_turns:
+        return None
+    free_m = free_overlap(scene, tol, penetration)
+    rotation = rotation_matrix(quaternion)
+    for sense in (1.0, -1.0):
+        along = screw_path(screw, position, rotation, sense * tol.approach_m)
+
+        def path(share: float, along=along) -> tuple[np.ndarray, list[float]]:
+            moved, turned = along(share)
+            return moved, quaternion_xyzw(turned)
+
+        worst = _sweep_overlap(scene, path, free_m)
+        if worst <= free_m:
+            steps = max(drive_steps(cfg), math.ceil(turn_deg / cfg.screw_step_deg))
+            u = sense * screw.axis
+            error_m, error_deg, touched = insert(scene, path, u, steps, cfg)
+            outcome = _outcome(error_m, error_deg, tol)
+            return Insertion("screw", u, worst, outcome, error_m, error_deg, touched, screw.lead_m)
+    return None
 
 
 def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Tolerances) -> CheckResult:
@@ -319,6 +408,7 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
             settle_gravity=(nan,) * 3,
             approach="",
             approach_overlap_m=nan,
+            screw_lead_m=nan,
             insertion="not_run",
             insertion_error_m=nan,
             insertion_error_deg=nan,
@@ -326,21 +416,18 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
             reasons=static_failures,
         )
     normal = scene.contact_normal(tol.contact_m)
-    name, u, worst, free = approach(scene, position, quaternion, tol, penetration, normal)
-    downs = [DOWN] + ([-normal] if normal is not None else []) + [-u]
+    straight = approach(scene, position, quaternion, tol, penetration, normal)
+    downs = [DOWN] + ([-normal] if normal is not None else []) + [-straight[1]]
     settling = steadiest(scene, position, quaternion, downs, tol, cfg)
-    if free:
-        error_m, error_deg, touched = insert(scene, position, quaternion, u, tol, cfg)
-        reached = error_m <= tol.reach_m and error_deg <= tol.reach_deg
-        insertion = "reached" if reached else "jammed"
-    else:
-        error_m, error_deg, touched, insertion = float("nan"), float("nan"), (), "blocked"
+    went_in = insert_straight(scene, position, quaternion, tol, *straight)
+    if went_in.outcome != "reached":
+        went_in = screw_in(scene, Q, c, position, quaternion, tol, penetration) or went_in
     reasons = [
         reason
         for reason, failed in (
             ("unstable", tol.settling_required and not settling.steady(tol)),
-            ("approach_blocked", insertion == "blocked"),
-            ("insertion_jammed", insertion == "jammed"),
+            ("approach_blocked", went_in.outcome == "blocked"),
+            ("insertion_jammed", went_in.outcome == "jammed"),
         )
         if failed
     ]
@@ -351,11 +438,12 @@ def check_placement(scene: StepScene, Q: np.ndarray, c: np.ndarray, tol: Toleran
         dropped_m=settling.dropped_m,
         tilt_deg=settling.tilt_deg,
         settle_gravity=tuple(float(x) for x in settling.down),
-        approach=name,
-        approach_overlap_m=float(worst),
-        insertion=insertion,
-        insertion_error_m=error_m,
-        insertion_error_deg=error_deg,
-        jammed_against=touched if insertion == "jammed" else (),
+        approach=went_in.approach,
+        approach_overlap_m=float(went_in.overlap_m),
+        screw_lead_m=went_in.screw_lead_m,
+        insertion=went_in.outcome,
+        insertion_error_m=went_in.error_m,
+        insertion_error_deg=went_in.error_deg,
+        jammed_against=went_in.touched if went_in.outcome == "jammed" else (),
         reasons=tuple(reasons),
     )

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from assemlm.bullet import pb
@@ -101,6 +102,8 @@ class StepScene(PybulletWorld):
     ):
         self.cfg = cfg
         self.scale = float(scale_m)
+        self._fixed_meshes, self._moving_mesh = list(fixed), moving
+        self._fixed_tree: cKDTree | None = None
         self.client = pb.connect(pb.DIRECT)
         try:
             self._build(fixed, moving, cache, visuals)
@@ -230,6 +233,22 @@ class StepScene(PybulletWorld):
         norm = np.linalg.norm(mean)
         # Normals that mostly cancel (a part held between faces) name no direction.
         return mean / norm if norm > CONSISTENT_NORMALS else None
+
+    def contact_surface(self, Q: np.ndarray, c: np.ndarray, within_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The moving part's surface where it touches the assembled parts when placed by
+        ``P -> P @ Q.T + c``, from the exact meshes (not the hulls): its vertices (m, world)
+        within ``within_m`` of an assembled part's vertex, and their unit normals, (n, 3) each.
+        Nearest vertices stand in for nearest surface points: the meshes a thread is modelled
+        with are dense."""
+        if not self._fixed_meshes:
+            return np.empty((0, 3)), np.empty((0, 3))
+        if self._fixed_tree is None:
+            self._fixed_tree = cKDTree(np.concatenate([np.asarray(m.vertices) for m in self._fixed_meshes]))
+        Q = np.asarray(Q, dtype=np.float64)
+        points = np.asarray(self._moving_mesh.vertices) @ Q.T + np.asarray(c)
+        distance, _ = self._fixed_tree.query(points, distance_upper_bound=within_m / self.scale)
+        near = np.isfinite(distance)
+        return points[near] * self.scale, np.asarray(self._moving_mesh.vertex_normals)[near] @ Q.T
 
     def set_gravity(self, direction: np.ndarray) -> None:
         """Gravity of 9.81 m/s² along the unit vector ``direction``."""
