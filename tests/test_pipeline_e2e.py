@@ -241,7 +241,7 @@ def test_refused_params_under_dvc_repro_keep_the_last_good_outputs(reproduced: P
 #: it, here its outputs are only put back). Loss curves: the same steps, losses within
 #: float32 rounding of a resume (tests/training/test_*_stage.py check it exactly).
 KILLS = (
-    ("ingest", "kill -9 supervisor", (2.0, 6.0), ("data/assets",)),
+    ("ingest", "kill -9 supervisor", (2.0, 4.0), ("data/assets",)),  # 6.5 s alone, writing from 4.5 s
     ("generate", "kill -9 stage", (3.0, 8.0), ()),  # tests/bench/test_generate.py
     ("warmup", "SIGTERM supervisor", (4.0, 9.0), ()),  # tests/training/test_warmup_stage.py
     ("sft", "SIGINT supervisor", (6.0, 14.0), ()),  # tests/training/test_sft_stage.py
