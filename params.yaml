@@ -189,7 +189,7 @@ sim:                        # `assemlm verify` (DESIGN 12) and the real-task twi
     sft_epochs: 1           # from models/sft
     batch_size: 4
   pictures: 4               # steps pictured per split (settled scenes, reports/verify)
-  workers: 2                # processes checking objects in parallel
+  workers: 2                # processes checking steps in parallel
 
 logs:                       # `assemlm replay`: robot recordings into success tables (DESIGN 8)
   dir: real_logs            # every recording below (real_logs/sim: the twin's)

@@ -17,7 +17,7 @@ method's predictions do). Rows:
 - ``verify, warm cache, mesh statics``: the in-run baseline: the assembled parts as exact
   concave triangle meshes (``sim.static_shapes: mesh``);
 - ``verify, cold cache``: the same steps with an empty cache (decomposition included);
-- ``verify, 2 workers``: the stage's process pool over objects (``sim.workers: 2``), warm cache,
+- ``verify, 2 workers``: the stage's process pool over steps (``sim.workers: 2``), warm cache,
   placements/s per core = total / 2, over the steps repeated ``--pool-repeat`` times (default
   4) so that the workers' start-up is shared by more checks;
 - ``verify, 2 workers, twice the steps``: the same over twice the repeats;

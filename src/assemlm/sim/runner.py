@@ -131,14 +131,21 @@ def _pooled_rows(tasks: list, workers: int) -> Iterator[tuple[Any, list[dict[str
 
 
 def run_checks(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_dir: Path) -> list[dict[str, Any]]:
-    """Every job's rows, objects spread over ``sim.workers`` processes; rows in job order."""
+    """Every job's rows, steps spread over ``sim.workers`` processes; rows in job order.
+
+    One process checks an object's steps together (its meshes read once). A pool takes one
+    step per task: objects differ in cost thirtyfold (the tiny run's threaded FurnitureBench
+    chair 13 s, an IKEA-Manual chair 0.4 s), and whole objects leave one worker finishing the
+    dearest while the other waits; reading an object again costs milliseconds."""
     groups: dict[tuple[str, str], list[StepJob]] = defaultdict(list)
     for job in jobs:
         groups[(job.source, job.object_id)].append(job)
-    tasks = [(group, cfg, asset_dir, cache_dir) for group in groups.values()]
+    pooled = cfg.workers > 1 and len(jobs) > 1
+    chunks = [[job] for job in jobs] if pooled else list(groups.values())
+    tasks = [(chunk, cfg, asset_dir, cache_dir) for chunk in chunks]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="verify", unit="step", file=sys.stderr, disable=tqdm_disable())
-    if cfg.workers > 1 and len(tasks) > 1:
+    if pooled:
         results = _pooled_rows(tasks, min(cfg.workers, len(tasks)))
     else:
         results = ((task, _verify_group(task)) for task in tasks)
