@@ -51,7 +51,7 @@ import numpy as np
 from assemlm.bullet import pb
 from assemlm.config import SimConfig
 from assemlm.sim.scene import StepScene, quaternion_xyzw, rotation_matrix
-from assemlm.sim.screw import fit_screw, screw_path
+from assemlm.sim.screw import fit_screw
 
 REASONS = ("penetration", "no_contact", "unstable", "approach_blocked", "insertion_jammed")
 GRAVITY = 9.81
@@ -326,12 +326,10 @@ def drive_steps(cfg: SimConfig) -> int:
 
 @dataclass(frozen=True)
 class Insertion:
-    """How the part went in: the approach's name, its way out (unit), the largest overlap on
-    it (m), the outcome (reached | jammed | blocked), the end's errors (m, degrees; NaN when
+    """How the part went in: the approach's name, the largest overlap on its way (m), the outcome (reached | jammed | blocked), the end's errors (m, degrees; NaN when
     blocked), the parts touched at the end, and the thread's lead (m) when screwed."""
 
     approach: str
-    u: np.ndarray
     overlap_m: float
     outcome: str
     error_m: float
@@ -344,10 +342,10 @@ def insert_straight(scene: StepScene, position, quaternion, tol: Tolerances, nam
     """The straight drive along :func:`approach`'s ``(name, u, worst, free)``: blocked when
     that way out is not free."""
     if not free:
-        return Insertion(name, u, worst, "blocked", float("nan"), float("nan"), ())
+        return Insertion(name, worst, "blocked", float("nan"), float("nan"), ())
     path = straight_path(position, quaternion, u, tol.approach_m)
     error_m, error_deg, touched = insert(scene, path, u, drive_steps(scene.cfg), scene.cfg)
-    return Insertion(name, u, worst, _outcome(error_m, error_deg, tol), error_m, error_deg, touched)
+    return Insertion(name, worst, _outcome(error_m, error_deg, tol), error_m, error_deg, touched)
 
 
 def _outcome(error_m: float, error_deg: float, tol: Tolerances) -> str:
@@ -369,19 +367,17 @@ def screw_in(scene: StepScene, Q, c, position, quaternion, tol: Tolerances, pene
     free_m = free_overlap(scene, tol, penetration)
     rotation = rotation_matrix(quaternion)
     for sense in (1.0, -1.0):
-        along = screw_path(screw, position, rotation, sense * tol.approach_m)
 
-        def path(share: float, along=along) -> tuple[np.ndarray, list[float]]:
-            moved, turned = along(share)
+        def path(share: float, out_m=sense * tol.approach_m) -> tuple[np.ndarray, list[float]]:
+            moved, turned = screw.moved(position, rotation, share * out_m)
             return moved, quaternion_xyzw(turned)
 
         worst = _sweep_overlap(scene, path, free_m)
         if worst <= free_m:
             steps = max(drive_steps(cfg), math.ceil(turn_deg / cfg.screw_step_deg))
-            u = sense * screw.axis
-            error_m, error_deg, touched = insert(scene, path, u, steps, cfg)
+            error_m, error_deg, touched = insert(scene, path, sense * screw.axis, steps, cfg)
             outcome = _outcome(error_m, error_deg, tol)
-            return Insertion("screw", u, worst, outcome, error_m, error_deg, touched, screw.lead_m)
+            return Insertion("screw", worst, outcome, error_m, error_deg, touched, screw.lead_m)
     return None
 
 

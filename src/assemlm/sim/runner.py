@@ -137,10 +137,10 @@ def run_checks(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_dir: 
     step per task: objects differ in cost thirtyfold (the tiny run's threaded FurnitureBench
     chair 13 s, an IKEA-Manual chair 0.4 s), and whole objects leave one worker finishing the
     dearest while the other waits; reading an object again costs milliseconds."""
-    groups: dict[tuple[str, str], list[StepJob]] = defaultdict(list)
-    for job in jobs:
-        groups[(job.source, job.object_id)].append(job)
     pooled = cfg.workers > 1 and len(jobs) > 1
+    groups: dict[tuple[str, str], list[StepJob]] = defaultdict(list)
+    for job in [] if pooled else jobs:
+        groups[(job.source, job.object_id)].append(job)
     chunks = [[job] for job in jobs] if pooled else list(groups.values())
     tasks = [(chunk, cfg, asset_dir, cache_dir) for chunk in chunks]
     rows: list[dict[str, Any]] = []

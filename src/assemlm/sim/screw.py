@@ -15,7 +15,6 @@ thread. Everything here is in world metres.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,15 +77,3 @@ def fit_screw(points: np.ndarray, normals: np.ndarray, isolation: float) -> Scre
     if abs(pitch) < 1e-12:
         return None
     return Screw(axis=w / spin, point=centre + np.cross(w, v) / spin**2, pitch_m=pitch)
-
-
-def screw_path(
-    screw: Screw, position, rotation: np.ndarray, offset_m: float
-) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
-    """``share -> (position, rotation)`` along the screw from the pose (share 0) to
-    ``offset_m`` metres out along it (share 1; negative: out the other way)."""
-
-    def at(share: float) -> tuple[np.ndarray, np.ndarray]:
-        return screw.moved(position, rotation, share * offset_m)
-
-    return at
