@@ -165,17 +165,13 @@ def test_cans_stand_in_their_compartments(seed: int | None) -> None:
 
 
 # ----------------------------------------------------------------------------- flower
-def vase_inner_radius(dims: flower.FlowerDims, z: np.ndarray) -> np.ndarray:
-    """Inside radius of the vase at heights ``z`` (m), from its profile."""
-    inner = flower.vase_profile(dims)[5:]  # lip down to the floor's centre
-    radii, heights = np.array([p[0] for p in inner[::-1]]), np.array([p[1] for p in inner[::-1]])
-    return np.interp(z, heights[1:], radii[1:])
-
-
 @pytest.mark.parametrize("seed", INSTANCES)
-def test_flower_sizes_and_stem_resting_inside_the_vase(seed: int | None) -> None:
+def test_flower_sizes_and_stem_upright_inside_the_vase(seed: int | None) -> None:
     parts = built("insert_flower", seed)
-    vase, bloom = parts["vase"], parts["flower"]
+    vase = parts["vase"]
+    rng = None if seed is None else np.random.default_rng(seed)
+    dims = jittered(flower.FlowerDims(), rng)
+    bloom = flower.upright_flower(dims)
     assert close(extent(vase.vertices)[2], 0.232) and close(extent(bloom.vertices)[2], 0.45)
     rim = at_height(vase, 0.232)
     radius = np.hypot(rim[:, 0], rim[:, 1])
@@ -183,18 +179,48 @@ def test_flower_sizes_and_stem_resting_inside_the_vase(seed: int | None) -> None
     assert close(extent(lip)[:2], (0.06, 0.06))  # the opening
     assert close(np.hypot(lip[:, 0], lip[:, 1]), 0.03)
 
-    rng = None if seed is None else np.random.default_rng(seed)
-    dims = jittered(flower.FlowerDims(), rng)
     stem_end = bloom.vertices[np.abs(bloom.vertices[:, 2] - bloom.vertices[:, 2].min()) < EXACT]
-    assert close(stem_end[:, 2], dims.vase_floor)  # resting on the inside floor
+    assert close(stem_end[:, 2], dims.vase_floor)  # standing on the inside floor
     inside_floor = at_height(vase, dims.vase_floor)
     assert close(np.hypot(inside_floor[:, 0], inside_floor[:, 1]).min(), 0.0)  # floor at the axis
     assert np.allclose(centre(stem_end)[:2], 0.0, atol=1e-6)
     inside = bloom.vertices[bloom.vertices[:, 2] <= 0.232]
-    gap = vase_inner_radius(dims, inside[:, 2]) - np.hypot(inside[:, 0], inside[:, 1])
+    gap = flower.vase_inner_radius(dims, inside[:, 2]) - np.hypot(inside[:, 0], inside[:, 1])
     assert gap.min() > flower.MIN_LIP_GAP - 1e-6
     section = bloom.section(plane_origin=(0, 0, 0.232), plane_normal=(0, 0, 1))
     assert np.hypot(section.vertices[:, 0], section.vertices[:, 1]).max() < 0.03 - 0.009
+
+
+@pytest.mark.parametrize("seed", INSTANCES)
+def test_flower_assembled_at_rest_on_floor_wall_and_lip(seed: int | None) -> None:
+    """Assembled, the flower is the upright one tipped towards +x (its centre of mass's side):
+    its foot on the inside floor against the wall at -x, its stem on the lip at +x, nowhere
+    inside the vase's solid."""
+    parts = built("insert_flower", seed)
+    rng = None if seed is None else np.random.default_rng(seed)
+    dims = jittered(flower.FlowerDims(), rng)
+    upright = flower.upright_flower(dims)
+    rest = flower.leaning_rest(dims, upright)
+    assert np.allclose(parts["flower"].vertices, upright.vertices @ rest[:3, :3].T + rest[:3, 3], atol=EXACT)
+    lean = math.degrees(math.acos(rest[2, 2]))
+    assert 5.0 < lean < 30.0 and abs(rest[0, 2] - math.sin(math.radians(lean))) < 1e-12  # about +y
+    assert upright.center_mass[0] > 0.1
+    points = parts["flower"].vertices
+    assert close(points[:, 2].min(), dims.vase_floor)
+    foot = points[(np.abs(points[:, 1]) < 1e-9) & (points[:, 2] < dims.vase_floor + 0.01)]
+    assert abs((foot[:, 0] + flower.vase_inner_radius(dims, foot[:, 2])).min()) < EXACT  # at the wall
+    assert abs(flower.lip_reach(parts["flower"]) - 0.03) < 1e-6  # on the lip
+    assert overlap_fraction(parts["flower"], parts["vase"]) == 0.0
+
+
+def test_inside_vase_is_the_hollow() -> None:
+    dims = flower.FlowerDims()
+    assert flower.inside_vase(dims, (0.0, 0.0, dims.vase_floor))
+    assert flower.inside_vase(dims, (0.049, 0.0, dims.vase_belly_z))  # in the belly
+    assert not flower.inside_vase(dims, (0.051, 0.0, dims.vase_belly_z))  # in its wall
+    assert not flower.inside_vase(dims, (0.045, 0.0, 0.125))  # on the shoulder, outside
+    assert flower.inside_vase(dims, (0.0, 0.029, 0.2)) and not flower.inside_vase(dims, (0.0, 0.031, 0.2))
+    assert not flower.inside_vase(dims, (0.0, 0.0, 0.232))  # at the lip's height: out
 
 
 def test_flower_stem_spans_20_cm() -> None:
@@ -204,11 +230,11 @@ def test_flower_stem_spans_20_cm() -> None:
     curve = flower.stem_centreline(straight, radius)
     (end,), (angle,) = curve(np.array([straight + radius * math.radians(dims.bend_deg)]))
     assert abs(end[0] - 0.20) < 1e-12 and abs(angle - math.radians(dims.bend_deg)) < 1e-12
-    stem_only = built("insert_flower", None)["flower"].vertices
-    stem_only = stem_only[stem_only[:, 0] < end[0] - dims.head_radius - dims.petal_length]
+    upright = flower.upright_flower(dims).vertices
+    stem_only = upright[upright[:, 0] < end[0] - dims.head_radius - dims.petal_length]
     # about 20 cm: the stem's horizontal extent short of the bloom, plus the bloom's reach
     assert 0.20 - 0.05 < extent(stem_only)[0] < 0.20
-    assert 0.20 < extent(built("insert_flower", None)["flower"].vertices)[0] < 0.20 + 0.05
+    assert 0.20 < extent(upright)[0] < 0.20 + 0.05
 
 
 # ----------------------------------------------------------------------------- blocks

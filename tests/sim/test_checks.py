@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from assemlm.assets.procedural import task_insert_flower
 from assemlm.config import DecompositionConfig, Params
+from assemlm.geometry.frames import canonical_transform
 from assemlm.geometry.perturb import apply_rigid, to_canonical
 from assemlm.geometry.rotations import random_rotations
 from assemlm.sim.checks import APPROACHES, Tolerances, check_placement
@@ -132,6 +134,22 @@ def test_the_ground_does_not_block_an_approach_from_below(cache):
     result = check(cache, [plate, cap], peg)
     assert result.passed, result
     assert result.approach in ("-z", "outward") and result.insertion == "reached"  # outward: -z here
+
+
+def test_the_flower_rests_leaning_in_its_vase(cache):
+    """The real-task flower at its assembled pose (leaning, its foot in the corner, its stem
+    on the lip) stays; upright, as it stood before the rest pose, it falls over on the lip."""
+    parts = dict(task_insert_flower.build(None))
+    frame = canonical_transform(np.concatenate([parts["vase"].vertices, parts["flower"].vertices]))
+    vase, flower = (parts[n].copy().apply_transform(frame.matrix()) for n in ("vase", "flower"))
+    scale_m = frame.scale_m(1.0)
+    tol = Tolerances.for_object(CFG, scale_m, "daily")
+    with StepScene([vase], flower, cache, scale_m, CFG) as scene:
+        assert check_placement(scene, np.eye(3), np.zeros(3), tol).passed
+    dims = task_insert_flower.FlowerDims()
+    upright = task_insert_flower.upright_flower(dims).apply_transform(frame.matrix())
+    with StepScene([vase], upright, cache, scale_m, CFG) as scene:
+        assert "unstable" in check_placement(scene, np.eye(3), np.zeros(3), tol).reasons
 
 
 def test_same_input_gives_the_same_numbers(cache):

@@ -22,7 +22,9 @@ from assemlm.twin.world import TwinWorld
 def test_a_perfect_canonical_prediction_is_the_oracle_correction():
     task = TASKS["insert_flower"]()
     origin, size = canonical_frame(task)
-    assert size == pytest.approx(0.46, abs=0.005) and origin[0] > 0.05  # the bloom reaches out along +x
+    points = np.concatenate([m.vertices for _, m in task.parts])
+    assert size == pytest.approx(np.ptp(points, axis=0).max(), abs=1e-12)  # the longest side
+    assert origin[0] > 0.05  # the bloom reaches out along +x
     D = np.eye(4)
     D[:3, :3] = Rotation.from_rotvec([0.05, -0.1, 0.12]).as_matrix()
     D[:3, 3] = (0.03, -0.02, 0.0)

@@ -61,9 +61,12 @@ def test_can_criterion(relative, reason):
     "relative, base, reason",
     [
         (I4, I4, ""),
-        (moved(dx=0.03), I4, ""),
+        (moved(dx=0.03), I4, ""),  # the foot from the corner at -x across the floor
+        (moved(dx=0.03, dz=0.1), I4, ""),  # up in the belly
         (moved(dx=0.1), I4, "stem_outside"),
         (moved(dz=0.25), I4, "stem_outside"),
+        # on the shoulder outside the neck: 4.5 cm from the axis, 12.5 cm up (inside there: 4 cm)
+        (moved(dx=0.0745, dz=0.115), I4, "stem_outside"),
         (I4, moved(tilt_deg=15.0), "vase_tipped"),
     ],
 )
@@ -101,6 +104,15 @@ def test_the_oracle_inserts_the_plug_and_identity_does_not(tmp_path):
         assert trial(tmp_path, "insert_plug", seed, "oracle").success
         result = trial(tmp_path, "insert_plug", seed, "identity")
         assert not result.success and result.steps[0].reason in ("lateral_error", "not_inserted")
+
+
+def test_the_oracle_brings_the_flower_in_along_its_leaning_stem(tmp_path):
+    task = TASKS["insert_flower"]()
+    axis = task.axis(1)
+    assert axis[0] > 0.2 and np.isclose(np.linalg.norm(axis), 1.0)  # leaning towards +x
+    assert np.array_equal(TASKS["insert_plug"]().axis(1), [0.0, 0.0, 1.0])
+    for seed in range(2):
+        assert trial(tmp_path, "insert_flower", seed, "oracle").success
 
 
 def test_a_seed_gives_the_same_outcome_twice(tmp_path):

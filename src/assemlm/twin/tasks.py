@@ -12,7 +12,7 @@ along the TCP's y axis), so that holding the part at pose ``T`` puts the TCP at 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -101,16 +101,19 @@ def can_criterion(relative, base, mesh) -> Outcome:
 
 
 def flower_criterion(relative, base, mesh) -> Outcome:
-    """The stem in the vase: its end (the flower's lowest point) inside the vase, below the lip
-    and within the belly's inside radius (a stem leaving the vase at the top then passes through
-    the opening: it cannot cross the wall); and the vase not tipped."""
-    dims = task_insert_flower.FlowerDims()
+    """The stem in the vase: its end (the flower's lowest point) in the vase's hollow (a stem
+    whose end is inside then passes through the opening: it cannot cross the wall); and the
+    vase not tipped."""
     end = mesh.vertices[np.argmin(mesh.vertices[:, 2])]
-    x, y, z = relative[:3, :3] @ end + relative[:3, 3]
-    errors = {"stem_radius_m": float(np.hypot(x, y)), "stem_height_m": float(z), "vase_tilt_deg": tilt_deg(base)}
+    point = relative[:3, :3] @ end + relative[:3, 3]
+    errors = {
+        "stem_radius_m": float(np.hypot(point[0], point[1])),
+        "stem_height_m": float(point[2]),
+        "vase_tilt_deg": tilt_deg(base),
+    }
     if errors["vase_tilt_deg"] > VASE_TIP_DEG:
         return Outcome(False, "vase_tipped", errors)
-    if errors["stem_radius_m"] >= dims.vase_belly_radius - dims.vase_wall or z >= task_insert_flower.VASE_HEIGHT:
+    if not task_insert_flower.inside_vase(task_insert_flower.FlowerDims(), point):
         return Outcome(False, "stem_outside", errors)
     return Outcome(True, "", errors)
 
@@ -142,6 +145,12 @@ class Task:
     #: Each finger's opening (m) while holding the part: clear of its sides by a millimetre.
     hold_widths: dict[int, float]
     criteria: dict[int, Criterion]  # moving part index -> its step's success criterion
+    #: Moving part index -> its insertion axis (3,), unit, out of the assembly: the arm brings
+    #: the part in along it and retreats along it; +z where not given.
+    axes: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def axis(self, part: int) -> np.ndarray:
+        return np.asarray(self.axes.get(part, (0.0, 0.0, 1.0)), dtype=np.float64)
 
     @cached_property
     def canonical(self) -> CanonicalTransform:
@@ -183,9 +192,18 @@ def store_cans() -> Task:
 def insert_flower() -> Task:
     dims = task_insert_flower.FlowerDims()
     parts = tuple(task_insert_flower.build(None))
-    # on the straight stem, 4 cm above the lip
-    grasp = grasp_at((0.0, 0.0, task_insert_flower.VASE_HEIGHT + 0.04))
-    return Task("insert_flower", parts, (1,), {1: grasp}, {1: dims.stem_radius + FINGER_GAP_M}, {1: flower_criterion})
+    rest = task_insert_flower.leaning_rest(dims, task_insert_flower.upright_flower(dims))
+    # on the straight stem, 4 cm above the lip when upright; the stem comes in along itself
+    grasp = rest @ grasp_at((0.0, 0.0, task_insert_flower.VASE_HEIGHT + 0.04))
+    return Task(
+        "insert_flower",
+        parts,
+        (1,),
+        {1: grasp},
+        {1: dims.stem_radius + FINGER_GAP_M},
+        {1: flower_criterion},
+        {1: rest[:3, 2]},
+    )
 
 
 def build_blocks() -> Task:

@@ -2,9 +2,10 @@
 at its seeded displacement from the assembled pose (the ``local`` policy of DESIGN 3.4: a
 rotation of up to ``sim.twin.max_rot_deg`` about its centroid and a horizontal shift of up to
 ``sim.twin.max_trans`` canonical units), lifted until its lowest point is ``sim.twin.lift_m``
-above the standing parts; a method predicts the correction; the arm carries the part above
-the predicted pose (``sim.twin.approach_m`` clear), descends along z, lets go and retreats; the
-task's criterion judges the settled scene. A trial fails at its first failed step.
+above the standing parts; a method predicts the correction; the arm carries the part out
+from the predicted pose along the part's insertion axis (:meth:`.Task.axis`: z, or the flower's
+leaning stem) until it is ``sim.twin.approach_m`` clear above, moves in along the axis, lets go
+and retreats along it; the task's criterion judges the settled scene. A trial fails at its first failed step.
 
 A method sees the step (the task, the parts standing, the part's displaced pose as the model's
 input cloud would show it; the lift is the arm's own known motion and is taken off) and
@@ -156,9 +157,10 @@ def observed_clouds(
     return fixed, moving @ back[:3, :3].T + back[:3, 3]
 
 
-def _lifted(T: np.ndarray, height: float) -> np.ndarray:
+def _lifted(T: np.ndarray, distance: float, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """(4, 4) the pose ``T`` moved ``distance`` m along the unit ``axis`` (3,), world frame."""
     out = T.copy()
-    out[2, 3] += height
+    out[:3, 3] += distance * np.asarray(axis, dtype=np.float64)
     return out
 
 
@@ -226,12 +228,14 @@ def run_trial(
         result.inference_s += time.perf_counter() - started
         observer.on_event({"event": "prediction", "step": step, "pose": correction})
         target = correction @ displaced
-        above = clearance_lift(world, part, mesh, target, twin.approach_m)
+        axis = task.axis(part)
+        above = clearance_lift(world, part, mesh, target, twin.approach_m) / axis[2]
         reached = _execute(
             world,
             part,
             target @ grasp,
             above,
+            axis,
             cfg,
             lambda phase: observer.on_phase(phase, step, part),
             observer.on_step,
@@ -291,23 +295,25 @@ def _execute(
     world: TwinWorld,
     part: int,
     tcp_target: np.ndarray,
-    height: float,
+    distance: float,
+    axis: np.ndarray,
     cfg: SimConfig,
     on_phase: Callable[[str], None],
     on_step: Callable[[], None],
 ) -> bool:
-    """Carry the held part ``height`` m above ``tcp_target``'s pose, descend to it, release,
-    retreat; False (the part let go where it is) when a pose is out of reach."""
+    """Carry the held part ``distance`` m out along the insertion ``axis`` (3,) from
+    ``tcp_target``'s pose, move in along it, release, retreat along it; False (the part let go
+    where it is) when a pose is out of reach."""
     twin, dt, arm = cfg.twin, cfg.time_step_s, world.arm
     target = arm.local(tcp_target)
-    above = _lifted(target, height)  # the base frame's z is the world's
+    above = arm.local(_lifted(tcp_target, distance, axis))
     q_above = solve_ik(above, q0=arm.q())
     descent = None if q_above is None else line_waypoints(q_above, above, target)
     if descent is not None:
         arm.follow(joint_move(arm.q(), q_above, dt, twin.speed), on_step, settle_steps=round(0.1 / dt))
         on_phase("above")
         arm.limit_grasp(twin.grasp_force_n)
-        steps_per_leg = max(1, round(height / len(descent) / twin.descent_speed_m_s / dt))
+        steps_per_leg = max(1, round(distance / len(descent) / twin.descent_speed_m_s / dt))
         legs = [np.linspace(a, b, steps_per_leg, endpoint=False) for a, b in zip(descent[:-1], descent[1:])]
         arm.follow(np.concatenate([*legs, descent[-1:]]), on_step, settle_steps=round(0.1 / dt))
         on_phase("inserted")
@@ -315,8 +321,8 @@ def _execute(
     arm.command_gripper(FINGER_STROKE)
     arm.follow(np.array([arm.q()]), on_step, settle_steps=round(0.1 / dt))
     if descent is not None:
-        tcp = arm.local(arm.tcp())
-        back = line_waypoints(arm.q(), tcp, _lifted(tcp, height))
+        tcp = arm.tcp()
+        back = line_waypoints(arm.q(), arm.local(tcp), arm.local(_lifted(tcp, distance, axis)))
         if back is not None:
             arm.follow(through(back, dt, twin.speed), on_step)
     world.hold(part, False)

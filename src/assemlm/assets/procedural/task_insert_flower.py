@@ -2,10 +2,12 @@
 
 Paper sizes, kept exact in every instance: the flower is 45 cm tall (stem end to the highest
 petal), its stem spans 20 cm horizontally (the centreline moves 20 cm in +x between its ends),
-the vase is 23.2 cm tall with a 6 cm opening (the inside diameter of its lip). Assembled: the
-stem's flat end rests on the vase's inside floor at the centre; the stem rises straight up
-through the neck and bends towards +x in a circular arc above it, ending in a bloom (a round
-head in a ring of petals, facing along the stem's end).
+the vase is 23.2 cm tall with a 6 cm opening (the inside diameter of its lip). Upright, the stem's flat end stands on the
+vase's inside floor at the centre, the stem rises straight up through the neck and bends
+towards +x in a circular arc above it, ending in a bloom (a round head in a ring of petals,
+facing along the stem's end). Its centre of mass is far out on +x, so it cannot stand so:
+assembled, the flower is at its rest pose (:func:`leaning_rest`): tipped towards +x, its foot
+in the corner of the inside floor and wall at -x, the stem against the lip at +x.
 
 Unstated sizes (:class:`FlowerDims`) are jittered by up to ±5%; the straight part of the stem
 then takes whatever length makes the flower exactly 45 cm tall. The vase is a solid of
@@ -19,7 +21,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 from manifold3d import Manifold
+from scipy.optimize import brentq
+from scipy.spatial.transform import Rotation
 
 from assemlm.assets.procedural._tasks import ellipsoid, jittered, planar_tube, revolved, union
 from assemlm.assets.procedural.base import GeneratorError, Part, ProceduralGenerator
@@ -33,8 +38,12 @@ STEM_SPAN = 0.20
 VASE_HEIGHT, VASE_OPENING = 0.232, 0.06
 #: Petals in the bloom's ring.
 PETALS = 6
-#: Smallest gap (m) between the stem and the vase's lip.
+#: Smallest gap (m) between the upright stem and the vase's lip.
 MIN_LIP_GAP = 0.01
+#: The rest pose's lean is solved to this (degrees).
+LEAN_TOL_DEG = 1e-6
+#: The stem's foot: its surface this far (m) above its lowest point.
+FOOT_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -72,6 +81,21 @@ def vase_profile(dims: FlowerDims) -> list[tuple[float, float]]:
         (dims.vase_base_radius - w, dims.vase_floor),
         (0.0, dims.vase_floor),
     ]
+
+
+def vase_inner_radius(dims: FlowerDims, z) -> np.ndarray:
+    """The vase's inside radius (m) at heights ``z`` (m), from its profile; below the floor the
+    floor's rim radius, above the lip the lip's."""
+    inner = vase_profile(dims)[5:-1][::-1]  # floor rim up to the lip, z increasing
+    return np.interp(z, [p[1] for p in inner], [p[0] for p in inner])
+
+
+def inside_vase(dims: FlowerDims, point) -> bool:
+    """Whether ``point`` (3,) m, in the upright vase's frame, is in its hollow: below the lip
+    and within the inside radius at its height. No floor bound: below the inside floor within
+    its rim is the vase's own solid base, reached only by sinking into it from the hollow."""
+    x, y, z = (float(v) for v in point)
+    return z < VASE_HEIGHT and math.hypot(x, y) < float(vase_inner_radius(dims, z))
 
 
 # ----------------------------------------------------------------------------- flower
@@ -145,14 +169,63 @@ def check_stem_in_opening(dims: FlowerDims, straight: float) -> None:
         )
 
 
-def build(rng: np.random.Generator | None) -> list[Part]:
-    """Parts ``vase`` then ``flower`` (metres); ``rng=None``: the paper's object."""
-    dims = jittered(FlowerDims(), rng)
-    vase = revolved(vase_profile(dims), CIRCLE_SEGMENTS)
+def leaned(angle_deg: float, shift) -> np.ndarray:
+    """(4, 4) a rotation by ``angle_deg`` about +y (a positive angle tips +z towards +x), then
+    the translation ``shift`` (3,) m."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", angle_deg, degrees=True).as_matrix()
+    T[:3, 3] = shift
+    return T
+
+
+def lip_reach(mesh: trimesh.Trimesh) -> float:
+    """Largest x (m) of ``mesh``'s section at the lip's height."""
+    section = mesh.section(plane_origin=(0.0, 0.0, VASE_HEIGHT), plane_normal=(0.0, 0.0, 1.0))
+    return float(section.vertices[:, 0].max())
+
+
+def in_the_corner(dims: FlowerDims, upright: trimesh.Trimesh, angle_deg: float) -> np.ndarray:
+    """(4, 4) ``upright`` (the flower standing on the inside floor) tipped by ``angle_deg``
+    towards +x and moved down onto the floor and along -x until its foot meets the inside wall.
+    The wall is met in the plane y = 0, where the vase's rings and the stem's sections have
+    vertices (exact there; the foot's other vertices stay clear of the rings' chords, which
+    stand closer to the axis: the tests check that nothing overlaps)."""
+    points = upright.vertices @ leaned(angle_deg, np.zeros(3))[:3, :3].T
+    drop = dims.vase_floor - float(points[:, 2].min())
+    foot = points[(np.abs(points[:, 1]) < 1e-9) & (points[:, 2] + drop <= dims.vase_floor + FOOT_M)]
+    gaps = foot[:, 0] + vase_inner_radius(dims, foot[:, 2] + drop)
+    return leaned(angle_deg, (-float(gaps.min()), 0.0, drop))
+
+
+def leaning_rest(dims: FlowerDims, upright: trimesh.Trimesh) -> np.ndarray:
+    """(4, 4) the flower's rest pose from ``upright``: its centre of mass is far out on +x, so
+    it tips that way; its foot slides on the inside floor into the corner with the wall at -x
+    and the stem comes to lie against the lip's inner edge at +x (the lean solved on the mesh
+    to :data:`LEAN_TOL_DEG`). Floor, wall and lip then hold it without friction."""
+
+    def gap(angle_deg: float) -> float:
+        return VASE_OPENING / 2 - lip_reach(upright.copy().apply_transform(in_the_corner(dims, upright, angle_deg)))
+
+    if gap(0.0) <= 0 or gap(30.0) >= 0:
+        raise GeneratorError("insert_flower: no lean between 0 and 30 degrees puts the stem on the lip")
+    return in_the_corner(dims, upright, brentq(gap, 0.0, 30.0, xtol=LEAN_TOL_DEG))
+
+
+def upright_flower(dims: FlowerDims) -> trimesh.Trimesh:
+    """The flower (m) standing upright on the vase's inside floor at its centre."""
     stem_and_bloom, straight = exact_height_flower(dims)
     check_stem_in_opening(dims, straight)
-    flower_mesh = to_trimesh(stem_and_bloom.translate((0.0, 0.0, dims.vase_floor)))
-    return [("vase", vase), ("flower", flower_mesh)]
+    return to_trimesh(stem_and_bloom.translate((0.0, 0.0, dims.vase_floor)))
+
+
+def build(rng: np.random.Generator | None) -> list[Part]:
+    """Parts ``vase`` then ``flower`` at its rest pose (metres); ``rng=None``: the paper's object."""
+    dims = jittered(FlowerDims(), rng)
+    upright = upright_flower(dims)
+    return [
+        ("vase", revolved(vase_profile(dims), CIRCLE_SEGMENTS)),
+        ("flower", upright.apply_transform(leaning_rest(dims, upright))),
+    ]
 
 
 GENERATOR = ProceduralGenerator(exact_first_instance=True, name="insert_flower", macro_category="daily", build=build)
