@@ -185,10 +185,12 @@ def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_p
     assert manifest["content_hash"] == json.loads((bench / "manifest.json").read_text())["content_hash"]
 
 
-def test_changed_settings_do_not_reuse_interrupted_shards(assets: Path, tmp_path: Path):
+def test_changed_settings_do_not_reuse_interrupted_shards(assets: Path, bench: Path, tmp_path: Path):
+    import shutil
+
     out = tmp_path / "out"
-    generate(small_params(), assets, out, progress=False)
-    (out / "manifest.json").unlink()
+    shutil.copytree(bench, out)  # a finished run of the first settings ...
+    (out / "manifest.json").unlink()  # ... as if interrupted before its manifest
     (out / "stale-00000-of-00008.parquet").write_bytes(b"left over")
     manifest = generate(small_params(seed=1), assets, out, progress=False)
     assert not (out / "stale-00000-of-00008.parquet").exists()

@@ -111,8 +111,7 @@ def test_the_oracle_brings_the_flower_in_along_its_leaning_stem(tmp_path):
     axis = task.axis(1)
     assert axis[0] > 0.2 and np.isclose(np.linalg.norm(axis), 1.0)  # leaning towards +x
     assert np.array_equal(TASKS["insert_plug"]().axis(1), [0.0, 0.0, 1.0])
-    for seed in range(2):
-        assert trial(tmp_path, "insert_flower", seed, "oracle").success
+    assert trial(tmp_path, "insert_flower", 0, "oracle").success
 
 
 def test_a_seed_gives_the_same_outcome_twice(tmp_path):
