@@ -3,9 +3,10 @@ at its seeded displacement from the assembled pose (the ``local`` policy of DESI
 rotation of up to ``sim.twin.max_rot_deg`` about its centroid and a horizontal shift of up to
 ``sim.twin.max_trans`` canonical units), lifted until its lowest point is ``sim.twin.lift_m``
 above the standing parts; a method predicts the correction; the arm carries the part out
-from the predicted pose along the part's insertion axis (:meth:`.Task.axis`: z, or the flower's
-leaning stem) until it is ``sim.twin.approach_m`` clear above, moves in along the axis, lets go
-and retreats along it; the task's criterion judges the settled scene. A trial fails at its first failed step.
+from the predicted pose along the part's insertion axis (:meth:`.Task.axis`: z, or the
+flower's leaning stem) until it is ``sim.twin.approach_m`` clear above, moves in along the
+axis, lets go and retreats along it; the task's criterion judges the settled scene. A trial
+fails at its first failed step.
 
 A method sees the step (the task, the parts standing, the part's displaced pose as the model's
 input cloud would show it; the lift is the arm's own known motion and is taken off) and
@@ -228,13 +229,13 @@ def run_trial(
         result.inference_s += time.perf_counter() - started
         observer.on_event({"event": "prediction", "step": step, "pose": correction})
         target = correction @ displaced
-        axis = task.axis(part)
-        above = clearance_lift(world, part, mesh, target, twin.approach_m) / axis[2]
+        axis = task.axis(part)  # pointing up and out: this far along it clears the parts standing
+        out_m = clearance_lift(world, part, mesh, target, twin.approach_m) / axis[2]
         reached = _execute(
             world,
             part,
             target @ grasp,
-            above,
+            out_m,
             axis,
             cfg,
             lambda phase: observer.on_phase(phase, step, part),

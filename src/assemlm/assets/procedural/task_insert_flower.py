@@ -2,12 +2,13 @@
 
 Paper sizes, kept exact in every instance: the flower is 45 cm tall (stem end to the highest
 petal), its stem spans 20 cm horizontally (the centreline moves 20 cm in +x between its ends),
-the vase is 23.2 cm tall with a 6 cm opening (the inside diameter of its lip). Upright, the stem's flat end stands on the
-vase's inside floor at the centre, the stem rises straight up through the neck and bends
-towards +x in a circular arc above it, ending in a bloom (a round head in a ring of petals,
-facing along the stem's end). Its centre of mass is far out on +x, so it cannot stand so:
-assembled, the flower is at its rest pose (:func:`leaning_rest`): tipped towards +x, its foot
-in the corner of the inside floor and wall at -x, the stem against the lip at +x.
+the vase is 23.2 cm tall with a 6 cm opening (the inside diameter of its lip). Upright, the
+stem's flat end stands on the vase's inside floor at the centre, the stem rises straight up
+through the neck and bends towards +x in a circular arc above it, ending in a bloom (a round
+head in a ring of petals, facing along the stem's end). Its centre of mass is far out on +x,
+so it cannot stand so: assembled, the flower is at its rest pose (:func:`leaning_rest`),
+tipped towards +x, its foot in the corner of the inside floor and wall at -x, the stem
+against the lip at +x.
 
 Unstated sizes (:class:`FlowerDims`) are jittered by up to ±5%; the straight part of the stem
 then takes whatever length makes the flower exactly 45 cm tall. The vase is a solid of
