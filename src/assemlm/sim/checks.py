@@ -326,8 +326,9 @@ def drive_steps(cfg: SimConfig) -> int:
 
 @dataclass(frozen=True)
 class Insertion:
-    """How the part went in: the approach's name, the largest overlap on its way (m), the outcome (reached | jammed | blocked), the end's errors (m, degrees; NaN when
-    blocked), the parts touched at the end, and the thread's lead (m) when screwed."""
+    """How the part went in: the approach's name, the largest overlap on its way (m), the
+    outcome (reached | jammed | blocked), the end's errors (m, degrees; NaN when blocked), the
+    parts touched at the end, and the thread's lead (m) when screwed."""
 
     approach: str
     overlap_m: float

@@ -138,10 +138,13 @@ def run_checks(jobs: list[StepJob], cfg: SimConfig, asset_dir: Path, cache_dir: 
     chair 13 s, an IKEA-Manual chair 0.4 s), and whole objects leave one worker finishing the
     dearest while the other waits; reading an object again costs milliseconds."""
     pooled = cfg.workers > 1 and len(jobs) > 1
-    groups: dict[tuple[str, str], list[StepJob]] = defaultdict(list)
-    for job in [] if pooled else jobs:
-        groups[(job.source, job.object_id)].append(job)
-    chunks = [[job] for job in jobs] if pooled else list(groups.values())
+    if pooled:
+        chunks = [[job] for job in jobs]
+    else:
+        groups: dict[tuple[str, str], list[StepJob]] = defaultdict(list)
+        for job in jobs:
+            groups[(job.source, job.object_id)].append(job)
+        chunks = list(groups.values())
     tasks = [(chunk, cfg, asset_dir, cache_dir) for chunk in chunks]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="verify", unit="step", file=sys.stderr, disable=tqdm_disable())

@@ -191,13 +191,12 @@ def store_cans() -> Task:
 
 def insert_flower() -> Task:
     dims = task_insert_flower.FlowerDims()
-    parts = tuple(task_insert_flower.build(None))
-    rest = task_insert_flower.leaning_rest(dims, task_insert_flower.upright_flower(dims))
+    parts, rest = task_insert_flower.assembled(dims)
     # on the straight stem, 4 cm above the lip when upright; the stem comes in along itself
     grasp = rest @ grasp_at((0.0, 0.0, task_insert_flower.VASE_HEIGHT + 0.04))
     return Task(
         "insert_flower",
-        parts,
+        tuple(parts),
         (1,),
         {1: grasp},
         {1: dims.stem_radius + FINGER_GAP_M},

@@ -219,14 +219,17 @@ def upright_flower(dims: FlowerDims) -> trimesh.Trimesh:
     return to_trimesh(stem_and_bloom.translate((0.0, 0.0, dims.vase_floor)))
 
 
-def build(rng: np.random.Generator | None) -> list[Part]:
-    """Parts ``vase`` then ``flower`` at its rest pose (metres); ``rng=None``: the paper's object."""
-    dims = jittered(FlowerDims(), rng)
+def assembled(dims: FlowerDims) -> tuple[list[Part], np.ndarray]:
+    """Parts ``vase`` then ``flower`` at its rest pose (metres), and that rest pose (4, 4) of
+    :func:`upright_flower`."""
     upright = upright_flower(dims)
-    return [
-        ("vase", revolved(vase_profile(dims), CIRCLE_SEGMENTS)),
-        ("flower", upright.apply_transform(leaning_rest(dims, upright))),
-    ]
+    rest = leaning_rest(dims, upright)
+    return [("vase", revolved(vase_profile(dims), CIRCLE_SEGMENTS)), ("flower", upright.apply_transform(rest))], rest
+
+
+def build(rng: np.random.Generator | None) -> list[Part]:
+    """:func:`assembled`'s parts; ``rng=None``: the paper's object."""
+    return assembled(jittered(FlowerDims(), rng))[0]
 
 
 GENERATOR = ProceduralGenerator(exact_first_instance=True, name="insert_flower", macro_category="daily", build=build)
