@@ -120,9 +120,69 @@ def _cli_environment_kept(monkeypatch):
             monkeypatch.delenv(name)
 
 
+DVC = [sys.executable, "-m", "dvc"]
+
+
+def mlflow_runs(workspace: Path):
+    """The workspace's MLflow client and every run of its ``assemlm`` experiment."""
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{workspace / '.mlflow' / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("assemlm")
+    return client, client.search_runs([experiment.experiment_id], max_results=1000)
+
+
+def file_bytes(path: Path) -> dict[str, bytes]:
+    """Every file under ``path`` (or ``path`` itself) by its relative name."""
+    if path.is_file():
+        return {path.name: path.read_bytes()}
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+#: The end-to-end files (tests/test_pipeline_*.py) share one reproduced workspace: this one
+#: builds it and runs first, the others run last, so that no xdist worker waits idle for it.
+REPRODUCES_FIRST = "test_pipeline_e2e.py"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        name = item.path.name
+        return 0 if name == REPRODUCES_FIRST else 2 if name.startswith("test_pipeline_") else 1
+
+    items.sort(key=rank)  # stable: the order within each file is kept
+
+
 @pytest.fixture(scope="session")
-def workspace(tmp_path_factory) -> Path:
-    return make_workspace(tmp_path_factory.mktemp("workspace"))
+def reproduced_template(tmp_path_factory) -> Path:
+    """The end-to-end workspace after ``dvc repro``, committed; built once per run: the first
+    xdist worker to ask builds it under the run's shared temporary root, the others wait on a
+    file lock. Read-only: tests take a copy (:func:`reproduced`)."""
+    from filelock import FileLock
+
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # shared by the run's workers
+    template, done = root / "reproduced-template", root / "reproduced-template.done"
+    with FileLock(str(root / "reproduced-template.lock")):
+        if not done.is_file():
+            shutil.rmtree(template, ignore_errors=True)
+            template.mkdir()
+            make_workspace(template)
+            run([*DVC, "repro"], template)
+            run(["git", "add", "-A"], template)
+            run(["git", "commit", "-q", "-m", "reproduced"], template)
+            done.touch()
+    return template
+
+
+@pytest.fixture(scope="module")
+def reproduced(reproduced_template: Path, tmp_path_factory) -> Path:
+    """A module's own copy of the reproduced workspace (git, DVC cache and MLflow store
+    included; the store's artifact location stays the template's, where runs of the copies
+    log their artifacts side by side under their own run ids)."""
+    copy = tmp_path_factory.mktemp("reproduced") / "workspace"
+    shutil.copytree(reproduced_template, copy, symlinks=True)
+    return copy
 
 
 @pytest.fixture(scope="session")

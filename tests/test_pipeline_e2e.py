@@ -1,19 +1,14 @@
-"""The pipeline spine for real: DVC repro, experiments, MLflow runs and the Prefect flow.
+"""The pipeline spine for real: DVC repro, its outputs, MLflow runs, plots, serving, a team remote.
 
-Runs the registered stages on a small copy of the project (see ``conftest.FAST_SETTINGS``).
+Runs the registered stages on a small copy of the project (see ``conftest.FAST_SETTINGS``),
+once per test run (``conftest.reproduced_template``); experiments and the Prefect flow are in
+``test_pipeline_experiments.py``, killed stages in ``test_pipeline_kills.py``.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import random
-import shutil
-import signal
 import subprocess
-import sys
-import time
-import uuid
 from pathlib import Path
 
 import pytest
@@ -21,26 +16,9 @@ import pytest
 from assemlm.config import load_params
 from assemlm.stages import STAGE_BY_NAME, stage_order
 
-from .conftest import free_port, run, subprocess_env
+from .conftest import DVC, file_bytes, free_port, mlflow_runs, run, subprocess_env
 
 pytestmark = pytest.mark.slow
-DVC = [sys.executable, "-m", "dvc"]
-
-
-def mlflow_runs(workspace: Path):
-    import mlflow
-
-    client = mlflow.tracking.MlflowClient(f"sqlite:///{workspace / '.mlflow' / 'mlflow.db'}")
-    experiment = client.get_experiment_by_name("assemlm")
-    return client, client.search_runs([experiment.experiment_id], max_results=1000)
-
-
-@pytest.fixture(scope="module")
-def reproduced(workspace: Path) -> Path:
-    run([*DVC, "repro"], workspace)
-    run(["git", "add", "-A"], workspace)
-    run(["git", "commit", "-q", "-m", "reproduced"], workspace)
-    return workspace
 
 
 def test_repro_writes_every_stage_and_the_table(reproduced: Path):
@@ -101,60 +79,6 @@ def test_stage_runs_are_in_mlflow_with_tags(reproduced: Path):
     for r in runs:
         assert r.data.tags["params_hash"] and r.data.tags["git_revision"] != "unknown"
         assert r.data.params["bench.points"] == "128"
-
-
-def test_experiment_shows_changed_params_and_metrics(reproduced: Path):
-    run([*DVC, "exp", "run", "-S", "eval.success_threshold=0.5", "-n", "loose-threshold"], reproduced)
-    shown = json.loads(run([*DVC, "exp", "show", "--json"], reproduced).stdout)
-    names = {e.get("name") for commit in shown for e in commit.get("experiments") or []}
-    assert "loose-threshold" in names, shown
-    diff = json.loads(run([*DVC, "metrics", "diff", "--json"], reproduced).stdout)
-    changed = diff["metrics/eval.json"]
-    assert any(k.startswith("identity.test.All.sr") for k in changed), changed
-    _, runs = mlflow_runs(reproduced)
-    evaluate = [r for r in runs if r.data.tags["stage"] == "evaluate"]
-    thresholds = {r.data.params["eval.success_threshold"] for r in evaluate}
-    assert {"0.02", "0.5"} <= thresholds
-    assert "loose-threshold" in {r.data.tags["dvc_experiment"] for r in evaluate}
-    run(["git", "checkout", "--", "params.yaml", "dvc.lock", "metrics"], reproduced)
-    run([*DVC, "checkout"], reproduced)
-
-
-def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_harness):
-    sys.path.insert(0, str(reproduced / "flows"))
-    try:
-        from pipeline import metrics_artifact_key, pipeline
-    finally:
-        sys.path.pop(0)
-    from prefect.client.orchestration import get_client
-
-    results = pipeline(overrides={"eval.success_threshold": 0.05}, workdir=str(reproduced), experiment_name="flow-exp")
-    assert list(results) == stage_order()
-    assert results["evaluate"]["oracle-quantized"]["test"]["All"]["sr"] == 1.0
-    with get_client(sync_client=True) as client:
-        keys = {a.key for a in client.read_artifacts()}
-    assert {metrics_artifact_key(name) for name in stage_order()} <= keys
-    client_ml, runs = mlflow_runs(reproduced)
-    parents = [r for r in runs if r.data.tags["stage"] == "pipeline"]
-    assert parents and parents[-1].data.params["eval.success_threshold"] == "0.05"
-    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
-    # only these were out of date (the release cards carry the evaluation's figures)
-    assert {r.data.tags["stage"] for r in children} == {"evaluate", "release", "verify"}
-    # the runs carry the experiment they were saved as, not "workspace"
-    assert {r.data.tags["dvc_experiment"] for r in [parents[0], *children]} == {"flow-exp"}
-    shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
-    assert "flow-exp" in shown
-
-
-def test_the_flow_runs_the_twin_alone(reproduced: Path, prefect_harness):
-    sys.path.insert(0, str(reproduced / "flows"))
-    try:
-        from pipeline import pipeline
-    finally:
-        sys.path.pop(0)
-    assert list(pipeline(workdir=str(reproduced), stages=["twin"])) == ["twin"]
-    with pytest.raises(ValueError, match="no stage"):
-        pipeline(workdir=str(reproduced), stages=["twins"])
 
 
 def test_dvc_plots_show_draws_the_per_category_bars(reproduced: Path, tmp_path: Path):
@@ -234,88 +158,3 @@ def test_refused_params_under_dvc_repro_keep_the_last_good_outputs(reproduced: P
         params.write_text(good)
     assert proc.returncode != 0 and "bench.points" in proc.stdout + proc.stderr, proc.stdout + proc.stderr
     assert {p: file_bytes(reproduced / p) for p in kept} == kept
-
-
-#: (stage, how it is killed, the window in seconds after its start that the kill lands in,
-#: the outputs that the rerun must give again; none: the stage's own test kills and resumes
-#: it, here its outputs are only put back). Loss curves: the same steps, losses within
-#: float32 rounding of a resume (tests/training/test_*_stage.py check it exactly).
-KILLS = (
-    ("ingest", "kill -9 supervisor", (2.0, 4.0), ("data/assets",)),  # 6.5 s alone, writing from 4.5 s
-    ("generate", "kill -9 stage", (3.0, 8.0), ()),  # tests/bench/test_generate.py
-    ("warmup", "SIGTERM supervisor", (4.0, 9.0), ()),  # tests/training/test_warmup_stage.py
-    ("sft", "SIGINT supervisor", (6.0, 14.0), ()),  # tests/training/test_sft_stage.py
-    ("evaluate", "kill -9 supervisor", (4.0, 10.0), ("reports/eval/tables.json",)),
-    ("verify", "kill -9 stage", (4.0, 10.0), ("reports/verify/tables.json",)),
-    ("twin", "SIGTERM supervisor", (4.0, 12.0), ()),  # tests/twin/test_stage.py
-)
-
-
-def file_bytes(path: Path) -> dict[str, bytes]:
-    """Every file under ``path`` (or ``path`` itself) by its relative name."""
-    if path.is_file():
-        return {path.name: path.read_bytes()}
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
-
-
-def without_wall_times(table):
-    if isinstance(table, dict):
-        return {k: without_wall_times(v) for k, v in table.items() if k != "wall_s"}
-    return table
-
-
-def same_outputs(out: str, before: Path, after: Path) -> None:
-    if out.endswith("history.json"):
-        first, second = (json.loads(p.read_text())["history"] for p in (before, after))
-        assert [r["step"] for r in first] == [r["step"] for r in second], out
-        assert max(abs(a["loss"] - b["loss"]) for a, b in zip(first, second)) <= 1e-5, out
-        return
-    if out.endswith(".json"):  # a table: the same but for the wall times it records
-        assert without_wall_times(json.loads(before.read_text())) == without_wall_times(json.loads(after.read_text()))
-        return
-    first, second = file_bytes(before), file_bytes(after)
-    assert sorted(first) == sorted(second), out
-    assert [k for k in first if first[k] != second[k]] == [], f"{out}: these differ after the kill and rerun"
-
-
-@pytest.mark.parametrize("stage, how, window, compared", KILLS, ids=[k[0] for k in KILLS])
-def test_a_killed_stage_leaves_no_process_and_its_rerun_gives_the_same_outputs(
-    reproduced: Path, tmp_path: Path, stage: str, how: str, window: tuple[float, float], compared: tuple[str, ...]
-):
-    """The real CLI (``assemlm <stage>``, as dvc.yaml calls it) with its outputs moved aside,
-    killed at a random point of its run: nothing it started is left running, and a rerun
-    gives again what the uninterrupted ``dvc repro`` gave."""
-    from assemlm.supervise import descendants
-
-    from .test_supervise import marked, wait_until
-
-    reference = tmp_path / "reference"
-    for out in STAGE_BY_NAME[stage].outs:
-        if (reproduced / out).exists():
-            (reference / out).parent.mkdir(parents=True, exist_ok=True)
-            (reproduced / out).rename(reference / out)
-    token = uuid.uuid4().hex
-    env = subprocess_env(ASSEMLM_KILL_TEST=token)
-    proc = subprocess.Popen(
-        ["assemlm", stage], cwd=reproduced, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    delay = random.Random(f"kill-{stage}").uniform(*window)
-    time.sleep(delay)
-    assert proc.poll() is None, f"{stage} ended within {delay:.1f} s: the kill window is too late"
-    sig = {"kill": signal.SIGKILL, "SIGTERM": signal.SIGTERM, "SIGINT": signal.SIGINT}[how.split()[0]]
-    target = proc.pid
-    if how.endswith("stage"):
-        target = next(pid for pid in descendants(proc.pid) if os.getpgid(pid) == pid)
-    os.kill(target, sig)
-    assert proc.wait(timeout=60) != 0
-    assert wait_until(lambda: not marked(token), 20), f"{stage}: left running: {marked(token)}"
-    if not compared:
-        for out in STAGE_BY_NAME[stage].outs:
-            shutil.rmtree(reproduced / out, ignore_errors=True)
-            if (reference / out).exists():
-                (reference / out).rename(reproduced / out)
-        return
-    run(["assemlm", stage], reproduced)
-    for out in compared:
-        same_outputs(out, reference / out, reproduced / out)
-    run([*DVC, "commit", "-f", stage], reproduced)  # the workspace's lock follows the rerun

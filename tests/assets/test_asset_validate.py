@@ -82,3 +82,23 @@ def test_repairs_recorded_and_vertices_kept() -> None:
     assert {tuple(v) for v in fixed.vertices} <= {tuple(v) for v in meshes[0].vertices}
     assert result.meshes[1] is not meshes[1]  # copies; inputs untouched
     assert np.array_equal(result.meshes[1].vertices, meshes[1].vertices)
+
+
+def edge_sharing_boxes() -> trimesh.Trimesh:
+    """Two boxes meeting along one edge, as one part: closed, no manifold (like the side
+    frames of IKEA's KLUBBO, whose posts and brackets share edges)."""
+    mesh = trimesh.util.concatenate([box((0.1, 0.1, 0.1)), box((-0.1, -0.1, 0.1))])
+    mesh.merge_vertices()
+    return mesh
+
+
+def test_closed_parts_that_are_no_manifold_are_checked_for_overlap() -> None:
+    frame = edge_sharing_boxes()
+    assert not frame.is_watertight
+    sunk = validate_object(canonical([frame, box((0.1, 0.1, 0.25))]), ["frame", "sunk"], TAU)
+    assert sunk.reasons == [
+        "interpenetration: part 'frame' (index 0) and part 'sunk' (index 1) overlap by 25.00% of "
+        "the smaller volume (tolerance 1%)"
+    ]
+    resting = validate_object(canonical([frame, box((0.1, 0.1, 0.3))]), ["frame", "resting"], TAU)
+    assert resting.ok, resting.reasons

@@ -285,8 +285,9 @@ REAL_ADAPTER_REJECTIONS = {
     "swivel_chair_0700": "swivel_chair_0700.xml: mesh file missing: ",
 }
 #: Models the adapter loads that validation rejects: parts overlapping by more than 1% of
-#: the smaller volume (bench_bjursta_0210 has two legs in one place; the others have pegs and
-#: legs sunk into boards).
+#: the smaller volume (bench_bjursta_0210 has two legs in one place; table_klubbo_0743's side
+#: frames, closed but no manifolds, share their corner posts and sink into the top; the others
+#: have pegs and legs sunk into boards).
 REAL_INTERPENETRATING = {
     "bench_bjursta_0210",
     "box_lekman_0858",
@@ -298,6 +299,7 @@ REAL_INTERPENETRATING = {
     "table_dockstra_0279",
     "table_hemnes_0541",
     "table_klubbo_0740",
+    "table_klubbo_0743",
     "toy_table",
     "toy_table_flip",
 }
@@ -343,10 +345,10 @@ def test_real_models_ingest(real_ingest):
     validation = {r.object_id: r.reason for r in report.rejected if not r.reason.startswith("AdapterError: ")}
     assert set(validation) == REAL_INTERPENETRATING
     assert all(reason.startswith("interpenetration: ") for reason in validation.values())
-    assert len(report.accepted) == 48 and len(stored) == 48
+    assert len(report.accepted) == 47 and len(stored) == 47
     assert per_category == {
         "shelf": 16,
-        "table": 14,
+        "table": 13,
         "cabinet": 6,
         "chair": 4,
         "tvunit": 3,

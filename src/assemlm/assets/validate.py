@@ -12,9 +12,12 @@
 - Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame, the
   contact graph (min distance between surface samples < ``contact_tau``, canonical units)
   reaches every part from the base (the part with the lowest min z), and no two watertight
-  parts overlap by more than ``PENETRATION_TOL`` of the smaller one's volume (exact boolean
-  intersection with manifold3d; parts that are not watertight have no inside and are not
-  checked for overlap).
+  parts overlap by more than ``PENETRATION_TOL`` of the smaller one's volume. Watertight
+  pairs: exact boolean intersection with manifold3d. Closed parts that are no manifold (edges
+  shared by four faces, overlapping components: manifold3d refuses them): the share of
+  ``OVERLAP_SAMPLES`` uniform points in the two bounding boxes' intersection inside both, by
+  generalised winding numbers (``geometry.containment``). Open parts have no inside and are
+  not checked for overlap.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 import trimesh
 from scipy.sparse.csgraph import breadth_first_order
 
+from assemlm.geometry.containment import inside, is_closed
 from assemlm.geometry.distances import min_distance_matrix
 from assemlm.geometry.sampling import sample_surface
 
@@ -36,6 +40,9 @@ FRAME_TOL = 1e-6
 MIN_AREA = 1e-12
 #: Largest allowed overlap of two parts, as a share of the smaller part's volume.
 PENETRATION_TOL = 0.01
+#: Uniform points per overlap estimate of two closed parts that are no manifold (and per
+#: volume estimate of such a part): the standard error is at most 0.5 / sqrt(n) of the box.
+OVERLAP_SAMPLES = 1024
 #: Fewest triangles of a solid part (a tetrahedron, the simplest closed solid, has 4).
 MIN_FACES = 4
 #: A part is flat (no volume) when the RMS distance of its vertices from their best-fit plane
@@ -268,26 +275,63 @@ def _boxes_overlap(a: trimesh.Trimesh, b: trimesh.Trimesh) -> bool:
     return bool(np.all(alo < bhi) and np.all(blo < ahi))
 
 
-def overlap_fraction(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
-    """Volume of ``a`` ∩ ``b`` over the smaller volume, for watertight meshes (0 when their
-    bounding boxes do not overlap)."""
+def _box_samples(lo: np.ndarray, hi: np.ndarray, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(lo, hi, (OVERLAP_SAMPLES, 3))
+
+
+def solid_volume(mesh: trimesh.Trimesh, seed: int = 0) -> float:
+    """Volume (cubed mesh units) of a closed ``mesh``: exact for a watertight one, else the
+    share of box samples inside it (winding numbers) times its bounding box's volume."""
+    if mesh.is_watertight:
+        return float(abs(mesh.volume))
+    lo, hi = mesh.bounds
+    return float(inside(mesh, _box_samples(lo, hi, seed)).mean() * np.prod(hi - lo))
+
+
+def overlap_volume(a: trimesh.Trimesh, b: trimesh.Trimesh, seed: int = 0) -> float:
+    """Volume (cubed mesh units) of closed ``a`` ∩ ``b``: exact when both are watertight,
+    else the share of samples in the bounding boxes' intersection inside both (seeded)."""
     if not _boxes_overlap(a, b):
         return 0.0
-    shared = trimesh.boolean.intersection([a, b], engine="manifold")
-    if len(shared.faces) == 0:
+    if a.is_watertight and b.is_watertight:
+        shared = trimesh.boolean.intersection([a, b], engine="manifold")
+        return float(abs(shared.volume)) if len(shared.faces) else 0.0
+    lo, hi = np.maximum(a.bounds[0], b.bounds[0]), np.minimum(a.bounds[1], b.bounds[1])
+    first, second = sorted((a, b), key=lambda m: len(m.faces))  # the cheaper test first
+    points = _box_samples(lo, hi, seed)
+    in_first = points[inside(first, points)]
+    return float(inside(second, in_first).sum() / len(points) * np.prod(hi - lo))
+
+
+def overlap_fraction(a: trimesh.Trimesh, b: trimesh.Trimesh, seed: int = 0, smaller: float | None = None) -> float:
+    """:func:`overlap_volume` over the smaller :func:`solid_volume` (0 for disjoint boxes);
+    ``smaller``: that volume where the caller knows it."""
+    if not _boxes_overlap(a, b):
         return 0.0
-    smaller = min(abs(a.volume), abs(b.volume))
-    return float(abs(shared.volume) / smaller) if smaller > 0 else 0.0
+    if smaller is None:
+        smaller = min(solid_volume(a, seed), solid_volume(b, seed))
+    return overlap_volume(a, b, seed) / smaller if smaller > 0 else 0.0
 
 
-def penetration_problems(meshes: list[trimesh.Trimesh], names: list[str], tol: float = PENETRATION_TOL) -> list[str]:
-    """One reason per pair of watertight parts overlapping by more than ``tol`` of the smaller
+def penetration_problems(
+    meshes: list[trimesh.Trimesh], names: list[str], tol: float = PENETRATION_TOL, seed: int = 0
+) -> list[str]:
+    """One reason per pair of closed parts overlapping by more than ``tol`` of the smaller
     part's volume."""
-    closed = [i for i, m in enumerate(meshes) if m.is_watertight]
+    closed = [i for i, m in enumerate(meshes) if is_closed(m)]
+    volumes: dict[int, float] = {}
+
+    def volume(i: int) -> float:  # sampled for parts that are no manifold: once per part
+        if i not in volumes:
+            volumes[i] = solid_volume(meshes[i], seed)
+        return volumes[i]
+
     problems = []
     for k, i in enumerate(closed):
         for j in closed[k + 1 :]:
-            fraction = overlap_fraction(meshes[i], meshes[j])
+            if not _boxes_overlap(meshes[i], meshes[j]):
+                continue
+            fraction = overlap_fraction(meshes[i], meshes[j], seed, min(volume(i), volume(j)))
             if fraction > tol:
                 problems.append(
                     f"interpenetration: {_label(names, i)} and {_label(names, j)} overlap by "
@@ -319,5 +363,5 @@ def validate_object(
     if result.ok:
         result.reasons += contact_problems(result.meshes, names, contact_tau, samples, seed)
     if result.ok:
-        result.reasons += penetration_problems(result.meshes, names)
+        result.reasons += penetration_problems(result.meshes, names, seed=seed)
     return result
