@@ -48,12 +48,14 @@ run: setup
 	@echo; cat reports/eval/tables.md; echo; cat reports/verify/tables.md; echo; cat reports/sim/tables.md
 
 # Two workers, each test file on one (its module fixtures are built once), torch and BLAS on
-# one thread per worker (two threads each would oversubscribe the two cores). A worker that
-# crashes (tests/watchdog.py ends a hung one) is replaced once: xdist reruns its file, and a
-# hang that persists must not run the suite out of CI's time.
+# one thread per worker (two threads each would oversubscribe the two cores). Files run in
+# the order tests/conftest.py gives them (not xdist's by test count): the file that builds the
+# shared end-to-end workspace first, the files that copy it last. A worker that crashes
+# (tests/watchdog.py ends a hung one) is replaced once: xdist reruns its file, and a hang
+# that persists must not run the suite out of CI's time.
 TEST_WORKERS ?= 2
 test: setup
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --max-worker-restart 1
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --max-worker-restart 1
 
 # ruff (settings in pyproject.toml): the whole tree lint-clean and formatted.
 lint: setup

@@ -109,12 +109,13 @@ def make_workspace(dest: Path, settings: dict | None = None) -> Path:
 @pytest.fixture(autouse=True)
 def _cli_environment_kept(monkeypatch):
     """What ``assemlm`` run in-process (``cli.main``) exports for its children (verbosity,
-    ``--allow-empty``, ``--max-rejected``) is put back after each test, so that no later
-    test inherits it."""
+    ``--allow-empty``, ``--max-rejected``), and the tracking URI that a test's own
+    ``mlflow.set_tracking_uri`` exports, are put back after each test, so that no later test
+    inherits them."""
     from assemlm.emptiness import ALLOW_EMPTY_ENV, MAX_REJECTED_ENV
     from assemlm.log import QUIET_ENVIRONMENT, VERBOSITY_ENV
 
-    for name in (VERBOSITY_ENV, ALLOW_EMPTY_ENV, MAX_REJECTED_ENV, *QUIET_ENVIRONMENT):
+    for name in (VERBOSITY_ENV, ALLOW_EMPTY_ENV, MAX_REJECTED_ENV, "MLFLOW_TRACKING_URI", *QUIET_ENVIRONMENT):
         monkeypatch.setenv(name, os.environ.get(name, ""))
         if not os.environ[name]:
             monkeypatch.delenv(name)
@@ -140,7 +141,8 @@ def file_bytes(path: Path) -> dict[str, bytes]:
 
 
 #: The end-to-end files (tests/test_pipeline_*.py) share one reproduced workspace: this one
-#: builds it and runs first, the others run last, so that no xdist worker waits idle for it.
+#: builds it and runs first, the others run last, so that no xdist worker waits idle for it
+#: (the Makefile keeps this order with ``--no-loadscope-reorder``).
 REPRODUCES_FIRST = "test_pipeline_e2e.py"
 
 

@@ -38,7 +38,14 @@ def _experiment_id(params: Params, root: Path) -> str:
     uri = tracking_uri(params, root)
     if uri.startswith("sqlite:///"):
         (root / MLFLOW_DIR).mkdir(parents=True, exist_ok=True)
+    exported = os.environ.get("MLFLOW_TRACKING_URI")
     mlflow.set_tracking_uri(uri)
+    # MLflow also exports the URI to os.environ, where tracking_uri() would take it for the
+    # user's: a later run in this process for another workspace would log to this one's store.
+    if exported is None:
+        os.environ.pop("MLFLOW_TRACKING_URI", None)
+    else:
+        os.environ["MLFLOW_TRACKING_URI"] = exported
     name = params.tracking.experiment
     experiment = mlflow.get_experiment_by_name(name)
     if experiment is not None:
