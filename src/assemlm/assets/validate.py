@@ -11,7 +11,7 @@
   metres (``scale_m``) within ``SIZE_RANGE_M``.
 - Object checks (canonical frame, DESIGN 3.1/3.3): the meshes are in the canonical frame, the
   contact graph (min distance between surface samples < ``contact_tau``, canonical units)
-  reaches every part from the base (the part with the lowest min z), and no two watertight
+  reaches every part from the base (the part with the lowest min z), and no two closed
   parts overlap by more than ``PENETRATION_TOL`` of the smaller one's volume. Watertight
   pairs: exact boolean intersection with manifold3d. Closed parts that are no manifold (edges
   shared by four faces, overlapping components: manifold3d refuses them): the share of
