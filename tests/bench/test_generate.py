@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -186,8 +187,6 @@ def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_p
 
 
 def test_changed_settings_do_not_reuse_interrupted_shards(assets: Path, bench: Path, tmp_path: Path):
-    import shutil
-
     out = tmp_path / "out"
     shutil.copytree(bench, out)  # a finished run of the first settings ...
     (out / "manifest.json").unlink()  # ... as if interrupted before its manifest

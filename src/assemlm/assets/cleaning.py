@@ -21,6 +21,8 @@ import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from assemlm.geometry.containment import boundary_edges
+
 Changes = list[str]
 
 
@@ -76,10 +78,7 @@ def remove_floaters(mesh: trimesh.Trimesh, min_share: float) -> tuple[trimesh.Tr
 
 def hole_count(mesh: trimesh.Trimesh) -> int:
     """Number of holes: connected loops of boundary edges (edges used by one face only)."""
-    edges = mesh.edges_sorted
-    if len(edges) == 0:
-        return 0
-    boundary = edges[trimesh.grouping.group_rows(edges, require_count=1)]
+    boundary = boundary_edges(mesh)
     if len(boundary) == 0:
         return 0
     nodes, local = np.unique(boundary, return_inverse=True)

@@ -18,9 +18,15 @@ from trimesh.grouping import group_rows
 _BLOCK_ENTRIES = 1_000_000
 
 
+def boundary_edges(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(K, 2) vertex indices (sorted per edge) of the edges of ``mesh`` used by one face only."""
+    edges = mesh.edges_sorted
+    return edges[group_rows(edges, require_count=1)] if len(edges) else edges
+
+
 def is_closed(mesh: trimesh.Trimesh) -> bool:
     """True when no edge of ``mesh`` bounds a single face (watertight meshes included)."""
-    return len(mesh.faces) > 0 and len(group_rows(mesh.edges_sorted, require_count=1)) == 0
+    return len(mesh.faces) > 0 and len(boundary_edges(mesh)) == 0
 
 
 def winding_numbers(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
