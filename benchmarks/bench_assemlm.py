@@ -25,9 +25,11 @@ Rows (each a fresh subprocess, so each peak memory is that measurement's alone):
   constraint, argmax and expected-value softmax per step as ``decode_poses``. Its tokens are
   checked against the cached ones (``tokens agree``);
 - ``SFT train``: ``zero_grad`` + forward with labels (cross-entropy on the 9 pose tokens) +
-  ``backward`` + ``AdamW.step`` on ``model.parameters()`` (lr ``params.sft.lr``), the batch
+  ``backward`` + the trainer's fused ``AdamW.step`` on ``model.parameters()`` (lr ``params.sft.lr``), the batch
   collated once beforehand (collation is the data loader's work, not timed here), at
-  ``params.sft.batch_size`` and at 8.
+  ``params.sft.batch_size`` and at 8;
+- ``SFT train (per-tensor AdamW)``: the in-run baseline of the fused update: the same at
+  ``params.sft.batch_size`` with torch's default CPU AdamW (a loop over the parameters).
 
 Latency = median wall time (``timing.median_seconds``: one warm-up call, then ``--repeats``;
 ``--baseline-repeats`` for the slow no-cache baseline) / batch, in ms/sample; throughput =
@@ -62,6 +64,7 @@ from assemlm.geometry.tokenizer import NUM_POSE_BINS, POSE_LENGTH
 from assemlm.model.decoding import PoseTokenConstraint, decode_poses
 from assemlm.model.factory import build_assemlm
 from assemlm.model.processor import PoseSample
+from assemlm.training.loop import adamw
 from timing import median_seconds, run_worker
 
 INSTRUCTIONS = (
@@ -72,7 +75,15 @@ INSTRUCTIONS = (
 )
 
 #: name -> (kind, batch key); the batches come from the command line / params.
-ROWS = ("predict_cache_b1", "predict_cache_b16", "predict_nocache_b1", "predict_nocache_b16", "train_sft", "train_b8")
+ROWS = (
+    "predict_cache_b1",
+    "predict_cache_b16",
+    "predict_nocache_b1",
+    "predict_nocache_b16",
+    "train_sft",
+    "train_b8",
+    "train_sft_pertensor",
+)
 
 
 # ----------------------------------------------------------------------------- worker side
@@ -170,7 +181,10 @@ def worker(args: argparse.Namespace) -> None:
         model.train()
         batch = processor(samples)
         result["prompt_len"] = int(batch["input_ids"].shape[1])
-        optimizer = torch.optim.AdamW(model.parameters(), lr=params.sft.lr, weight_decay=0.0)
+        if args.row == "train_sft_pertensor":
+            optimizer = torch.optim.AdamW(model.parameters(), lr=params.sft.lr, weight_decay=0.0, foreach=False)
+        else:
+            optimizer = adamw(model.parameters(), params.sft.lr, weight_decay=0.0)
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
         def step() -> None:
@@ -236,6 +250,7 @@ def main() -> None:
         ("predict_nocache_b16", "predict (no cache, baseline)", 16, args.baseline_repeats),
         ("train_sft", "SFT train (sft.batch_size)", sft_batch, args.repeats),
         ("train_b8", "SFT train", 8, args.repeats),
+        ("train_sft_pertensor", "SFT train (per-tensor AdamW)", sft_batch, args.repeats),
     ]
     m = params.model
     points = "data/bench clouds" if args.source == "bench" else f"N = {args.points}"
@@ -275,6 +290,7 @@ def main() -> None:
         "b16_vs_b1_per_sample": per_sample("predict_cache_b16") / per_sample("predict_cache_b1"),
         "b16_vs_b1_per_sample_nocache": per_sample("predict_nocache_b16") / per_sample("predict_nocache_b1"),
         "train_b8_vs_sft_per_sample": per_sample("train_b8") / per_sample("train_sft"),
+        "fused_adamw_speedup": per_sample("train_sft_pertensor") / per_sample("train_sft"),
     }
     agree = {k: rows[k]["tokens_agree"] for k in ("predict_nocache_b1", "predict_nocache_b16")}
     print()
@@ -291,6 +307,10 @@ def main() -> None:
     print(
         f"SFT train batch 8 / batch {sft_batch} time per sample: {ratios['train_b8_vs_sft_per_sample']:.2f} "
         f"({1 / ratios['train_b8_vs_sft_per_sample']:.2f}x throughput)"
+    )
+    print(
+        f"SFT train step with the fused AdamW: {ratios['fused_adamw_speedup']:.2f}x faster than with the "
+        f"per-tensor one (batch {sft_batch})"
     )
     print(f"model parameters: {rows['predict_cache_b1']['params']:,}")
 

@@ -154,27 +154,37 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     items.sort(key=rank)  # stable: the order within each file is kept
 
 
-@pytest.fixture(scope="session")
-def reproduced_template(tmp_path_factory) -> Path:
-    """The end-to-end workspace after ``dvc repro``, committed; built once per run: the first
-    xdist worker to ask builds it under the run's shared temporary root, the others wait on a
-    file lock. Read-only: tests take a copy (:func:`reproduced`)."""
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """The directory ``name`` made by ``build(path)`` once per run and shared read-only: the
+    first xdist worker to ask builds it under the run's shared temporary root (a ``.done``
+    marker beside it says it is whole), the others wait on a file lock."""
     from filelock import FileLock
 
     root = tmp_path_factory.getbasetemp()
     if os.environ.get("PYTEST_XDIST_WORKER"):
         root = root.parent  # shared by the run's workers
-    template, done = root / "reproduced-template", root / "reproduced-template.done"
-    with FileLock(str(root / "reproduced-template.lock")):
+    path, done = root / name, root / f"{name}.done"
+    with FileLock(str(root / f"{name}.lock")):
         if not done.is_file():
-            shutil.rmtree(template, ignore_errors=True)
-            template.mkdir()
-            make_workspace(template)
-            run([*DVC, "repro"], template)
-            run(["git", "add", "-A"], template)
-            run(["git", "commit", "-q", "-m", "reproduced"], template)
+            shutil.rmtree(path, ignore_errors=True)
+            path.mkdir()
+            build(path)
             done.touch()
-    return template
+    return path
+
+
+def _reproduce(template: Path) -> None:
+    make_workspace(template)
+    run([*DVC, "repro"], template)
+    run(["git", "add", "-A"], template)
+    run(["git", "commit", "-q", "-m", "reproduced"], template)
+
+
+@pytest.fixture(scope="session")
+def reproduced_template(tmp_path_factory) -> Path:
+    """The end-to-end workspace after ``dvc repro``, committed (:func:`built_once`).
+    Read-only: tests take a copy (:func:`reproduced`)."""
+    return built_once(tmp_path_factory, "reproduced-template", _reproduce)
 
 
 @pytest.fixture(scope="module")
@@ -201,23 +211,25 @@ os.environ.setdefault("DO_NOT_TRACK", "1")
 
 @pytest.fixture(scope="session")
 def assets(tmp_path_factory) -> Path:
-    """One small asset store (:mod:`tests.bench.small`), shared read-only by the session."""
+    """One small asset store (:mod:`tests.bench.small`), built once per run (:func:`built_once`)
+    and shared read-only."""
     from assemlm.assets.ingest import ingest
     from tests.bench.small import small_params
 
-    out = tmp_path_factory.mktemp("assets")
-    ingest(small_params(), out, progress=False)
-    return out
+    return built_once(tmp_path_factory, "assets", lambda out: ingest(small_params(), out, progress=False))
 
 
 @pytest.fixture(scope="session")
-def bench(assets: Path, prefect_harness, tmp_path_factory) -> Path:
-    """One small AssemBench generated from ``assets`` (shared read-only; tests that change
-    things copy it). ``generate`` fans out through Prefect: the shared harness server keeps
-    it from starting a temporary server per call."""
+def bench(assets: Path, request, tmp_path_factory) -> Path:
+    """One small AssemBench generated from ``assets``, built once per run (:func:`built_once`;
+    shared read-only: tests that change things copy it). ``generate`` fans out through
+    Prefect: the worker that builds it starts the shared harness server, which keeps it from
+    starting a temporary server per call."""
     from assemlm.bench.generate import generate
     from tests.bench.small import small_params
 
-    out = tmp_path_factory.mktemp("bench") / "bench"
-    generate(small_params(), assets, out, progress=False)
-    return out
+    def build(out: Path) -> None:
+        request.getfixturevalue("prefect_harness")
+        generate(small_params(), assets, out / "bench", progress=False)
+
+    return built_once(tmp_path_factory, "bench", build) / "bench"

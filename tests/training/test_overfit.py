@@ -72,7 +72,7 @@ def _answer(rng: np.random.Generator) -> np.ndarray:
 
 @pytest.fixture
 def tiny_assemlm():
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)  # as `make test` runs every worker; the step counts are for one thread
     return build_assemlm(load_params(PROJECT_ROOT / "params.yaml", overrides=TINY_SFT))
 
 
@@ -90,7 +90,7 @@ def test_sft_memorises_the_answers_of_sixteen_steps(tiny_assemlm):
         )
         for _ in range(16)
     ]
-    # 400 steps: memorised on one thread or two (250 gave 100% on two threads, 62% on one)
+    # 400 steps: 350 gave 100% on one thread, 300 gave 94%, 250 gave 56%
     result = overfit_sft(model, processor, steps, steps=400, lr=5e-3)
     assert result.metrics["exact"] >= 0.95, result
 
@@ -112,6 +112,6 @@ def test_sft_reads_the_manual_when_nothing_else_tells_the_steps_apart(tiny_assem
     )
     for key in ("input_ids", "attention_mask", "fixed_cloud", "moving_cloud"):
         assert all(torch.equal(prompts[key][0], row) for row in prompts[key]), key
-    # 450 steps: memorised on one thread or two (300 gave 94% on one, with other clouds)
-    result = overfit_sft(model, processor, steps, steps=450, lr=5e-3)
+    # 350 steps: 300 gave 100% on one thread (and 94% with other clouds, before the fused AdamW)
+    result = overfit_sft(model, processor, steps, steps=350, lr=5e-3)
     assert result.metrics["exact"] >= 0.95, result

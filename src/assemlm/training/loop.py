@@ -1,5 +1,5 @@
 """Pieces every training loop shares (warm-up and SFT): the train/validation split by
-object, the seeded epoch shuffle, the learning-rate schedule, resuming from the newest
+object, the seeded epoch shuffle, the optimizer and its learning-rate schedule, resuming from the newest
 checkpoint of the same run, MLflow metric logging and whole-directory replacement."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from torch.utils.data import Sampler
 
 from assemlm.seeding import stable_fraction
@@ -40,6 +41,15 @@ class EpochShuffle(Sampler[int]):
 
     def __iter__(self):
         return iter(np.random.default_rng([self.seed, self.epoch]).permutation(self.n).tolist())
+
+
+def adamw(parameters, lr: float, weight_decay: float = 0.01) -> torch.optim.AdamW:
+    """AdamW as one fused kernel over every parameter (CPU and GPU alike; the same update as
+    torch's default per-tensor loop up to rounding). On the tiny profile's AssemLM, whose
+    151,936 x 64 token embedding is 9.7M of its 10M parameters, the loop took 16% (two
+    threads, batch 2: ``benchmarks/bench_assemlm.py``) to 28% (one thread, batch 4) of a CPU
+    training step."""
+    return torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay, fused=True)
 
 
 def lr_factor(step: int, total: int, warmup_steps: int) -> float:
