@@ -16,18 +16,21 @@ pytestmark = pytest.mark.slow
 
 
 def test_experiment_shows_changed_params_and_metrics(reproduced: Path):
-    run([*DVC, "exp", "run", "-S", "eval.success_threshold=0.5", "-n", "loose-threshold"], reproduced)
+    """A verification threshold changed as a DVC experiment: only ``verify`` reruns, and the
+    experiment, its metrics and its MLflow run show the change."""
+    run([*DVC, "exp", "run", "-S", "sim.penetration_share=0.5", "-n", "loose-penetration"], reproduced)
     shown = json.loads(run([*DVC, "exp", "show", "--json"], reproduced).stdout)
     names = {e.get("name") for commit in shown for e in commit.get("experiments") or []}
-    assert "loose-threshold" in names, shown
+    assert "loose-penetration" in names, shown
     diff = json.loads(run([*DVC, "metrics", "diff", "--json"], reproduced).stdout)
-    changed = diff["metrics/eval.json"]
-    assert any(k.startswith("identity.test.All.sr") for k in changed), changed
+    changed = diff["metrics/verify.json"]
+    assert "identity.test.failures.penetration" in changed, changed
+    assert "metrics/eval.json" not in diff, diff
     _, runs = mlflow_runs(reproduced)
-    evaluate = [r for r in runs if r.data.tags["stage"] == "evaluate"]
-    thresholds = {r.data.params["eval.success_threshold"] for r in evaluate}
-    assert {"0.02", "0.5"} <= thresholds
-    assert "loose-threshold" in {r.data.tags["dvc_experiment"] for r in evaluate}
+    verify = [r for r in runs if r.data.tags["stage"] == "verify"]
+    assert {r.data.params["sim.penetration_share"] for r in verify} == {"0.01", "0.5"}
+    assert "loose-penetration" in {r.data.tags["dvc_experiment"] for r in verify}
+    assert not [r for r in runs if r.data.tags["stage"] == "evaluate" and r.data.tags["dvc_experiment"] != "workspace"]
     run(["git", "checkout", "--", "params.yaml", "dvc.lock", "metrics"], reproduced)
     run([*DVC, "checkout"], reproduced)
 
@@ -40,7 +43,7 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
         sys.path.pop(0)
     from prefect.client.orchestration import get_client
 
-    results = pipeline(overrides={"eval.success_threshold": 0.05}, workdir=str(reproduced), experiment_name="flow-exp")
+    results = pipeline(overrides={"sim.penetration_share": 0.2}, workdir=str(reproduced), experiment_name="flow-exp")
     assert list(results) == stage_order()
     assert results["evaluate"]["oracle-quantized"]["test"]["All"]["sr"] == 1.0
     with get_client(sync_client=True) as client:
@@ -48,10 +51,10 @@ def test_prefect_flow_runs_every_stage_through_dvc(reproduced: Path, prefect_har
     assert {metrics_artifact_key(name) for name in stage_order()} <= keys
     client_ml, runs = mlflow_runs(reproduced)
     parents = [r for r in runs if r.data.tags["stage"] == "pipeline"]
-    assert parents and parents[-1].data.params["eval.success_threshold"] == "0.05"
+    assert parents and parents[-1].data.params["sim.penetration_share"] == "0.2"
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
-    # only these were out of date (the release cards carry the evaluation's figures)
-    assert {r.data.tags["stage"] for r in children} == {"evaluate", "release", "verify"}
+    # only verify was out of date
+    assert {r.data.tags["stage"] for r in children} == {"verify"}
     # the runs carry the experiment they were saved as, not "workspace"
     assert {r.data.tags["dvc_experiment"] for r in [parents[0], *children]} == {"flow-exp"}
     shown = run([*DVC, "exp", "show", "--json"], reproduced).stdout
