@@ -25,9 +25,9 @@ Rows (each a fresh subprocess, so each peak memory is that measurement's alone):
   constraint, argmax and expected-value softmax per step as ``decode_poses``. Its tokens are
   checked against the cached ones (``tokens agree``);
 - ``SFT train``: ``zero_grad`` + forward with labels (cross-entropy on the 9 pose tokens) +
-  ``backward`` + the trainer's fused ``AdamW.step`` on ``model.parameters()`` (lr ``params.sft.lr``), the batch
-  collated once beforehand (collation is the data loader's work, not timed here), at
-  ``params.sft.batch_size`` and at 8;
+  ``backward`` + the trainer's fused ``AdamW.step`` on ``model.parameters()`` (lr
+  ``params.sft.lr``), the batch collated once beforehand (collation is the data loader's work,
+  not timed here), at ``params.sft.batch_size`` and at 8;
 - ``SFT train (per-tensor AdamW)``: the in-run baseline of the fused update: the same at
   ``params.sft.batch_size`` with torch's default CPU AdamW (a loop over the parameters).
 

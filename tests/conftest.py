@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -154,7 +155,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     items.sort(key=rank)  # stable: the order within each file is kept
 
 
-def built_once(tmp_path_factory, name: str, build) -> Path:
+def built_once(tmp_path_factory, name: str, build: Callable[[Path], None]) -> Path:
     """The directory ``name`` made by ``build(path)`` once per run and shared read-only: the
     first xdist worker to ask builds it under the run's shared temporary root (a ``.done``
     marker beside it says it is whole), the others wait on a file lock."""
