@@ -29,7 +29,10 @@ Rows (each a fresh subprocess, so each peak memory is that measurement's alone):
   ``params.sft.lr``), the batch collated once beforehand (collation is the data loader's work,
   not timed here), at ``params.sft.batch_size`` and at 8;
 - ``SFT train (per-tensor AdamW)``: the in-run baseline of the fused update: the same at
-  ``params.sft.batch_size`` with torch's default CPU AdamW (a loop over the parameters).
+  ``params.sft.batch_size`` with torch's default CPU AdamW (a loop over the parameters);
+- ``SFT train (malloc's default)``: the in-run baseline of the trainer's allocator setting
+  (``training.loop.keep_freed_memory``, which every other training row applies): the same at
+  ``params.sft.batch_size`` with glibc's default thresholds.
 
 Latency = median wall time (``timing.median_seconds``: one warm-up call, then ``--repeats``;
 ``--baseline-repeats`` for the slow no-cache baseline) / batch, in ms/sample; throughput =
@@ -64,7 +67,7 @@ from assemlm.geometry.tokenizer import NUM_POSE_BINS, POSE_LENGTH
 from assemlm.model.decoding import PoseTokenConstraint, decode_poses
 from assemlm.model.factory import build_assemlm
 from assemlm.model.processor import PoseSample
-from assemlm.training.loop import adamw
+from assemlm.training.loop import adamw, keep_freed_memory
 from timing import median_seconds, run_worker
 
 INSTRUCTIONS = (
@@ -83,6 +86,7 @@ ROWS = (
     "train_sft",
     "train_b8",
     "train_sft_pertensor",
+    "train_sft_unkept",
 )
 
 
@@ -181,6 +185,8 @@ def worker(args: argparse.Namespace) -> None:
         model.train()
         batch = processor(samples)
         result["prompt_len"] = int(batch["input_ids"].shape[1])
+        if args.row != "train_sft_unkept":
+            keep_freed_memory()
         if args.row == "train_sft_pertensor":
             optimizer = torch.optim.AdamW(model.parameters(), lr=params.sft.lr, weight_decay=0.0, foreach=False)
         else:
@@ -251,6 +257,7 @@ def main() -> None:
         ("train_sft", "SFT train (sft.batch_size)", sft_batch, args.repeats),
         ("train_b8", "SFT train", 8, args.repeats),
         ("train_sft_pertensor", "SFT train (per-tensor AdamW)", sft_batch, args.repeats),
+        ("train_sft_unkept", "SFT train (malloc's default)", sft_batch, args.repeats),
     ]
     m = params.model
     points = "data/bench clouds" if args.source == "bench" else f"N = {args.points}"
@@ -291,6 +298,7 @@ def main() -> None:
         "b16_vs_b1_per_sample_nocache": per_sample("predict_nocache_b16") / per_sample("predict_nocache_b1"),
         "train_b8_vs_sft_per_sample": per_sample("train_b8") / per_sample("train_sft"),
         "fused_adamw_speedup": per_sample("train_sft_pertensor") / per_sample("train_sft"),
+        "kept_memory_speedup": per_sample("train_sft_unkept") / per_sample("train_sft"),
     }
     agree = {k: rows[k]["tokens_agree"] for k in ("predict_nocache_b1", "predict_nocache_b16")}
     print()
@@ -311,6 +319,10 @@ def main() -> None:
     print(
         f"SFT train step with the fused AdamW: {ratios['fused_adamw_speedup']:.2f}x faster than with the "
         f"per-tensor one (batch {sft_batch})"
+    )
+    print(
+        f"SFT train step with freed memory kept (keep_freed_memory): {ratios['kept_memory_speedup']:.2f}x faster "
+        f"than with malloc's default (batch {sft_batch})"
     )
     print(f"model parameters: {rows['predict_cache_b1']['params']:,}")
 

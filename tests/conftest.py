@@ -198,12 +198,31 @@ def reproduced(reproduced_template: Path, tmp_path_factory) -> Path:
     return copy
 
 
-@pytest.fixture(scope="session")
+#: The variable that points Prefect clients (and ``generate``'s fan-out) at a server.
+PREFECT_API_URL = "PREFECT_API_URL"
+
+
+@pytest.fixture(scope="session", autouse=True)
 def prefect_harness():
+    """One Prefect server per test worker (Prefect's test harness, on a temporary database)
+    that every flow and fan-out of the run reports to, in this process and in the CLI
+    subprocesses the tests start (its URL exported in ``PREFECT_API_URL``): without one, every
+    ``generate`` starts a temporary server of its own (7 to 15 s here). The kill tests
+    (``test_pipeline_kills.py``) run their stages without it, as ``dvc repro`` runs on a
+    user's machine, so that the temporary server is killed with a killed ``generate``."""
+    from prefect.settings import get_current_settings
     from prefect.testing.utilities import prefect_test_harness
 
+    previous = os.environ.get(PREFECT_API_URL)
     with prefect_test_harness(server_startup_timeout=120):
-        yield
+        os.environ[PREFECT_API_URL] = str(get_current_settings().api.url)
+        try:
+            yield
+        finally:
+            if previous is None:
+                os.environ.pop(PREFECT_API_URL, None)
+            else:
+                os.environ[PREFECT_API_URL] = previous
 
 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
@@ -221,16 +240,13 @@ def assets(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def bench(assets: Path, request, tmp_path_factory) -> Path:
+def bench(assets: Path, tmp_path_factory) -> Path:
     """One small AssemBench generated from ``assets``, built once per run (:func:`built_once`;
-    shared read-only: tests that change things copy it). ``generate`` fans out through
-    Prefect: the worker that builds it starts the shared harness server, which keeps it from
-    starting a temporary server per call."""
+    shared read-only: tests that change things copy it)."""
     from assemlm.bench.generate import generate
     from tests.bench.small import small_params
 
     def build(out: Path) -> None:
-        request.getfixturevalue("prefect_harness")
         generate(small_params(), assets, out / "bench", progress=False)
 
     return built_once(tmp_path_factory, "bench", build) / "bench"

@@ -17,7 +17,7 @@ import pytest
 
 from assemlm.stages import STAGE_BY_NAME
 
-from .conftest import DVC, file_bytes, run, subprocess_env
+from .conftest import DVC, PREFECT_API_URL, file_bytes, run, subprocess_env
 
 pytestmark = pytest.mark.slow
 
@@ -75,6 +75,7 @@ def test_a_killed_stage_leaves_no_process_and_its_rerun_gives_the_same_outputs(
             (reproduced / out).rename(reference / out)
     token = uuid.uuid4().hex
     env = subprocess_env(ASSEMLM_KILL_TEST=token)
+    env.pop(PREFECT_API_URL, None)  # generate starts (and must take down) its temporary server
     proc = subprocess.Popen(
         ["assemlm", stage], cwd=reproduced, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )

@@ -29,7 +29,6 @@ from assemlm.geometry.perturb import apply_rigid, to_canonical
 from .small import SMALL, small_params
 
 #: Every test here runs ``generate``, which needs the Prefect API.
-pytestmark = pytest.mark.usefixtures("prefect_harness")
 
 
 def all_rows(bench: Path):
@@ -156,13 +155,8 @@ def test_kill_and_resume_gives_identical_shards(assets: Path, bench: Path, tmp_p
         "params = load_params(PROJECT_ROOT / 'params.yaml', overrides=json.loads(sys.argv[1]))\n"
         "generate(params, Path(sys.argv[2]), Path(sys.argv[3]), progress=False)\n"
     )
-    from prefect.settings import get_current_settings
-
-    env = dict(os.environ, PREFECT_API_URL=str(get_current_settings().api.url))
     # Its own session: the kill takes the shard workers with it, as a real crash would.
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code, settings, str(assets), str(out)], env=env, start_new_session=True
-    )
+    proc = subprocess.Popen([sys.executable, "-c", code, settings, str(assets), str(out)], start_new_session=True)
     progress = out / LEDGER_FILE
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:

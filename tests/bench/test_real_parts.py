@@ -147,7 +147,7 @@ def test_cli_exits_non_zero_for_an_all_rejected_source(tmp_path: Path):
 
 
 def test_a_split_left_without_steps_is_an_error_naming_the_rejections(
-    assets: Path, tmp_path: Path, prefect_harness, monkeypatch: pytest.MonkeyPatch
+    assets: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
     params = small_params(**{"pose.translation_range": 0.001})
     with pytest.raises(
@@ -165,9 +165,7 @@ def shard_stats(bench: Path) -> dict[str, tuple[int, int, bytes]]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns, p.read_bytes()) for p in bench.glob("*.parquet")}
 
 
-def test_adding_a_source_regenerates_only_the_shards_it_lands_in(
-    assets: Path, bench: Path, tmp_path: Path, prefect_harness
-):
+def test_adding_a_source_regenerates_only_the_shards_it_lands_in(assets: Path, bench: Path, tmp_path: Path):
     store, out = tmp_path / "store", tmp_path / "bench"
     shutil.copytree(assets, store)
     shutil.copytree(bench, out)
@@ -195,7 +193,7 @@ IKEA_SAMPLE = SHARED_DATA / "ikea_manual_sample"
 
 
 @pytest.mark.shared_data
-def test_the_shared_ikea_manual_sample_gives_zero_shot_steps_with_both_instructions(tmp_path: Path, prefect_harness):
+def test_the_shared_ikea_manual_sample_gives_zero_shot_steps_with_both_instructions(tmp_path: Path):
     if not IKEA_SAMPLE.is_dir():
         pytest.skip(f"IKEA-Manuals-at-Work sample absent: {IKEA_SAMPLE} does not exist")
     params, report = ingest_sources(

@@ -1,11 +1,15 @@
 """Pieces every training loop shares (warm-up and SFT): the train/validation split by
-object, the seeded epoch shuffle, the optimizer and its learning-rate schedule, resuming from the newest
-checkpoint of the same run, MLflow metric logging and whole-directory replacement."""
+object, the seeded epoch shuffle, the allocator setting, the optimizer and its learning-rate
+schedule, resuming from the newest checkpoint of the same run, MLflow metric logging and
+whole-directory replacement."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
 import math
+import platform
 import shutil
 from pathlib import Path
 from typing import Any
@@ -43,12 +47,32 @@ class EpochShuffle(Sampler[int]):
         return iter(np.random.default_rng([self.seed, self.epoch]).permutation(self.n).tolist())
 
 
+#: glibc ``mallopt`` parameters (malloc.h) and the size up to which freed memory is kept.
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+KEPT_BYTES = 1 << 30
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc's malloc serve allocations up to 1 GiB from its heap and keep what is freed
+    there, for the rest of the process; whether it applied (False off glibc). By default an
+    allocation above 32 MiB is a fresh ``mmap`` returned to the system when freed: a training
+    step's gradient of the tiny profile's 151,936 x 64 token embedding (39 MB) was then mapped
+    and page-faulted anew every step, a third of a CPU SFT step (two threads, batch 2:
+    ``benchmarks/bench_assemlm.py``). Kept, the heap grows over the first few steps (aligned
+    blocks leave some freed ones a few bytes short) and then serves the rest; the process keeps
+    its peak heap."""
+    if platform.libc_ver()[0] != "glibc":
+        return False
+    libc = ctypes.CDLL(ctypes.util.find_library("c"))
+    return bool(libc.mallopt(M_MMAP_THRESHOLD, KEPT_BYTES) and libc.mallopt(M_TRIM_THRESHOLD, KEPT_BYTES))
+
+
 def adamw(parameters, lr: float, weight_decay: float = 0.01) -> torch.optim.AdamW:
     """AdamW as one fused kernel over every parameter (CPU and GPU alike; the same update as
     torch's default per-tensor loop up to rounding). On the tiny profile's AssemLM, whose
     151,936 x 64 token embedding is 9.7M of its 10M parameters, the loop took 16% (two
     threads, batch 2: ``benchmarks/bench_assemlm.py``) to 28% (one thread, batch 4) of a CPU
-    training step."""
+    training step under malloc's default thresholds, 2% with :func:`keep_freed_memory`."""
     return torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay, fused=True)
 
 

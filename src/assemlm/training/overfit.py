@@ -31,7 +31,7 @@ from assemlm.model.decoding import predict_samples
 from assemlm.model.processor import PoseSample
 from assemlm.model.warmup import WarmupPoseConfig, WarmupPoseModel
 from assemlm.steps import StepBatch, mean_metrics, sample_metrics
-from assemlm.training.loop import EpochShuffle, adamw, lr_factor
+from assemlm.training.loop import EpochShuffle, adamw, keep_freed_memory, lr_factor
 from assemlm.training.warmup import PoseDataset, PosePairs, moving_classes, training_loss
 
 
@@ -84,6 +84,7 @@ def overfit_warmup(
     sampler = EpochShuffle(len(dataset), seed)
     # Fewer steps than a batch: one batch of all of them (augmented anew every epoch).
     loader = DataLoader(dataset, batch_size=min(cfg.batch_size, len(dataset)), sampler=sampler, drop_last=True)
+    keep_freed_memory()
     optimizer = adamw(model.parameters(), cfg.lr, cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, steps, cfg.warmup_steps))
     model.train()
@@ -143,6 +144,7 @@ def overfit_sft(
     """Train ``model`` (AssemLM, in place) for ``steps`` AdamW steps of its token loss on
     ``samples`` (shuffled batches of ``batch_size``, constant ``lr``); ``metrics``: the share of
     exactly reproduced answers (``exact``)."""
+    keep_freed_memory()
     optimizer = adamw(model.parameters(), lr)
     rng = np.random.default_rng(seed)
     model.train()

@@ -30,7 +30,7 @@ from assemlm.training.checkpoints import (
     read_trainer_state,
     save_checkpoint,
 )
-from assemlm.training.loop import EpochShuffle, adamw, log_metrics, lr_factor, resume_or_start
+from assemlm.training.loop import EpochShuffle, adamw, keep_freed_memory, log_metrics, lr_factor, resume_or_start
 
 logger = logging.getLogger(__name__)
 
@@ -109,6 +109,7 @@ def fit(accelerator, run: TrainingRun, seed: int) -> tuple[TrainerState, torch.n
 
     cfg = run.settings
     grad_accum = getattr(cfg, "grad_accum", 1)
+    keep_freed_memory()
     optimizer = adamw(run.model.parameters(), cfg.lr, cfg.weight_decay)
     model, optimizer, loader = accelerator.prepare(run.model, optimizer, _loader(accelerator, run, seed))
     total_steps = cfg.epochs * (len(loader) // grad_accum)
