@@ -1,7 +1,7 @@
 """AssemLM (the tiny profile's model) on CPU: prediction latency, SFT training throughput and
 peak memory, with the decoding's KV cache measured against decoding without it.
 
-Run: ``.venv/bin/python benchmarks/bench_assemlm.py`` (about 1.5 minutes on 2 idle cores, several times that
+Run: ``.venv/bin/python benchmarks/bench_assemlm.py`` (about 2 minutes on 2 idle cores, several times that
 on a loaded machine) or
 ``.venv/bin/python benchmarks/bench_assemlm.py --quick`` (well under a minute);
 ``--json OUT`` also writes every figure to ``OUT``.

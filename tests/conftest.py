@@ -207,7 +207,7 @@ def prefect_harness():
     """One Prefect server per test worker (Prefect's test harness, on a temporary database)
     that every flow and fan-out of the run reports to, in this process and in the CLI
     subprocesses the tests start (its URL exported in ``PREFECT_API_URL``): without one, every
-    ``generate`` starts a temporary server of its own (7 to 15 s here). The kill tests
+    ``generate`` starts a temporary server of its own (7 to 16 s here). The kill tests
     (``test_pipeline_kills.py``) run their stages without it, as ``dvc repro`` runs on a
     user's machine, so that the temporary server is killed with a killed ``generate``."""
     from prefect.settings import get_current_settings

@@ -28,8 +28,6 @@ from assemlm.geometry.perturb import apply_rigid, to_canonical
 
 from .small import SMALL, small_params
 
-#: Every test here runs ``generate``, which needs the Prefect API.
-
 
 def all_rows(bench: Path):
     import pyarrow as pa
