@@ -55,6 +55,7 @@ stages:
     - model.encoder_width
     - model.encoder_channels
     - model.knn
+    - model.encoder_batch_statistics
     - warmup
     deps:
     - data/bench
@@ -80,6 +81,7 @@ stages:
     - model.encoder_width
     - model.encoder_channels
     - model.knn
+    - model.encoder_batch_statistics
     - warmup
     deps:
     - data/bench

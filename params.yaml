@@ -62,6 +62,7 @@ model:                      # AssemLM; encoder settings also used by the warm-up
   encoder_width: 64         # f (paper: 1024)
   encoder_channels: 21      # graph layers' VN channels (paper: 64 // 3 = 21)
   knn: 10                   # k neighbours (paper: 20)
+  encoder_batch_statistics: false # batch norms in training: true, batch statistics (public VN-DGCNN) | false, fixed ones
   tokens_per_cloud: 8       # point tokens per cloud (paper: 256)
   decoding: constrained     # constrained | free
   expected_value_decoding: false

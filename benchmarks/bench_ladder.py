@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 
 from assemlm.bench.shards import read_pose_arrays
 from assemlm.config import PROJECT_ROOT, load_params
@@ -111,6 +112,14 @@ def sft_rung(rung: str, bench: Path, n: int, steps: int, lr: float) -> dict:
     } | result.metrics
 
 
+def setting(item: str) -> tuple[str, object]:
+    """``KEY=VALUE`` as ``(KEY, VALUE parsed as YAML)``."""
+    key, sep, value = item.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{item!r}: expected KEY=VALUE")
+    return key, yaml.safe_load(value)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--bench", type=Path, default=Path("data/bench"))
@@ -129,11 +138,19 @@ def main() -> None:
     )
     parser.add_argument("--sft-steps", type=int, default=600)
     parser.add_argument("--sft-samples", type=int, default=32)
+    parser.add_argument(
+        "--set",
+        nargs="+",
+        default=[],
+        type=setting,
+        metavar="KEY=VALUE",
+        help="dotted settings over the profile (YAML values), e.g. model.encoder_batch_statistics=false",
+    )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="also write the rows here")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    params = load_params(PROJECT_ROOT / "params.yaml", profile=args.profile)
+    params = load_params(PROJECT_ROOT / "params.yaml", profile=args.profile, overrides=dict(args.set))
     categories = read_pose_arrays(args.bench, "train", ("category",))["category"]
     pairs = PosePairs.read(args.bench, "train")
     rows = []

@@ -162,6 +162,11 @@ class ModelConfig(_Section):
         description="Graph layers' width: VN channels of vn_dgcnn, scalar channels of dgcnn (paper: 64 // 3 = 21).",
     )  # fmt: skip
     knn: int = Field(default=10, ge=2, le=128, description="k neighbours (paper: 20).")
+    encoder_batch_statistics: bool = Field(
+        default=True,
+        description="The encoder's batch norms use batch statistics in training (the public VN-DGCNN); "
+        "false: fixed ones, so a cloud's features do not depend on its batch.",
+    )
     tokens_per_cloud: int = Field(default=8, ge=1, le=4096, description="Paper: 256.")
     decoding: Literal["constrained", "free"] = "constrained"
     expected_value_decoding: bool = False
@@ -548,7 +553,14 @@ GENERATE_SETTINGS = (
 )
 #: A warm-up's settings but the encoder (``model.encoder``, which each warm-up stage sets):
 #: its DVC params with the encoder's, and its resume fingerprint with the encoder's kind.
-WARMUP_SETTINGS = ("seed", "model.encoder_width", "model.encoder_channels", "model.knn", "warmup")
+WARMUP_SETTINGS = (
+    "seed",
+    "model.encoder_width",
+    "model.encoder_channels",
+    "model.knn",
+    "model.encoder_batch_statistics",
+    "warmup",
+)
 #: What every SFT run reads (its DVC params and resume fingerprint). Not
 #: eval.success_threshold: it only sets how validation counts SR, and must not retrain.
 SFT_SETTINGS = ("seed", "model", "sft", "pose", "bench.manual_size")

@@ -121,8 +121,9 @@ def test_concat_global_mean_layout(kind: str) -> None:
 def test_config_from_params_and_registry() -> None:
     params = load_params()
     config = EncoderConfig.from_params(params)
-    assert (config.kind, config.width, config.channels, config.knn) == (
-        params.model.encoder, params.model.encoder_width, params.model.encoder_channels, params.model.knn
+    assert (config.kind, config.width, config.channels, config.knn, config.batch_statistics) == (
+        params.model.encoder, params.model.encoder_width, params.model.encoder_channels, params.model.knn,
+        params.model.encoder_batch_statistics,
     )  # fmt: skip
     assert isinstance(build_encoder(params), ENCODERS[params.model.encoder])
     paper = Params.model_validate(
@@ -222,6 +223,37 @@ def test_vn_dgcnn_train_mode_batch_norm_keeps_equivariance() -> None:
     R = rotations(7, 4)
     out, rot = enc(P), enc(rotate_rows(P, R))
     assert_not_trivial(out, enc)
+    assert max_rel(rot.F, rotate_rows(out.F, R)) < 1e-9
+    assert max_rel(rot.G, out.G) < 1e-9
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fixed_statistics_make_a_cloud_independent_of_its_batch(kind: str) -> None:
+    """``batch_statistics=False``: in train mode two clouds' features are the same in a batch of
+    their own as in a larger one, and train-mode passes leave the batch norms' statistics at
+    mean 0, variance 1; with batch statistics (the default) their batch-mates change them."""
+    P = clouds(8, b=4)
+    for batch_statistics in (True, False):
+        enc = make(kind, batch_statistics=batch_statistics).train()
+        alone, together = enc(P[:2]), enc(P)
+        gap = max(max_rel(together.F[:2], alone.F), max_rel(together.G[:2], alone.G))
+        if batch_statistics:
+            assert gap > 1e-3
+        else:
+            assert gap < 1e-12
+            assert enc.training and not any(m.training for m in bn_modules(enc))
+            for m in bn_modules(enc):
+                assert torch.equal(m.running_mean, torch.zeros_like(m.running_mean))
+                assert torch.equal(m.running_var, torch.ones_like(m.running_var))
+            assert together.F.abs().max() > 1e-5  # unnormalized features shrink, but are there
+
+
+def test_vn_dgcnn_with_fixed_statistics_equivariant_in_train_mode() -> None:
+    P = clouds(9, b=3)
+    enc = make("vn_dgcnn", batch_statistics=False).train()
+    R = rotations(10, 3)
+    out, rot = enc(P), enc(rotate_rows(P, R))
+    assert out.F.abs().max() > 1e-5 and (out.G - enc.head.to_g.bias).abs().max() > 1e-7
     assert max_rel(rot.F, rotate_rows(out.F, R)) < 1e-9
     assert max_rel(rot.G, out.G) < 1e-9
 

@@ -47,6 +47,14 @@ output): with the self edge 7 of 30 above 1e-4 (worst 2.7e-2); without it 0 of 3
 swapped a near-tied neighbour (worst 4e-2; static graph: 2 of 100, worst 3.5e-4).
 ``self_loop = True`` restores the public graph (same cost).
 
+Deviation from the public code, ``batch_statistics = False`` (``model.encoder_batch_statistics``,
+the project's default): the batch norms keep their initial statistics (mean 0, variance 1) in
+training too, so each is an affine map of its channel's norms and a cloud's features never
+depend on the other clouds of its batch. With batch statistics at the warm-up's batch of 8, the
+overfit ladder's rungs of 32 to 65 steps learn no rotation in 600 steps; with fixed ones they
+do (``docs/results/ladder-tiny.md``). Unnormalized features are small at initialization (they
+shrink through the layers); rotations are read from their directions.
+
 The correlation of a pair is :func:`correlation`: ``C = G_fixed @ F_moving`` (``(B, f, 3)``),
 which rotates with the moving cloud and ignores the fixed cloud's rotation.
 """
@@ -63,6 +71,7 @@ from torch import nn
 
 from assemlm.model.pretrained import load_config, load_weights, save_pretrained
 from assemlm.model.vn import (
+    VNBatchNorm,
     VNLinearLeakyReLU,
     VNStdFeature,
     gather_add_centre,
@@ -122,6 +131,12 @@ class EncoderConfig(BaseModel):
         default=False, description="Public-code layout: point layer to f/2, concat its mean, pool."
     )
     normalize_frame: bool = Field(default=False, description="Orthonormalize the std-feature frame.")
+    batch_statistics: bool = Field(
+        default=True,
+        description="Batch norms normalize by the batch's statistics in training (the public code). "
+        "False: always by their initial statistics (mean 0, variance 1), an affine map of each "
+        "channel's norms, so a cloud's features never depend on the other clouds of its batch.",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> EncoderConfig:
@@ -138,7 +153,12 @@ class EncoderConfig(BaseModel):
         further fields."""
         model = params.model
         return cls(
-            kind=model.encoder, width=model.encoder_width, channels=model.encoder_channels, knn=model.knn, **overrides
+            kind=model.encoder,
+            width=model.encoder_width,
+            channels=model.encoder_channels,
+            knn=model.knn,
+            batch_statistics=model.encoder_batch_statistics,
+            **overrides,
         )
 
 
@@ -198,7 +218,22 @@ def _check_points(points: torch.Tensor, config: EncoderConfig) -> None:
         raise ValueError(f"clouds need at least {need} points (k = {config.knn}), got N = {points.shape[1]}")
 
 
-# ----------------------------------------------------------------------------- shared head
+# ----------------------------------------------------------------------------- shared parts
+class _Encoder(nn.Module):
+    """Both encoders: ``config``, and ``train()`` that leaves the batch norms in evaluation
+    mode (their fixed statistics) unless ``config.batch_statistics``."""
+
+    config: EncoderConfig
+
+    def train(self, mode: bool = True) -> _Encoder:
+        super().train(mode)
+        if not self.config.batch_statistics:
+            for module in self.modules():
+                if isinstance(module, (VNBatchNorm, nn.modules.batchnorm._BatchNorm)):
+                    module.train(False)
+        return self
+
+
 class _Head(nn.Module):
     """``F (B, f, 3) -> G (B, f, f)``: VN standard feature, then ``nn.Linear(3, f)``."""
 
@@ -229,7 +264,7 @@ def _graph_blocks(
     return blocks
 
 
-class VNDGCNNEncoder(nn.Module):
+class VNDGCNNEncoder(_Encoder):
     """Vector Neuron DGCNN: ``points (B, N, 3) -> EncoderOutput(F (B, f, 3), G (B, f, f))``.
 
     See the module docstring for the architecture. Runs on the input's device and dtype
@@ -336,7 +371,7 @@ class _EdgeLinearBNLeaky(nn.Module):
         return self._activate(gather_add_centre(neighbour, centre_, idx))
 
 
-class DGCNNEncoder(nn.Module):
+class DGCNNEncoder(_Encoder):
     """Plain (scalar) DGCNN behind the same head: the "w/o equivariant" ablation.
 
     Same graph blocks as :class:`VNDGCNNEncoder` with ``channels`` scalar channels (input:
