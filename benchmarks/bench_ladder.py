@@ -126,6 +126,7 @@ def main() -> None:
     parser.add_argument("--profile", default="small", help="warm-up model and settings (its head, encoder, batch)")
     parser.add_argument("--rungs", nargs="+", default=[*WARMUP_RUNGS, *SFT_RUNGS], choices=[*WARMUP_RUNGS, *SFT_RUNGS])
     parser.add_argument("--category", default="table")
+    parser.add_argument("--first", type=int, help="rungs 2-4: only their first N steps (where memorising breaks)")
     parser.add_argument("--steps", type=int, default=1500, help="optimizer steps of rungs 2-4")
     parser.add_argument("--pair-steps", type=int, default=600)
     parser.add_argument("--lr", type=float, default=2e-3)
@@ -167,6 +168,8 @@ def main() -> None:
             continue
         steps = args.pair_steps if rung == "pair" else args.steps
         subset = rung_pairs(pairs, categories, rung, args.category)
+        if args.first and rung != "pair":
+            subset = subset.subset(np.arange(min(args.first, len(subset.t))))
         for loss in ("geodesic",) if rung == "pair" else args.losses:
             keep(warmup_rung(params, subset, rung, loss, steps, args.lr))
     print(
