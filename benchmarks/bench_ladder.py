@@ -150,6 +150,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="also write the rows here")
     args = parser.parse_args()
+    if args.first is not None and args.first < 1:
+        parser.error(f"--first must be at least 1, got {args.first}")
     torch.set_num_threads(args.threads)
     params = load_params(PROJECT_ROOT / "params.yaml", profile=args.profile, overrides=dict(args.set))
     categories = read_pose_arrays(args.bench, "train", ("category",))["category"]
@@ -168,7 +170,7 @@ def main() -> None:
             continue
         steps = args.pair_steps if rung == "pair" else args.steps
         subset = rung_pairs(pairs, categories, rung, args.category)
-        if args.first and rung != "pair":
+        if args.first is not None and rung != "pair":
             subset = subset.subset(np.arange(min(args.first, len(subset.t))))
         for loss in ("geodesic",) if rung == "pair" else args.losses:
             keep(warmup_rung(params, subset, rung, loss, steps, args.lr))

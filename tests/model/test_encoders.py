@@ -91,10 +91,11 @@ def max_rel(actual: torch.Tensor, expected: torch.Tensor) -> float:
     return float((actual - expected).abs().max() / expected.abs().max().clamp_min(1e-12))
 
 
-def assert_not_trivial(out: EncoderOutput, encoder: nn.Module) -> None:
-    """Guard the equivariance tests: F must not be ~0 and G must depend on the input."""
-    assert out.F.abs().max() > 1e-3
-    assert (out.G - encoder.head.to_g.bias).abs().max() > 1e-4
+def assert_not_trivial(out: EncoderOutput, encoder: nn.Module, F_floor: float = 1e-3, G_floor: float = 1e-4) -> None:
+    """Guard the equivariance tests: F must not be ~0 and G must depend on the input (lower
+    floors for an encoder on fixed statistics, whose unnormalized features shrink)."""
+    assert out.F.abs().max() > F_floor
+    assert (out.G - encoder.head.to_g.bias).abs().max() > G_floor
 
 
 # ----------------------------------------------------------------------------- shapes, config
@@ -215,14 +216,16 @@ def test_vn_dgcnn_with_self_loop_equivariant_float64() -> None:
     assert max_rel(rot.G, out.G) < 1e-9
 
 
-def test_vn_dgcnn_train_mode_batch_norm_keeps_equivariance() -> None:
+@pytest.mark.parametrize("batch_statistics", [True, False], ids=["batch-statistics", "fixed-statistics"])
+def test_vn_dgcnn_train_mode_batch_norm_keeps_equivariance(batch_statistics: bool) -> None:
     """Batch statistics come from norms, so they are the same for the rotated batch (even
-    with one rotation per cloud): equivariance holds within a batch in train mode."""
+    with one rotation per cloud): equivariance holds within a batch in train mode, and with
+    fixed statistics too."""
     P = clouds(6, b=4)
-    enc = make("vn_dgcnn").train()
+    enc = make("vn_dgcnn", batch_statistics=batch_statistics).train()
     R = rotations(7, 4)
     out, rot = enc(P), enc(rotate_rows(P, R))
-    assert_not_trivial(out, enc)
+    assert_not_trivial(out, enc, *(() if batch_statistics else (1e-5, 1e-7)))
     assert max_rel(rot.F, rotate_rows(out.F, R)) < 1e-9
     assert max_rel(rot.G, out.G) < 1e-9
 
@@ -246,16 +249,6 @@ def test_fixed_statistics_make_a_cloud_independent_of_its_batch(kind: str) -> No
                 assert torch.equal(m.running_mean, torch.zeros_like(m.running_mean))
                 assert torch.equal(m.running_var, torch.ones_like(m.running_var))
             assert together.F.abs().max() > 1e-5  # unnormalized features shrink, but are there
-
-
-def test_vn_dgcnn_with_fixed_statistics_equivariant_in_train_mode() -> None:
-    P = clouds(9, b=3)
-    enc = make("vn_dgcnn", batch_statistics=False).train()
-    R = rotations(10, 3)
-    out, rot = enc(P), enc(rotate_rows(P, R))
-    assert out.F.abs().max() > 1e-5 and (out.G - enc.head.to_g.bias).abs().max() > 1e-7
-    assert max_rel(rot.F, rotate_rows(out.F, R)) < 1e-9
-    assert max_rel(rot.G, out.G) < 1e-9
 
 
 @pytest.mark.parametrize("kind", KINDS)
